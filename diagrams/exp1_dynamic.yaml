@@ -13,6 +13,9 @@ task:
   - [0.1, 4.3, 0.76]
   - [6.6, 1.0, 0.76]
   tolerance_m: 0.05
+  # A method stuck in front of an obstacle (the plain CBF's pseudo-equilibrium) ends 10 s
+  # after its last 2 cm of progress, "stalled", instead of running to the time limit.
+  stall_timeout_s: 10.0
 obstacles:
 # Airborne, at arm height: sweeps a 12 m line across the first and second legs, so it
 # crosses the route every few seconds.

@@ -89,6 +89,7 @@ def summarize(rows: Sequence[dict]) -> dict:
             "trials": len(mine),
             "crashed": len(mine) - len(ran),
             "successes": len(ok),
+            "stalled": sum(1 for r in ran if str(r.get("stalled")) == "True"),
             "success_rate": len(ok) / len(mine) if mine else 0.0,
             "collisions": int(sum(int(r.get("collisions", 0) or 0) for r in ran)),
             "runs_with_collision": sum(1 for r in ran if int(r.get("collisions", 0) or 0) > 0),
@@ -148,6 +149,11 @@ def table_markdown(summary: dict) -> str:
             f"| {f(s['min_distance_worst_m'], '.3f')} m | {s['successes']}/{s['trials']} "
             f"| {s['runs_with_collision']} |")
     lines.append("")
+    if any(s.get("stalled") for s in summary.values()):
+        lines.append("Stalled runs (no progress for `task.stall_timeout_s`) ended early: "
+                     + ", ".join(f"{name} {s['stalled']}" for name, s in summary.items()
+                                 if s.get("stalled")) + ".")
+        lines.append("")
     lines.append("Time and length are averaged over the successful trials only; frequency is "
                  "1 / mean tick wall time (the rate the controller could run at); min obstacle "
                  "distance is the true distance from ground truth (< 0 is a collision).")

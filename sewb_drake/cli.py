@@ -140,8 +140,9 @@ def cmd_run(args: argparse.Namespace) -> int:
     metrics = run_scenario(scenario, out_dir=out, duration_s=args.duration, plots=args.plots,
                            viz=viz)
     summary = {k: metrics[k] for k in (
-        "success", "targets_reached", "targets_total", "total_time_s", "ee_path_length_m",
-        "min_obstacle_distance_m", "collisions", "fallbacks", "control_frequency_hz")}
+        "success", "stalled", "targets_reached", "targets_total", "total_time_s",
+        "ee_path_length_m", "min_obstacle_distance_m", "collisions", "fallbacks",
+        "control_frequency_hz")}
     summary["tick_time_us"] = metrics["tick_time_us"]
     print(json.dumps(summary, indent=2, default=float))
     log.info("wrote %s", out)

@@ -103,6 +103,12 @@ class RunRecord:
     targets_reached: int = 0
     fallback_ticks: dict = dc.field(default_factory=dict)  # Fallback value -> monitor ticks
     threats: list[ThreatRecord] = dc.field(default_factory=list)
+    # Stall detection (TaskConfig.stall_timeout_s): the best EE error to the current target
+    # and when it was last bettered by the progress step.
+    best_error_m: float = math.inf
+    best_error_time_s: float = 0.0
+    best_error_index: int = -1
+    stalled_at_s: float | None = None
 
 
 class RunMonitor(LeafSystem):
@@ -125,9 +131,12 @@ class RunMonitor(LeafSystem):
     """
 
     def __init__(self, *, world: WorldModel, num_targets: int, rate_hz: float,
-                 log_rate_hz: float, threats: list[tuple[int, str, Threat]] = ()):
-        """``threats``: (sphere index, sphere name, threat) for every threat of the scene."""
+                 log_rate_hz: float, threats: list[tuple[int, str, Threat]] = (),
+                 stall_timeout_s: float | None = None, stall_progress_m: float = 0.02):
+        """``threats``: (sphere index, sphere name, threat) for every threat of the scene;
+        ``stall_timeout_s``: see TaskConfig (checked on log ticks)."""
         super().__init__()
+        self._stall = (stall_timeout_s, stall_progress_m)
         self._world = world
         self._n = world.num_spheres
         self._num_targets = num_targets
@@ -189,6 +198,8 @@ class RunMonitor(LeafSystem):
         if index >= self._num_targets and r.done_time_s is None:
             r.done_time_s, r.path_length_at_done_m = t, r.path_length_m
         r.last_time_s = t
+        if log_row and self._stall[0] is not None and index < self._num_targets:
+            self._check_stall(t, index, float(np.linalg.norm(err)))
         if log_row:
             status = self._status.Eval(context)
             pred = np.array(self._pred.Eval(context)).reshape(self._n, 3)
@@ -202,6 +213,18 @@ class RunMonitor(LeafSystem):
         if kind:
             r.fallback_ticks[kind] = r.fallback_ticks.get(kind, 0) + 1
         r.ticks += 1
+
+    def _check_stall(self, t: float, index: int, error_m: float) -> None:
+        r = self.record
+        timeout, progress = self._stall
+        if index != r.best_error_index or error_m < r.best_error_m - progress:
+            r.best_error_m, r.best_error_time_s, r.best_error_index = error_m, t, index
+        elif t - r.best_error_time_s >= timeout and r.stalled_at_s is None:
+            r.stalled_at_s = t
+
+    @property
+    def stalled(self) -> bool:
+        return self.record.stalled_at_s is not None
 
     def _update_threats(self, t: float, pairs, ee_err: float) -> None:
         per_obstacle = np.full(self._n, TRUTH_CUTOFF_M)
@@ -223,6 +246,8 @@ class RunMonitor(LeafSystem):
         threats = [th.report(r.last_time_s) for th in r.threats]
         return {
             "success": r.done_time_s is not None,
+            "stalled": r.stalled_at_s is not None,  # ended early: no progress (stall_timeout_s)
+            "stalled_at_s": r.stalled_at_s,
             "collision_free": r.collisions == 0,
             "targets_reached": r.targets_reached,
             "targets_total": self._num_targets,

@@ -70,7 +70,9 @@ def build_diagram(scenario: Scenario, viz: VisualizationConfig | None = None,
         world=truth, num_targets=len(scenario.task.targets),
         rate_hz=scenario.controller.rate_hz, log_rate_hz=scenario.log_rate_hz,
         threats=[(k, o.name, th) for k, o in enumerate(scenario.obstacles)
-                 for th in threats_of(o.motion)]))
+                 for th in threats_of(o.motion)],
+        stall_timeout_s=scenario.task.stall_timeout_s,
+        stall_progress_m=scenario.task.stall_progress_m))
     for name in ("truth.query", "mm.state_measured", "truth.obstacle_position"):
         builder.Connect(station.GetOutputPort(name), monitor.GetInputPort(name))
     for name in ("mm.velocity_commanded", "sewb.status", "task.index", "task.target",
@@ -109,6 +111,8 @@ def simulate(scenario: Scenario, assembled: Assembled | None = None,
     def done(root_context):
         if stop_on_done and index_port.Eval(controller_context)[0] >= total:
             return EventStatus.ReachedTermination(a.diagram, "all targets reached")
+        if a.monitor.stalled:
+            return EventStatus.ReachedTermination(a.diagram, "stalled")
         return EventStatus.DidNothing()
 
     simulator.set_monitor(done)

@@ -56,6 +56,12 @@ class TaskConfig:
     # The run goes on after the last target is reached, the EE servoing it, until the time
     # limit (Exp 2 and 3: the threats keep coming); without it the run ends there.
     hold_last: bool = False
+    # The run ends early (not a success, ``stalled`` in metrics.json) once the EE has come
+    # no closer than its best distance to the current target, less ``stall_progress_m``, for
+    # this long [s]: a controller stuck at a pseudo-equilibrium need not run to the time
+    # limit. None: every run goes to the time limit.
+    stall_timeout_s: float | None = None
+    stall_progress_m: float = 0.02  # [m]
 
 
 @dc.dataclass
@@ -285,6 +291,11 @@ def validate_scenario(s: Scenario) -> None:
     _check(len(s.start.arm_q) == 7 and all(map(math.isfinite, s.start.arm_q)), "start.arm_q",
            s.start.arm_q, "7 finite joint angles [rad]")
     _check(s.task.settle_s >= 0, "task.settle_s", s.task.settle_s, ">= 0 [s]")
+    if s.task.stall_timeout_s is not None:
+        _check(_finite_pos(s.task.stall_timeout_s), "task.stall_timeout_s",
+               s.task.stall_timeout_s, "> 0 [s] or null")
+    _check(_finite_pos(s.task.stall_progress_m), "task.stall_progress_m",
+           s.task.stall_progress_m, "> 0 [m]")
     _check(len(s.task.targets) > 0, "task.targets", s.task.targets, "at least one [x, y, z]")
     for i, t in enumerate(s.task.targets):
         _check(len(t) == 3 and all(map(math.isfinite, t)), f"task.targets[{i}]", t,

@@ -50,7 +50,11 @@ def stall_cbf():
 
 @pytest.fixture(scope="module")
 def stall_sewb():
-    return Run(with_controller(load_scenario(STALL), "sewb"))
+    # with the stall detector on: going round the pillar is progress, it must not fire
+    return Run(with_controller(load_scenario(STALL, overrides=STALL_STOP), "sewb"))
+
+
+STALL_STOP = "task: {stall_timeout_s: 3.0}"
 
 
 @pytest.fixture(scope="module")
@@ -81,10 +85,23 @@ def test_cbf_stalls_in_front_of_the_pillar(stall_cbf):
     assert m["collisions"] == 0
 
 
+def test_a_stalled_run_ends_early():
+    r = Run(with_controller(load_scenario(STALL, overrides=STALL_STOP), "cbf"))
+    m = r.metrics
+    assert m["stalled"] is True and not m["success"]
+    # it ended 3 s after its last progress, long before the 25 s limit
+    assert m["simulated_s"] == pytest.approx(m["stalled_at_s"], abs=0.05)
+    assert 3.0 < m["stalled_at_s"] < 12.0
+    err, t = r.col("ee_err"), r.col("t")
+    best = err.min()
+    assert err[t >= m["stalled_at_s"] - 3.0].min() > best - 0.02 - 1e-9
+
+
 def test_sewb_goes_around_the_pillar(stall_sewb):
     r = stall_sewb
     m = r.metrics
     assert m["success"]
+    assert m["stalled"] is False
     assert m["targets_reached"] == m["targets_total"] == 1
     assert m["total_time_s"] < r.scenario.time_limit_s
     assert m["collisions"] == 0

@@ -155,3 +155,12 @@ def test_sweep_over_threat_speed_sets_the_scenario_field():
     scenario = load_scenario("diagrams/exp3a_single_pole.yaml", overrides=text)
     assert scenario.threat_speed_m_s == 2.5
     assert override_text("d_b", 0.4) == "controller: {d_b: 0.4}"
+
+
+def test_stalled_runs_are_counted_and_named_in_the_table():
+    rows = [_row("cbf", 0, False) | {"stalled": True},
+            _row("cbf", 1, False) | {"stalled": "True"},  # as read back from results.csv
+            _row("sewb", 0, True) | {"stalled": False}]
+    s = summarize(rows)
+    assert s["cbf"]["stalled"] == 2 and s["sewb"]["stalled"] == 0
+    assert "ended early: cbf 2." in table_markdown(s)

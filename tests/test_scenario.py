@@ -101,6 +101,8 @@ def test_bad_value_names_the_field(overrides, field):
      "static_obstacles[0].center_xy"),
     ("start: {arm_q: [.nan, 0, 0, -2, 0, 2, 0]}", "start.arm_q"),
     ("task: {settle_s: -1.0}", "task.settle_s"),
+    ("task: {stall_timeout_s: 0.0}", "task.stall_timeout_s"),
+    ("task: {stall_progress_m: -0.1}", "task.stall_progress_m"),
     ("{obstacles: [{name: b, motion: !Straight {start_time_s: .nan}}]}",
      "obstacles[0].motion.start_time_s"),
     ("{obstacles: [{name: b, motion: !BackAndForth {phase_s: .nan}}]}",
