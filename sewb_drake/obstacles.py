@@ -15,6 +15,10 @@ Two more optional methods:
 - ``realize(rng, speed) -> Motion``: a *randomized* motion (``Thrown``, ``PoleAttack``)
   draws its concrete motion (``Ballistic``, ``Stab``, ``Swing``) from the run's seed; the
   scenario written to a run folder holds the drawn motion, so a run can be replayed.
+- ``resolve(t, p_WE, v_WE, clearance) -> Motion``: a *reactive* motion (``AimedThrow``,
+  drawn by ``ThrowAtRobot``) is aimed at the robot as it is at the launch; the sim
+  station resolves it then from the true robot state (``station.ScriptedObstacles``), and
+  each threat's report in metrics.json holds the launch point and aim it got.
 
 A sphere that is not in the scene (a ball before it is thrown and after it has landed)
 is at ``ABSENT_POSITION``, below the floor: no distance query reaches it and motion
@@ -552,6 +556,156 @@ class Tossed:
                          aim_time_s=arrival)
 
 
+def _approach_velocity(speed: float, yaw: float, descent: float) -> np.ndarray:
+    """The velocity of a ball coming from yaw (W; 0: from +x) and descending at ``descent``
+    [rad] below level, at ``speed`` [m/s]."""
+    return speed * np.array([-math.cos(yaw) * math.cos(descent),
+                             -math.sin(yaw) * math.cos(descent), -math.sin(descent)])
+
+
+@dc.dataclass
+class AimedThrow:
+    """A ball thrown at the robot *where it is at the launch*, as drawn by ``ThrowAtRobot``.
+
+    A reactive motion: the station resolves it at ``launch_time_s`` with :meth:`resolve`,
+    from the robot's true state then, into a ``Ballistic``; until then (and without a
+    station, e.g. on the fake ROS robot) the ball is absent. The aim is the EE position
+    at launch plus ``offset`` [m, W], plus the EE velocity times the flight time when
+    ``lead`` (the thrower leads a moving target). The ball passes the aim after
+    ``flight_time_s`` [s] at ``speed`` [m/s], coming from ``approach_yaw_deg`` and
+    descending at ``descent_deg``. If the thrower's hand would then be nearer the robot
+    than ``min_clearance_m`` (a person stands off the robot), the approach yaw is turned in
+    30 degree steps until it is not (the farthest one if none is clear).
+    """
+
+    launch_time_s: float = 1.0
+    offset: Vec3 = dc.field(default_factory=lambda: [0.0, 0.0, 0.0])
+    speed: float = 2.0
+    approach_yaw_deg: float = 0.0
+    descent_deg: float = 10.0
+    flight_time_s: float = 0.5
+    lead: bool = True
+    min_clearance_m: float = 0.6
+    min_launch_height_m: float = 0.5
+    gravity: float = GRAVITY
+    end_height_m: float = 0.1
+
+    def validate(self, where: str) -> None:
+        _finite(self.launch_time_s, f"{where}.launch_time_s")
+        _vec3(self.offset, f"{where}.offset")
+        _positive(self.speed, f"{where}.speed")
+        _finite(self.approach_yaw_deg, f"{where}.approach_yaw_deg")
+        if not (math.isfinite(self.descent_deg) and -89.0 <= self.descent_deg <= 89.0):
+            raise ScenarioError(f"{where}.descent_deg = {self.descent_deg}: expected in "
+                                "[-89, 89] [deg]")
+        _positive(self.flight_time_s, f"{where}.flight_time_s")
+        if not (math.isfinite(self.min_clearance_m) and self.min_clearance_m >= 0):
+            raise ScenarioError(f"{where}.min_clearance_m = {self.min_clearance_m}: expected "
+                                ">= 0 [m]")
+        _finite(self.min_launch_height_m, f"{where}.min_launch_height_m")
+        _positive(self.gravity, f"{where}.gravity")
+        _finite(self.end_height_m, f"{where}.end_height_m")
+        if self.min_launch_height_m <= self.end_height_m:
+            raise ScenarioError(f"{where}.min_launch_height_m = {self.min_launch_height_m}: "
+                                f"expected above end_height_m = {self.end_height_m} [m]")
+
+    def position_at(self, t: float) -> np.ndarray:  # unresolved: not thrown
+        return np.array(ABSENT_POSITION)
+
+    def velocity_at(self, t: float) -> np.ndarray:
+        return np.zeros(3)
+
+    def resolve(self, t: float, p_WE: np.ndarray, v_WE: np.ndarray,
+                clearance: typing.Callable[[np.ndarray], float]) -> Ballistic:
+        """The throw made at time ``t`` [s] at the EE at ``p_WE`` moving at ``v_WE`` [m/s];
+        ``clearance(p)`` is the distance [m] from a point to the robot."""
+        g, T = self.gravity, self.flight_time_s
+        gamma = math.radians(self.descent_deg)
+        best = None
+        for k in range(12):
+            v_aim = _approach_velocity(self.speed, math.radians(self.approach_yaw_deg + 30 * k),
+                                       gamma)
+            flight = T
+            for _ in range(3):  # the lead depends on the flight, shortened by the hand height
+                aim = np.asarray(p_WE, float) + np.asarray(self.offset, float)
+                if self.lead:
+                    aim = aim + flight * np.asarray(v_WE, float)
+                aim[2] = max(aim[2], self.min_launch_height_m)
+                # hand height z0 = z_aim - v_aim_z T - g T^2 / 2 >= min_launch_height_m
+                b, c = v_aim[2], self.min_launch_height_m - aim[2]
+                flight = min(T, (-b + math.sqrt(max(b * b - 2 * g * c, 0.0))) / g)
+            p0 = aim - v_aim * flight - np.array([0.0, 0.0, 0.5 * g * flight * flight])
+            room = clearance(p0)
+            if best is None or room > best[0]:
+                best = (room, p0, v_aim, flight, aim)
+            if room >= self.min_clearance_m:
+                break
+        _, p0, v_aim, flight, aim = best
+        return Ballistic(launch_position=p0.tolist(),
+                         launch_velocity=(v_aim + np.array([0.0, 0.0, g * flight])).tolist(),
+                         launch_time_s=t, gravity=g, end_height_m=self.end_height_m,
+                         aim=aim.tolist(), aim_time_s=t + flight)
+
+    def threats(self) -> list[Threat]:
+        # The window's end is a bound: the ball is down by then from any aim below 2 m.
+        vz = self.speed * math.sin(math.radians(self.descent_deg))
+        fall = (-vz + math.sqrt(vz * vz + 2 * self.gravity * (2.0 - self.end_height_m))) \
+            / self.gravity
+        return [Threat("throw", self.launch_time_s,
+                       self.launch_time_s + self.flight_time_s + fall, None, self.speed)]
+
+
+@dc.dataclass
+class ThrowAtRobot:
+    """Balls thrown at the robot from a distance, drawn from the run's seed, realized as
+    an ``AimedThrow`` (which the station aims at the robot at the launch).
+
+    The draw: the launch time uniform in ``launch_time_range_s`` [s]; the aim's offset
+    from the EE uniform in ``offset`` [m, W] (put it on the hand, the forearm, the
+    elbow); the speed at the aim uniform in ``speed_range`` [m/s]; the direction it comes
+    from, yaw uniform in ``approach_yaw_deg`` [deg, W]; its descent there uniform in
+    ``descent_deg``; the flight time uniform in ``flight_time_range_s`` [s] (the throw's
+    length follows: about speed x flight time). ``lead``: aim where the EE will be after
+    the flight, at its velocity at launch. The hand stays ``min_clearance_m`` off the
+    robot (see ``AimedThrow``).
+    """
+
+    launch_time_range_s: list[float] = dc.field(default_factory=lambda: [1.0, 5.0])
+    offset: Region = dc.field(default_factory=lambda: Region([-0.1, -0.1, -0.2],
+                                                             [0.1, 0.1, 0.1]))
+    speed_range: list[float] = dc.field(default_factory=lambda: [1.5, 2.0])
+    approach_yaw_deg: list[float] = dc.field(default_factory=lambda: [0.0, 360.0])
+    descent_deg: list[float] = dc.field(default_factory=lambda: [0.0, 20.0])
+    flight_time_range_s: list[float] = dc.field(default_factory=lambda: [0.4, 0.6])
+    lead: bool = True
+    min_clearance_m: float = 0.6
+    min_launch_height_m: float = 0.5
+    gravity: float = GRAVITY
+    end_height_m: float = 0.1
+
+    def validate(self, where: str) -> None:
+        _interval(self.launch_time_range_s, f"{where}.launch_time_range_s")
+        self.offset.validate(f"{where}.offset")
+        _interval(self.speed_range, f"{where}.speed_range", 1e-3)
+        _interval(self.approach_yaw_deg, f"{where}.approach_yaw_deg")
+        _interval(self.descent_deg, f"{where}.descent_deg", -89.0)
+        if self.descent_deg[1] > 89.0:
+            raise ScenarioError(f"{where}.descent_deg = {self.descent_deg}: expected <= 89")
+        _interval(self.flight_time_range_s, f"{where}.flight_time_range_s", 1e-3)
+        self.realize(np.random.default_rng(0)).validate(where)  # the scalar fields
+
+    def realize(self, rng: np.random.Generator, speed: float | None = None) -> AimedThrow:
+        offset = self.offset.sample(rng)
+        s = speed if speed is not None else _draw(rng, self.speed_range)
+        return AimedThrow(
+            launch_time_s=_draw(rng, self.launch_time_range_s), offset=offset.tolist(),
+            speed=s, approach_yaw_deg=_draw(rng, self.approach_yaw_deg),
+            descent_deg=_draw(rng, self.descent_deg),
+            flight_time_s=_draw(rng, self.flight_time_range_s), lead=self.lead,
+            min_clearance_m=self.min_clearance_m, min_launch_height_m=self.min_launch_height_m,
+            gravity=self.gravity, end_height_m=self.end_height_m)
+
+
 @dc.dataclass
 class PoleAttack:
     """One attack with a hand-held pole, drawn from the run's seed: a ``Stab`` or a
@@ -618,7 +772,7 @@ class PoleAttack:
 
 
 Motion = typing.Union[Stationary, Straight, BackAndForth, Waypoints, Ballistic, Stab, Swing,
-                      Thrown, Tossed, PoleAttack]
+                      Thrown, Tossed, ThrowAtRobot, AimedThrow, PoleAttack]
 
 
 SPHERE_KINDS = ("airborne", "ground", "pole")

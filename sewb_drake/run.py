@@ -23,7 +23,7 @@ from pydrake.systems.framework import Diagram, DiagramBuilder, EventStatus
 
 from sewb_drake.controller import ControllerParts, MakeController
 from sewb_drake.monitor import RunMonitor
-from sewb_drake.obstacles import threats_of
+from sewb_drake.obstacles import Ballistic, threats_of
 from sewb_drake.plots import write_plots
 from sewb_drake.profiling import TickProfiler
 from sewb_drake.scenario import Scenario, dump_scenario, realize_scenario
@@ -129,6 +129,7 @@ def simulate(scenario: Scenario, assembled: Assembled | None = None,
         "predictor.status").Eval(controller_context)
     a.monitor.finish(context.get_time(), int(index_port.Eval(controller_context)[0]))
     metrics = a.monitor.metrics(np.asarray(status))
+    _add_resolved_throws(a, context, metrics)
     ticks = a.profiler.summary_us()
     metrics["tick_time_us"] = {k: ticks["tick"][k] for k in ("p50", "p99", "mean", "max")}
     metrics["tick_breakdown_us"] = {k: v for k, v in ticks.items() if k != "tick"}
@@ -141,6 +142,23 @@ def simulate(scenario: Scenario, assembled: Assembled | None = None,
     metrics["wall_time_s"] = wall
     metrics["realtime_factor"] = context.get_time() / wall if wall > 0 else math.inf
     return a, metrics
+
+
+def _add_resolved_throws(a: Assembled, context, metrics: dict) -> None:
+    """The launch point and aim of each throw aimed at the robot during the run (a
+    reactive motion is resolved only at its launch) into its threat's report."""
+    station = a.diagram.GetSubsystemByName("station")
+    obstacles = station.GetSubsystemByName("obstacles")
+    motions = obstacles.resolved_motions(obstacles.GetMyContextFromRoot(context))
+    for sphere, motion, original in zip(a.scenario.obstacles, motions,
+                                        (o.motion for o in a.scenario.obstacles), strict=True):
+        if motion is original or not isinstance(motion, Ballistic):
+            continue
+        for report in metrics["threats"]:
+            if report["obstacle"] == sphere.name and report["aim"] is None:
+                report["aim"] = [float(x) for x in motion.aim]
+                report["launch_position"] = [float(x) for x in motion.launch_position]
+                report["aim_time_s"] = float(motion.aim_time_s)
 
 
 def write_run(out_dir: Path, scenario: Scenario, assembled: Assembled, metrics: dict,

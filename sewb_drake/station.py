@@ -28,6 +28,8 @@ capture system (Gaussian noise, optional drop-outs, at ``measurement_rate_hz``).
 from __future__ import annotations
 
 import numpy as np
+from pydrake.common.value import AbstractValue
+from pydrake.geometry import QueryObject
 from pydrake.systems.framework import (
     BasicVector,
     Context,
@@ -38,10 +40,11 @@ from pydrake.systems.framework import (
 )
 
 from sewb_drake import robot as robot_model
+from sewb_drake.kinematics import KinematicsEvaluator
 from sewb_drake.obstacles import SphereObstacle, is_absent
 from sewb_drake.robot import NQ, NU, RobotLimits
 from sewb_drake.scenario import FciDriver, RosDriver, Scenario, SimDriver, draw_start_pose
-from sewb_drake.world_model import WorldModel
+from sewb_drake.world_model import RobotGeometry, WorldModel
 
 
 class KinematicRobot(LeafSystem):
@@ -97,29 +100,88 @@ class ScriptedObstacles(LeafSystem):
     .. pydrake_system::
 
         name: ScriptedObstacles
+        input_ports:
+        - mm.state_measured
+        - truth.query
         output_ports:
         - truth.obstacle_position
         - truth.obstacle_velocity
+
+    Most motions are functions of time. A reactive one (with ``resolve``, e.g. a ball
+    thrown at the robot, ``AimedThrow``) is resolved once, at the first step at or after
+    its launch time, from the robot's true state (EE position and velocity) and the
+    clearance of the thrower's hand from the robot (``truth.query``); the resolved motion
+    is kept in an abstract state. Without reactive motions the inputs are never read.
     """
 
-    def __init__(self, *, spheres: list[SphereObstacle]):
+    def __init__(self, *, spheres: list[SphereObstacle], world: WorldModel | None = None,
+                 time_step: float = 0.002):
         super().__init__()
         self._spheres = spheres
         n = len(spheres)
-        self.DeclareVectorOutputPort("truth.obstacle_position", 3 * n, self._calc_p,
-                                     {self.time_ticket()})
-        self.DeclareVectorOutputPort("truth.obstacle_velocity", 3 * n, self._calc_v,
-                                     {self.time_ticket()})
+        self._reactive = [k for k, s in enumerate(spheres) if hasattr(s.motion, "resolve")]
+        self._state_in = self.DeclareVectorInputPort("mm.state_measured", 2 * NQ)
+        self._query_in = self.DeclareAbstractInputPort("truth.query",
+                                                       AbstractValue.Make(QueryObject()))
+        # the motions as resolved: None where a reactive motion is not resolved yet
+        self._resolved = self.DeclareAbstractState(AbstractValue.Make(
+            [None] * n))
+        if self._reactive:
+            if world is None:
+                raise ValueError("reactive obstacle motions need the truth world model")
+            self._world = world
+            self._kin = KinematicsEvaluator(world.plant, world.robot_instance, world.ee_frame)
+            self.DeclarePeriodicUnrestrictedUpdateEvent(time_step, 0.0, self._resolve)
+        deps = {self.time_ticket(), self.all_state_ticket()}
+        self.DeclareVectorOutputPort("truth.obstacle_position", 3 * n, self._calc_p, deps)
+        self.DeclareVectorOutputPort("truth.obstacle_velocity", 3 * n, self._calc_v, deps)
+
+    def _motions(self, context: Context) -> list:
+        resolved = context.get_abstract_state(self._resolved).get_value()
+        return [r if r is not None else s.motion for s, r in zip(self._spheres, resolved,
+                                                                  strict=True)]
+
+    def resolved_motions(self, context: Context) -> list:
+        """The motion of each sphere as it ran (reactive ones resolved, or as scripted)."""
+        return self._motions(context)
+
+    def _resolve(self, context: Context, state) -> None:
+        t = context.get_time()
+        resolved = context.get_abstract_state(self._resolved).get_value()
+        due = [k for k in self._reactive
+               if resolved[k] is None and t >= self._spheres[k].motion.launch_time_s]
+        if not due:
+            return
+        x = np.asarray(self._state_in.Eval(context))
+        q, v = x[:NQ], x[NQ:]
+        kin = self._kin(q)
+        c, s = np.cos(q[2]), np.sin(q[2])
+        u = np.concatenate([[c * v[0] + s * v[1], v[2]], v[3:]])
+        v_WE = kin.J_u[3:] @ u
+        query = self._query_in.Eval(context)
+        world = self._world
+
+        def clearance(p: np.ndarray) -> float:
+            room = 3.0
+            for sd in query.ComputeSignedDistanceToPoint(p, room):
+                if isinstance(world.geometry_role(sd.id_G), RobotGeometry):
+                    room = min(room, float(sd.distance))
+            return room
+
+        new = list(resolved)
+        for k in due:
+            new[k] = self._spheres[k].motion.resolve(t, kin.p_WE, v_WE, clearance)
+        state.get_mutable_abstract_state(self._resolved).set_value(new)
 
     def _calc_p(self, context: Context, output: BasicVector) -> None:
         t = context.get_time()
         output.SetFromVector(np.concatenate(
-            [s.motion.position_at(t) for s in self._spheres] or [np.zeros(0)]))
+            [m.position_at(t) for m in self._motions(context)] or [np.zeros(0)]))
 
     def _calc_v(self, context: Context, output: BasicVector) -> None:
         t = context.get_time()
         output.SetFromVector(np.concatenate(
-            [s.motion.velocity_at(t) for s in self._spheres] or [np.zeros(0)]))
+            [m.velocity_at(t) for m in self._motions(context)] or [np.zeros(0)]))
 
 
 class ObstacleSensor(LeafSystem):
@@ -192,16 +254,20 @@ def _make_sim_station(scenario: Scenario, driver: SimDriver) -> tuple[Diagram, W
     robot = builder.AddNamedSystem("robot", KinematicRobot(
         q0=draw_start_pose(scenario), limits=limits, time_step=driver.time_step_s))
     spheres = list(scenario.obstacles)
-    obstacles = builder.AddNamedSystem("obstacles", ScriptedObstacles(spheres=spheres))
+    world = WorldModel(robot=scenario.robot, spheres=spheres,
+                       statics=scenario.static_obstacles, with_predicted=False)
+    obstacles = builder.AddNamedSystem("obstacles", ScriptedObstacles(
+        spheres=spheres, world=world, time_step=driver.time_step_s))
     sensor = builder.AddNamedSystem("mocap", ObstacleSensor(
         num_spheres=len(spheres), rate_hz=driver.measurement_rate_hz,
         noise_m=driver.measurement_noise_m, dropout=driver.measurement_dropout,
         seed=scenario.random_seed + 7919))
     builder.Connect(obstacles.GetOutputPort("truth.obstacle_position"),
                     sensor.GetInputPort("truth.obstacle_position"))
-    world = WorldModel(robot=scenario.robot, spheres=spheres,
-                       statics=scenario.static_obstacles, with_predicted=False)
     sg, to_pose = world.add_to_builder(builder, "truth")
+    builder.Connect(robot.GetOutputPort("mm.state_measured"),
+                    obstacles.GetInputPort("mm.state_measured"))
+    builder.Connect(sg.get_query_output_port(), obstacles.GetInputPort("truth.query"))
     positions = builder.AddNamedSystem("truth.positions", TruthPositions(world=world))
     builder.Connect(robot.GetOutputPort("mm.state_measured"),
                     positions.GetInputPort("mm.state_measured"))

@@ -10,9 +10,11 @@ from pydrake.common.yaml import yaml_dump_typed, yaml_load_typed
 from pydrake.systems.analysis import Simulator
 
 from sewb_drake.errors import ScenarioError
+from sewb_drake.kinematics import KinematicsEvaluator
 from sewb_drake.monitor import RECOVERY_TOLERANCE_M, ThreatRecord, threat_totals
 from sewb_drake.obstacles import (
     ABSENT_POSITION,
+    AimedThrow,
     Ballistic,
     PoleAttack,
     Region,
@@ -20,6 +22,7 @@ from sewb_drake.obstacles import (
     Stab,
     Swing,
     Threat,
+    ThrowAtRobot,
     Thrown,
     Tossed,
     is_absent,
@@ -33,7 +36,7 @@ from sewb_drake.scenario import (
     realize_scenario,
     with_controller,
 )
-from sewb_drake.station import ObstacleSensor
+from sewb_drake.station import MakeStation, ObstacleSensor
 
 DIAGRAMS = project_root() / "diagrams"
 
@@ -199,6 +202,100 @@ def test_pole_attack_rejects_an_unknown_kind():
         PoleAttack(kinds=["poke"]).validate("obstacles[0].motion")
 
 
+# --- throws aimed at the robot ------------------------------------------------------------
+
+def _far(p):  # a robot that is nowhere near the hand
+    return 10.0
+
+
+def test_aimed_throw_passes_the_ee_plus_offset_at_its_speed_after_its_flight():
+    throw = AimedThrow(launch_time_s=2.0, offset=[0.05, -0.1, -0.2], speed=1.8,
+                       approach_yaw_deg=30.0, descent_deg=15.0, flight_time_s=0.4, lead=False)
+    throw.validate("throw")
+    p_WE = np.array([1.0, 2.0, 1.4])  # high enough for the full flight from 0.5 m up
+    ball = throw.resolve(2.0, p_WE, np.array([1.0, 0.0, 0.0]), _far)
+    ball.validate("resolved")
+    aim = p_WE + [0.05, -0.1, -0.2]
+    np.testing.assert_allclose(ball.position_at(2.4), aim, atol=1e-9)
+    v = ball.velocity_at(2.4)
+    assert np.linalg.norm(v) == pytest.approx(1.8)
+    yaw, descent = math.radians(30.0), math.radians(15.0)
+    np.testing.assert_allclose(v / 1.8, [-math.cos(yaw) * math.cos(descent),
+                                         -math.sin(yaw) * math.cos(descent),
+                                         -math.sin(descent)], atol=1e-9)
+    assert ball.aim_time_s == pytest.approx(2.4)
+    assert is_absent(ball.position_at(1.99)) and ball.launch_position[2] >= 0.5 - 1e-9
+    # an aim too low for that flight from a hand 0.5 m up: the flight is shortened
+    low = throw.resolve(2.0, np.array([1.0, 2.0, 0.8]), np.zeros(3), _far)
+    assert low.aim_time_s < 2.4 and low.launch_position[2] == pytest.approx(0.5)
+    np.testing.assert_allclose(low.position_at(low.aim_time_s), [1.05, 1.9, 0.6], atol=1e-9)
+    # the unresolved motion is no ball at all (e.g. on the fake ROS robot)
+    assert is_absent(throw.position_at(2.4))
+
+
+def test_aimed_throw_leads_a_moving_target():
+    throw = AimedThrow(launch_time_s=0.0, offset=[0, 0, 0], flight_time_s=0.5, lead=True)
+    ball = throw.resolve(0.0, np.array([0.0, 0.0, 1.6]), np.array([1.0, 0.5, 0.0]), _far)
+    assert ball.aim_time_s == pytest.approx(0.5)
+    np.testing.assert_allclose(ball.position_at(0.5), [0.5, 0.25, 1.6], atol=1e-9)
+    np.testing.assert_allclose(ball.aim, [0.5, 0.25, 1.6], atol=1e-9)
+
+
+def test_aimed_throw_turns_until_the_hand_is_clear_of_the_robot():
+    robot_xy = np.array([0.8, 0.0])  # the robot stands where a throw from yaw 0 would start
+
+    def clearance(p):
+        return float(np.linalg.norm(p[:2] - robot_xy)) - 0.3
+
+    throw = AimedThrow(launch_time_s=0.0, offset=[0, 0, 0], speed=2.0, approach_yaw_deg=0.0,
+                       descent_deg=10.0, flight_time_s=0.4, lead=False, min_clearance_m=0.6)
+    ball = throw.resolve(0.0, np.array([0.0, 0.0, 1.2]), np.zeros(3), _far)
+    assert clearance(np.array(ball.launch_position)) < 0.6  # from yaw 0: next to the robot
+    ball = throw.resolve(0.0, np.array([0.0, 0.0, 1.2]), np.zeros(3), clearance)
+    assert clearance(np.array(ball.launch_position)) >= 0.6
+    np.testing.assert_allclose(ball.position_at(ball.aim_time_s), [0.0, 0.0, 1.2], atol=1e-9)
+
+
+def test_throw_at_robot_draws_are_seeded_and_within_their_ranges():
+    spec = ThrowAtRobot(launch_time_range_s=[1.0, 2.0], speed_range=[1.5, 2.0],
+                        flight_time_range_s=[0.3, 0.5])
+    spec.validate("spec")
+    a, b = spec.realize(np.random.default_rng(3)), spec.realize(np.random.default_rng(3))
+    assert a == b and a != spec.realize(np.random.default_rng(4))
+    for seed in range(20):
+        t = spec.realize(np.random.default_rng(seed))
+        assert 1.0 <= t.launch_time_s <= 2.0 and 1.5 <= t.speed <= 2.0
+        assert 0.3 <= t.flight_time_s <= 0.5
+        assert np.all(np.array(t.offset) >= spec.offset.low)
+        assert spec.realize(np.random.default_rng(seed), speed=3.0).speed == 3.0
+
+
+def test_station_throws_at_a_still_robot_and_hits_the_ee():
+    """The sim station resolves the throw at its launch from the true robot: with the robot
+    standing still the ball reaches EE + offset at the drawn time."""
+    scenario = realize_scenario(load_scenario(DIAGRAMS / "exp2_flying_balls.yaml", overrides=(
+        "{obstacles: [{name: b, radius: 0.1, motion: !AimedThrow {launch_time_s: 0.5, "
+        "offset: [0.0, 0.0, -0.1], speed: 2.0, approach_yaw_deg: 90.0, descent_deg: 10.0, "
+        "flight_time_s: 0.35, min_clearance_m: 0.6}}]}")))
+    station, world = MakeStation(scenario)
+    simulator = Simulator(station)
+    context = simulator.get_mutable_context()
+    station.GetInputPort("mm.velocity_commanded").FixValue(context, np.zeros(9))
+    simulator.AdvanceTo(0.3)
+    p = station.GetOutputPort("truth.obstacle_position").Eval(context)
+    assert is_absent(p)  # not thrown yet
+    simulator.AdvanceTo(0.51)
+    obstacles = station.GetSubsystemByName("obstacles")
+    (ball,) = obstacles.resolved_motions(obstacles.GetMyContextFromRoot(context))
+    assert isinstance(ball, Ballistic) and ball.launch_time_s == pytest.approx(0.5, abs=0.003)
+    assert ball.aim_time_s <= 0.5 + 0.35 + 0.003
+    simulator.AdvanceTo(ball.aim_time_s)
+    q = station.GetOutputPort("mm.state_measured").Eval(context)[:10]
+    p_WE = KinematicsEvaluator(world.plant, world.robot_instance, world.ee_frame).ee_position(q)
+    p = station.GetOutputPort("truth.obstacle_position").Eval(context)
+    np.testing.assert_allclose(p, p_WE + [0.0, 0.0, -0.1], atol=1e-6)
+
+
 # --- scenarios: draws, YAML, the sensor --------------------------------------------------
 
 @pytest.mark.parametrize("name", ["exp2_flying_balls", "exp3a_single_pole", "exp3b_two_poles"])
@@ -301,6 +398,10 @@ def test_sphere_kinds_include_the_pole():
     (PoleAttack(aim=Region([0, 0, 1], [0, 0, 1]), sweep_deg=400.0), "sweep_deg"),
     (Stab(rest=[1, 0, 1], aim=[1, 0, 1]), "rest and aim"),
     (Swing(withdraw_m=-1.0), "withdraw_m"),
+    (ThrowAtRobot(flight_time_range_s=[0.0, 0.5]), "flight_time_range_s"),
+    (ThrowAtRobot(min_clearance_m=-1.0), "min_clearance_m"),
+    (AimedThrow(descent_deg=95.0), "descent_deg"),
+    (AimedThrow(min_launch_height_m=0.05), "min_launch_height_m"),
 ])
 def test_bad_threat_values_name_the_field(motion, field):
     with pytest.raises(ScenarioError, match=field):
