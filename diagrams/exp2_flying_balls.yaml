@@ -1,12 +1,13 @@
 # Experiment 2 of the paper (§6.2): the EE travels from (-1.5, -1.5, 1.1) to (2.6, 0.4, 0.8)
 # through a large scene with ground obstacles and railings while balls are thrown at it.
-# Each run draws from its seed: the start pose, and for each ball an aim point (around
-# the part of the route the robot is on at that time), the speed it has there (1.5-2 m/s,
-# the paper's "balls at up to 2 m/s"), the direction it comes from, its angle of descent
-# and the time it passes the aim. Gravity fixes the rest: a ball that reaches the robot at
-# 2 m/s left the hand 0.5-1.2 m away (from farther it could not arrive so slowly); the
-# drawn throw is in the run folder's scenario.yaml. `!Thrown` (a launch region and a
-# horizontal speed) is the other way to write a throw; see README.
+# Each run draws from its seed the start pose and, for each ball, a throw at the robot:
+# the launch time, an aim offset from the EE (hand, forearm), the speed the ball has
+# there (1.5-2 m/s, the paper's "balls at up to 2 m/s"), the direction it comes from, its
+# descent there and its flight time. At the launch the thrower aims at where the EE will
+# be (its position and velocity then) and stands at least 0.6 m off the robot. Gravity
+# fixes the rest: a ball that reaches the arm at 2 m/s after 0.3-0.5 s left the hand
+# 0.5-1 m away and lower (from farther it could not arrive so slowly). The throw as drawn
+# is in the run folder's scenario.yaml, the launch point and aim in metrics.json.
 # The predictor drops a ball below 0.15 m (it has landed and may bounce), as the paper does;
 # d_m = 0.5 as the paper uses here. The run goes on after the goal until every ball is down.
 # Run:   sewb run diagrams/exp2_flying_balls.yaml --seed 3
@@ -29,43 +30,55 @@ obstacles:
 - name: ball_start  # at the robot while it sets off
   radius: 0.1
   kind: airborne
-  motion: !Tossed
-    aim: {low: [-2.0, -1.9, 0.8], high: [-1.0, -1.1, 1.3]}
+  motion: !ThrowAtRobot
+    launch_time_range_s: [1.0, 2.5]
+    offset: {low: [-0.15, -0.15, -0.3], high: [0.15, 0.15, 0.1]}
     speed_range: [1.5, 2.0]
     approach_yaw_deg: [0.0, 360.0]
-    descent_deg: [0.0, 20.0]
-    flight_time_range_s: [0.4, 0.6]
-    arrival_time_range_s: [1.5, 3.0]
-- name: ball_middle  # half way, across the route
+    descent_deg: [0.0, 30.0]
+    flight_time_range_s: [0.3, 0.5]
+    lead: true
+    min_clearance_m: 0.6
+    min_launch_height_m: 0.3
+- name: ball_middle  # at the robot half way
   radius: 0.1
   kind: airborne
-  motion: !Tossed
-    aim: {low: [-0.5, -1.3, 0.7], high: [1.0, -0.3, 1.3]}
+  motion: !ThrowAtRobot
+    launch_time_range_s: [2.5, 4.5]
+    offset: {low: [-0.15, -0.15, -0.3], high: [0.15, 0.15, 0.1]}
     speed_range: [1.5, 2.0]
     approach_yaw_deg: [0.0, 360.0]
-    descent_deg: [0.0, 20.0]
-    flight_time_range_s: [0.4, 0.6]
-    arrival_time_range_s: [3.0, 5.0]
-- name: ball_goal  # at the goal, when the robot arrives
+    descent_deg: [0.0, 30.0]
+    flight_time_range_s: [0.3, 0.5]
+    lead: true
+    min_clearance_m: 0.6
+    min_launch_height_m: 0.3
+- name: ball_goal  # at the robot as it arrives at the goal
   radius: 0.1
   kind: airborne
-  motion: !Tossed
-    aim: {low: [1.8, -0.2, 0.6], high: [2.8, 0.8, 1.2]}
+  motion: !ThrowAtRobot
+    launch_time_range_s: [5.0, 7.0]
+    offset: {low: [-0.15, -0.15, -0.3], high: [0.15, 0.15, 0.1]}
     speed_range: [1.5, 2.0]
     approach_yaw_deg: [0.0, 360.0]
-    descent_deg: [0.0, 20.0]
-    flight_time_range_s: [0.4, 0.6]
-    arrival_time_range_s: [5.5, 7.5]
+    descent_deg: [0.0, 30.0]
+    flight_time_range_s: [0.3, 0.5]
+    lead: true
+    min_clearance_m: 0.6
+    min_launch_height_m: 0.3
 - name: ball_late  # at the robot holding the goal
   radius: 0.1
   kind: airborne
-  motion: !Tossed
-    aim: {low: [2.0, 0.0, 0.7], high: [2.8, 0.8, 1.2]}
+  motion: !ThrowAtRobot
+    launch_time_range_s: [7.5, 9.0]
+    offset: {low: [-0.15, -0.15, -0.3], high: [0.15, 0.15, 0.1]}
     speed_range: [1.5, 2.0]
     approach_yaw_deg: [0.0, 360.0]
-    descent_deg: [0.0, 20.0]
-    flight_time_range_s: [0.4, 0.6]
-    arrival_time_range_s: [8.0, 9.5]
+    descent_deg: [0.0, 30.0]
+    flight_time_range_s: [0.3, 0.5]
+    lead: true
+    min_clearance_m: 0.6
+    min_launch_height_m: 0.3
 static_obstacles:
 # railings along both sides of the hall
 - !Box
@@ -97,6 +110,10 @@ static_obstacles:
   size: [0.4, 1.2, 1.2]
 controller:
   d_m: 0.5
+  # The base ACI steers a point 0.35 m ahead of the axle round the obstacle (README,
+  # "Where this differs from the paper"): the paper's form turns a differential-drive
+  # base in place at the crate, against the nominal's heading, for good.
+  base_aci_point: lookahead
 predictor:
   horizon_s: 0.25
   rate_hz: 100.0

@@ -194,6 +194,7 @@ class BaseCbf:
 class BaseAci:
     config: ControllerConfig
     lookahead_m: float = 0.35  # control point ahead of the axle for the circulation sense [m]
+    horizon_s: float = 0.25  # "lookahead" point: the obstacle's predicted point, this far ahead [s]
 
     def compute_qp_inequalities(self, tick: Tick) -> Rows:
         c = self.config
@@ -207,22 +208,23 @@ class BaseAci:
             if b.h > c.d_b + RELEASE_MARGIN_M:
                 continue
             engaged.add(b.obstacle)
-            g = b.grad[:2]
-            norm = float(np.linalg.norm(g))
-            if T <= 0 or norm < _GRAD_EPS:
-                continue
-            n = g / norm
-            w = c.zeta * b.grad_predicted[:2] + (1 - c.zeta) * tick.u_d[:2]
             kin = tick.kin
             p_control = kin.p_axle + self.lookahead_m * kin.heading
+            frame = self._direction_space(kin, b, p_control)
+            if T <= 0 or frame is None:
+                continue
+            n, g_pred, scale = frame
+            w = c.zeta * g_pred + (1 - c.zeta) * tick.u_d[:2] * scale
 
-            def sense_of(candidate, b=b, p_control=p_control, phi=kin.phi):
-                return aci.circulation_sense(candidate, phi, p_control, b.p_WO, self.lookahead_m)
+            def sense_of(candidate, b=b, p_control=p_control, phi=kin.phi, scale=scale):
+                return aci.circulation_sense(candidate / scale, phi, p_control, b.p_WO,
+                                             self.lookahead_m)
 
-            l_b, side = aci.base_l_star(n, w, grad_predicted=b.grad_predicted[:2],
+            l_b, side = aci.base_l_star(n, w, grad_predicted=g_pred,
                                         locked_side=float(sides[b.obstacle]),
                                         sense_of=sense_of, switch_margin=c.side_switch_margin,
                                         use_lock=c.side_lock)
+            l_b = l_b * scale  # the row l . s >= T in u = (v, omega)
             sides[b.obstacle] = side
             row = np.zeros(NU)
             row[:2] = l_b
@@ -232,6 +234,30 @@ class BaseAci:
             if k not in engaged:
                 sides[k] = 0.0
         return Rows(np.array(rows).reshape(-1, NU), np.array(rhs), "base_aci")
+
+    def _direction_space(self, kin: Kinematics, b: BaseBarrier, p_control: np.ndarray):
+        """(n, grad_pred, scale): where l* is chosen. ``n`` is the unit normal and
+        ``grad_pred`` the predicted obstacle's gradient in coordinates s = scale * (v, omega).
+
+        "witness" (the paper): s = (v, omega), n = grad h_b / |grad h_b|. "lookahead": s =
+        (v, L omega), the velocity of the control point P = axle + L heading in the base
+        frame (heading, left); n is the unit vector from the obstacle to P there, and
+        grad_pred the same from the obstacle's point ``horizon_s`` ahead. None when n is
+        undefined.
+        """
+        if self.config.base_aci_point == "witness":
+            g = b.grad[:2]
+            norm = float(np.linalg.norm(g))
+            return None if norm < _GRAD_EPS else (g / norm, b.grad_predicted[:2], np.ones(2))
+        heading, left = kin.heading[:2], np.array([-kin.heading[1], kin.heading[0]])
+        r = (p_control - b.p_WO)[:2]
+        r_pred = r - self.horizon_s * b.v_obstacle[:2]
+        norm, norm_pred = float(np.linalg.norm(r)), float(np.linalg.norm(r_pred))
+        if norm < _GRAD_EPS or norm_pred < _GRAD_EPS:
+            return None
+        n = np.array([r @ heading, r @ left]) / norm
+        n_pred = np.array([r_pred @ heading, r_pred @ left]) / norm_pred
+        return n, n_pred, np.array([1.0, self.lookahead_m])
 
 
 @dc.dataclass(frozen=True)

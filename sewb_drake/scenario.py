@@ -107,6 +107,11 @@ class ControllerConfig:
     # "closest_part" (per obstacle the closest part of the robot, arm included, through the
     # base inputs: an arm held off a pillar by its CBF makes the base go round).
     base_aci_distance: str = "closest_part"
+    # Where the base ACI's direction is taken: "witness" (grad h_b of the base's closest
+    # point, as the paper; for a round base centred on the axle that is pure rotation) or
+    # "lookahead" (a control point 0.35 m ahead of the axle is made to go round: rotation
+    # when facing the obstacle, driving along it once beside it).
+    base_aci_point: str = "witness"
     aci_gain_arm: float = 1.0  # k in T_m = k (d_m - h_m) [1/s]
     l_star: str = "closed_form"  # "closed_form" or "sampling" (the paper's finite L)
     l_star_samples: int = 64  # size of the sampled L with l_star = "sampling"
@@ -317,6 +322,8 @@ def validate_scenario(s: Scenario) -> None:
     _check(c.l_star in ("closed_form", "sampling"), "controller.l_star", c.l_star,
            "'closed_form' or 'sampling'")
     _check(c.l_star_samples >= 2, "controller.l_star_samples", c.l_star_samples, ">= 2")
+    _check(c.base_aci_point in ("witness", "lookahead"), "controller.base_aci_point",
+           c.base_aci_point, "'witness' or 'lookahead'")
     _check(c.base_aci_distance in ("base", "closest_part"), "controller.base_aci_distance",
            c.base_aci_distance, "'base' or 'closest_part'")
     for key in ("arm_cbf_inputs", "arm_aci_inputs"):

@@ -350,3 +350,49 @@ def test_point_robot_offset_start_cbf_alone_is_much_slower():
     assert cbf["arrival"] is None or cbf["arrival"] > sewb["arrival"] + 1.5
     assert cbf["slowest"] < 0.15
     assert sewb["slowest"] > 0.3
+
+
+# --- the base ACI on a control point ahead of the axle ("lookahead") ----------------------
+
+def _base_aci_row(point: str, obstacle_xy, u_d_base):
+    """The base ACI row for a round base at the origin heading +x, with a static obstacle
+    whose closest point is at ``obstacle_xy``, 0.1 m inside d_b."""
+    from sewb_drake.constraints import Barriers, BaseAci, BaseBarrier, Memory, Tick
+    from sewb_drake.kinematics import Kinematics
+    from sewb_drake.robot import NU
+    from sewb_drake.scenario import ControllerConfig
+
+    config = ControllerConfig(base_aci_point=point)
+    kin = Kinematics.make(np.zeros(10), np.array([0.3, 0.0, 1.0]), np.zeros((6, NU)))
+    o = np.array([*obstacle_xy, 0.2])
+    nhat = -o / np.linalg.norm(o)  # from the obstacle to the base
+    grad = np.zeros(NU)
+    grad[0] = nhat @ kin.heading  # d h / d v; d h / d omega = 0 for a base round the axle
+    b = BaseBarrier(obstacle=0, h=config.d_b - 0.1, grad=grad, grad_predicted=grad,
+                    nhat_W=nhat, p_WO=o, v_obstacle=np.zeros(3))
+    u_d = np.zeros(NU)
+    u_d[:2] = u_d_base
+    tick = Tick(kin, Barriers([b], None, [b]), u_d, Memory(np.zeros(1), np.zeros(NU)))
+    rows = BaseAci(config).compute_qp_inequalities(tick)
+    return rows.G[:, :2], rows.h
+
+
+def test_lookahead_aci_turns_in_front_of_an_obstacle_and_drives_along_beside_it():
+    # head on: the control point goes round by turning
+    G, T = _base_aci_row("lookahead", (0.8, 0.0), (1.0, 0.0))
+    assert G.shape == (1, 2) and abs(G[0, 0]) < 1e-9 and abs(G[0, 1]) > 0.3
+    assert T[0] == pytest.approx(3.0 * 0.1)
+    # beside it (on the left): by driving along it, in the nominal's direction
+    G, _ = _base_aci_row("lookahead", (0.35, 0.6), (1.0, 0.0))
+    assert G[0, 0] == pytest.approx(1.0) and abs(G[0, 1]) < 1e-9
+    G, _ = _base_aci_row("lookahead", (0.35, 0.6), (-1.0, 0.0))
+    assert G[0, 0] == pytest.approx(-1.0)
+
+
+def test_witness_aci_has_no_direction_beside_an_obstacle():
+    """The paper's form: grad h_b of a round base beside an obstacle is zero in (v, omega),
+    so its ACI has no row there; in front of it, it can only turn."""
+    G, _ = _base_aci_row("witness", (0.0, 0.6), (1.0, 0.0))
+    assert G.shape == (0, 2)
+    G, _ = _base_aci_row("witness", (0.8, 0.0), (1.0, 0.0))
+    assert abs(G[0, 0]) < 1e-9 and abs(G[0, 1]) == pytest.approx(1.0)
