@@ -8,7 +8,8 @@ Threats (a thrown ball's flight, a pole's stab or swing: ``obstacles.threats_of`
 reported one by one: the closest approach of that obstacle to the robot during its window;
 the largest EE error (to the current target) from the window's start until the EE is back;
 the recovery time, from the window's end until the EE is within ``RECOVERY_TOLERANCE_M`` of
-its target (None if it never is before the run ends).
+its target (None if it never is before the run ends). A window ends early when its
+obstacle leaves the scene (a thrown ball has landed: its ``end_s`` is only a bound).
 """
 
 from __future__ import annotations
@@ -45,14 +46,26 @@ class ThreatRecord:
     closest_m: float = math.inf
     max_ee_deviation_m: float = 0.0
     recovered_at_s: float | None = None
+    seen: bool = False  # the obstacle has been in the scene during the window
+    left_at_s: float | None = None  # ...and left it (a thrown ball landed): the threat ended
 
-    def update(self, t: float, distance: float, ee_err: float) -> None:
+    @property
+    def end_s(self) -> float:
+        """The window's end: the threat's own, or when its obstacle left the scene."""
+        return self.threat.end_s if self.left_at_s is None else min(self.threat.end_s,
+                                                                    self.left_at_s)
+
+    def update(self, t: float, distance: float, ee_err: float, present: bool = True) -> None:
         th = self.threat
         if t < th.start_s or self.recovered_at_s is not None:
             return
         self.started = True
+        if present:
+            self.seen = True
+        elif self.seen and self.left_at_s is None:
+            self.left_at_s = t
         self.max_ee_deviation_m = max(self.max_ee_deviation_m, ee_err)
-        if t <= th.end_s:
+        if t <= self.end_s:
             self.closest_m = min(self.closest_m, distance)
         elif ee_err <= RECOVERY_TOLERANCE_M:
             self.recovered_at_s = t
@@ -61,12 +74,12 @@ class ThreatRecord:
         th = self.threat
         return {
             "obstacle": self.name, "kind": th.kind, "start_s": float(th.start_s),
-            "end_s": float(th.end_s), "aim": th.aim, "speed_m_s": th.speed_m_s,
-            "passed": bool(th.end_s <= last_time_s),
+            "end_s": float(self.end_s), "aim": th.aim, "speed_m_s": th.speed_m_s,
+            "passed": bool(self.end_s <= last_time_s),
             "closest_approach_m": self.closest_m if self.started else None,
             "max_ee_deviation_m": self.max_ee_deviation_m if self.started else None,
             "recovered": self.recovered_at_s is not None,
-            "recovery_time_s": (float(self.recovered_at_s - th.end_s)
+            "recovery_time_s": (float(self.recovered_at_s - self.end_s)
                                 if self.recovered_at_s is not None else None),
         }
 
@@ -189,7 +202,7 @@ class RunMonitor(LeafSystem):
         if r.threats or log_row:
             err = np.array(self._target.Eval(context)) - p_WE
         if r.threats:
-            self._update_threats(t, pairs, float(np.linalg.norm(err)))
+            self._update_threats(t, pairs, float(np.linalg.norm(err)), ~is_absent(p_true))
         if self._last_ee is not None and r.done_time_s is None:
             r.path_length_m += float(np.linalg.norm(p_WE - self._last_ee))
         self._last_ee = p_WE
@@ -226,12 +239,13 @@ class RunMonitor(LeafSystem):
     def stalled(self) -> bool:
         return self.record.stalled_at_s is not None
 
-    def _update_threats(self, t: float, pairs, ee_err: float) -> None:
+    def _update_threats(self, t: float, pairs, ee_err: float, present: np.ndarray) -> None:
         per_obstacle = np.full(self._n, TRUTH_CUTOFF_M)
         spheres = pairs.obstacle < self._n
         np.minimum.at(per_obstacle, pairs.obstacle[spheres], pairs.distance[spheres])
         for threat in self.record.threats:
-            threat.update(t, float(per_obstacle[threat.obstacle]), ee_err)
+            threat.update(t, float(per_obstacle[threat.obstacle]), ee_err,
+                          bool(present[threat.obstacle]))
 
     def finish(self, t: float, targets_reached: int) -> None:
         """Closes the record at the end of the simulation (the last tick may not have run)."""

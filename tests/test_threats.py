@@ -414,3 +414,19 @@ def test_a_typo_in_a_threat_field_is_an_error_naming_it(tmp_path):
     path.write_text(text)
     with pytest.raises(ScenarioError, match="reach"):
         load_scenario(path)
+
+
+def test_a_threat_window_ends_when_its_ball_has_landed():
+    rec = ThreatRecord(0, "ball", Threat("throw", start_s=1.0, end_s=3.0))
+    for t, d, present in [(1.0, 0.9, True), (1.2, 0.3, True), (1.4, 0.5, False),
+                          (1.6, 0.05, False)]:
+        rec.update(t, d, 0.2, present)
+    rec.update(1.8, 0.05, 0.5 * RECOVERY_TOLERANCE_M, False)
+    report = rec.report(last_time_s=2.0)
+    assert report["end_s"] == pytest.approx(1.4) and report["passed"]
+    assert report["closest_approach_m"] == pytest.approx(0.3)  # not after it left
+    assert report["recovery_time_s"] == pytest.approx(0.4)
+    # not yet in the scene at the window's start (thrown a moment later): still open
+    late = ThreatRecord(0, "ball", Threat("throw", start_s=1.0, end_s=3.0))
+    late.update(1.0, 3.0, 0.0, False)
+    assert late.report(2.0)["end_s"] == 3.0
