@@ -135,8 +135,8 @@ def finite_number(x) -> bool:
 
 
 def table_markdown(summary: dict) -> str:
-    def f(x, fmt):
-        return "–" if x is None else format(x, fmt)
+    def f(x, fmt, unit=""):
+        return "–" if x is None else format(x, fmt) + unit
     lines = [
         "| Method | Frequency | Time | Length | Min obs dis (mean) | Min obs dis (worst) "
         "| Success | Runs with collision |",
@@ -144,9 +144,10 @@ def table_markdown(summary: dict) -> str:
     ]
     for name, s in summary.items():
         lines.append(
-            f"| {name} | {f(s['control_frequency_hz'], '.0f')} Hz | {f(s['time_s'], '.2f')} s "
-            f"| {f(s['length_m'], '.2f')} m | {f(s['min_distance_mean_m'], '.3f')} m "
-            f"| {f(s['min_distance_worst_m'], '.3f')} m | {s['successes']}/{s['trials']} "
+            f"| {name} | {f(s['control_frequency_hz'], '.0f', ' Hz')} "
+            f"| {f(s['time_s'], '.2f', ' s')} | {f(s['length_m'], '.2f', ' m')} "
+            f"| {f(s['min_distance_mean_m'], '.3f', ' m')} "
+            f"| {f(s['min_distance_worst_m'], '.3f', ' m')} | {s['successes']}/{s['trials']} "
             f"| {s['runs_with_collision']} |")
     lines.append("")
     if any(s.get("stalled") for s in summary.values()):
