@@ -148,11 +148,12 @@ def _add_resolved_throws(a: Assembled, context, metrics: dict) -> None:
     """The launch point and aim of each throw aimed at the robot during the run (a
     reactive motion is resolved only at its launch) into its threat's report."""
     station = a.diagram.GetSubsystemByName("station")
+    if not station.HasSubsystemNamed("obstacles"):  # not the sim station
+        return
     obstacles = station.GetSubsystemByName("obstacles")
     motions = obstacles.resolved_motions(obstacles.GetMyContextFromRoot(context))
-    for sphere, motion, original in zip(a.scenario.obstacles, motions,
-                                        (o.motion for o in a.scenario.obstacles), strict=True):
-        if motion is original or not isinstance(motion, Ballistic):
+    for sphere, motion in zip(a.scenario.obstacles, motions, strict=True):
+        if motion is sphere.motion or not isinstance(motion, Ballistic):
             continue
         for report in metrics["threats"]:
             if report["obstacle"] == sphere.name and report["aim"] is None:

@@ -124,8 +124,7 @@ class ScriptedObstacles(LeafSystem):
         self._query_in = self.DeclareAbstractInputPort("truth.query",
                                                        AbstractValue.Make(QueryObject()))
         # the motions as resolved: None where a reactive motion is not resolved yet
-        self._resolved = self.DeclareAbstractState(AbstractValue.Make(
-            [None] * n))
+        self._resolved = self.DeclareAbstractState(AbstractValue.Make([None] * n))
         if self._reactive:
             if world is None:
                 raise ValueError("reactive obstacle motions need the truth world model")
