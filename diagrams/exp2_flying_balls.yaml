@@ -110,10 +110,6 @@ static_obstacles:
   size: [0.4, 1.2, 1.2]
 controller:
   d_m: 0.5
-  # The base ACI steers a point 0.35 m ahead of the axle round the obstacle (README,
-  # "Where this differs from the paper"): the paper's form turns a differential-drive
-  # base in place at the crate, against the nominal's heading, for good.
-  base_aci_point: lookahead
 predictor:
   horizon_s: 0.25
   rate_hz: 100.0

@@ -107,11 +107,11 @@ class ControllerConfig:
     # "closest_part" (per obstacle the closest part of the robot, arm included, through the
     # base inputs: an arm held off a pillar by its CBF makes the base go round).
     base_aci_distance: str = "closest_part"
-    # Where the base ACI's direction is taken: "witness" (grad h_b of the base's closest
-    # point, as the paper; for a round base centred on the axle that is pure rotation) or
-    # "lookahead" (a control point 0.35 m ahead of the axle is made to go round: rotation
-    # when facing the obstacle, driving along it once beside it).
-    base_aci_point: str = "witness"
+    # Where the base ACI's direction is taken: "lookahead" (a control point 0.35 m ahead of
+    # the axle is made to go round: rotation when facing the obstacle, driving along it
+    # once beside it) or "witness" (grad h_b of the base's closest point, as the paper;
+    # for a differential-drive base that is mostly rotation; preset "sewb_paper").
+    base_aci_point: str = "lookahead"
     aci_gain_arm: float = 1.0  # k in T_m = k (d_m - h_m) [1/s]
     l_star: str = "closed_form"  # "closed_form" or "sampling" (the paper's finite L)
     l_star_samples: int = 64  # size of the sampled L with l_star = "sampling"
@@ -196,6 +196,8 @@ class Scenario:
 
 CONTROLLER_PRESETS: dict[str, dict[str, typing.Any]] = {
     "sewb": dict(aci_base=True, aci_arm=True),  # CBF + ACI(b, m)
+    # the same with the paper's witness-point base ACI (README, "Where this differs")
+    "sewb_paper": dict(aci_base=True, aci_arm=True, base_aci_point="witness"),
     "cbf": dict(aci_base=False, aci_arm=False),  # CBF rows only
     "cbf_aci_b": dict(aci_base=True, aci_arm=False),  # ACI on the base only
     # Gonçalves et al.: a fixed-direction circulation row beside each CBF row

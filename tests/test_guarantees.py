@@ -60,8 +60,8 @@ def _check(ticks, hard_directional: bool) -> dict:
     return counts
 
 
-@pytest.mark.parametrize("controller", ["sewb", "cbf", "cbf_aci_b", "circulation_cbf",
-                                        "double_cbf"])
+@pytest.mark.parametrize("controller", ["sewb", "sewb_paper", "cbf", "cbf_aci_b",
+                                        "circulation_cbf", "double_cbf"])
 def test_safety_rows_hold_at_every_solved_tick_in_experiment_1(controller, monkeypatch):
     ticks = _record(monkeypatch)
     scenario = with_controller(load_scenario(DIAGRAMS / "exp1_dynamic.yaml"), controller)
