@@ -492,6 +492,29 @@ class Thrown:
                          aim_time_s=arrival)
 
 
+def _approach_velocity(speed: float, yaw: float, descent: float) -> np.ndarray:
+    """The velocity of a ball coming from yaw (W; 0: from +x) and descending at ``descent``
+    [rad] below level, at ``speed`` [m/s]."""
+    return speed * np.array([-math.cos(yaw) * math.cos(descent),
+                             -math.sin(yaw) * math.cos(descent), -math.sin(descent)])
+
+
+def _flight_from_hand(aim_z: float, v_aim_z: float, flight: float, min_height: float,
+                      g: float) -> float:
+    """``flight`` [s], shortened so that the hand is at least ``min_height`` [m] up:
+    z0(T) = z_aim - v_aim_z T - g T^2 / 2 >= min_height."""
+    b, c = v_aim_z, min_height - aim_z
+    return min(flight, (-b + math.sqrt(max(b * b - 2 * g * c, 0.0))) / g)
+
+
+def _launch(aim: np.ndarray, v_aim: np.ndarray, flight: float, g: float
+            ) -> tuple[np.ndarray, np.ndarray]:
+    """The launch point and velocity of a ball that passes ``aim`` at ``v_aim`` after
+    ``flight`` [s] under gravity ``g``."""
+    up = np.array([0.0, 0.0, 1.0])
+    return aim - v_aim * flight - 0.5 * g * flight * flight * up, v_aim + g * flight * up
+
+
 @dc.dataclass
 class Tossed:
     """A ball tossed at the robot so that it *arrives* at a given speed, drawn from the
@@ -541,26 +564,15 @@ class Tossed:
         gamma = math.radians(_draw(rng, self.descent_deg))
         flight = _draw(rng, self.flight_time_range_s)
         arrival = _draw(rng, self.arrival_time_range_s)
-        v_aim = s * np.array([-math.cos(yaw) * math.cos(gamma),
-                              -math.sin(yaw) * math.cos(gamma), -math.sin(gamma)])
+        v_aim = _approach_velocity(s, yaw, gamma)
         g = self.gravity
-        # hand height z0(T) = z_aim - v_aim_z T - g T^2 / 2 >= min_launch_height_m
-        b, c = v_aim[2], self.min_launch_height_m - aim[2]
-        flight = min(flight, (-b + math.sqrt(b * b - 2 * g * c)) / g)
+        flight = _flight_from_hand(aim[2], v_aim[2], flight, self.min_launch_height_m, g)
         arrival = max(arrival, flight)  # thrown at t >= 0
-        v0 = v_aim + np.array([0.0, 0.0, g * flight])
-        p0 = aim - v_aim * flight - np.array([0.0, 0.0, 0.5 * g * flight * flight])
+        p0, v0 = _launch(aim, v_aim, flight, g)
         return Ballistic(launch_position=p0.tolist(), launch_velocity=v0.tolist(),
                          launch_time_s=arrival - flight, gravity=g,
                          end_height_m=self.end_height_m, aim=aim.tolist(),
                          aim_time_s=arrival)
-
-
-def _approach_velocity(speed: float, yaw: float, descent: float) -> np.ndarray:
-    """The velocity of a ball coming from yaw (W; 0: from +x) and descending at ``descent``
-    [rad] below level, at ``speed`` [m/s]."""
-    return speed * np.array([-math.cos(yaw) * math.cos(descent),
-                             -math.sin(yaw) * math.cos(descent), -math.sin(descent)])
 
 
 @dc.dataclass
@@ -621,28 +633,25 @@ class AimedThrow:
         ``clearance(p)`` is the distance [m] from a point to the robot."""
         g, T = self.gravity, self.flight_time_s
         gamma = math.radians(self.descent_deg)
+        at_ee = np.asarray(p_WE, float) + np.asarray(self.offset, float)
+        lead = np.asarray(v_WE, float) if self.lead else np.zeros(3)
         best = None
         for k in range(12):
             v_aim = _approach_velocity(self.speed, math.radians(self.approach_yaw_deg + 30 * k),
                                        gamma)
             flight = T
             for _ in range(3):  # the lead depends on the flight, shortened by the hand height
-                aim = np.asarray(p_WE, float) + np.asarray(self.offset, float)
-                if self.lead:
-                    aim = aim + flight * np.asarray(v_WE, float)
+                aim = at_ee + flight * lead
                 aim[2] = max(aim[2], self.min_launch_height_m)
-                # hand height z0 = z_aim - v_aim_z T - g T^2 / 2 >= min_launch_height_m
-                b, c = v_aim[2], self.min_launch_height_m - aim[2]
-                flight = min(T, (-b + math.sqrt(max(b * b - 2 * g * c, 0.0))) / g)
-            p0 = aim - v_aim * flight - np.array([0.0, 0.0, 0.5 * g * flight * flight])
+                flight = _flight_from_hand(aim[2], v_aim[2], T, self.min_launch_height_m, g)
+            p0, v0 = _launch(aim, v_aim, flight, g)
             room = clearance(p0)
             if best is None or room > best[0]:
-                best = (room, p0, v_aim, flight, aim)
+                best = (room, p0, v0, flight, aim)
             if room >= self.min_clearance_m:
                 break
-        _, p0, v_aim, flight, aim = best
-        return Ballistic(launch_position=p0.tolist(),
-                         launch_velocity=(v_aim + np.array([0.0, 0.0, g * flight])).tolist(),
+        _, p0, v0, flight, aim = best
+        return Ballistic(launch_position=p0.tolist(), launch_velocity=v0.tolist(),
                          launch_time_s=t, gravity=g, end_height_m=self.end_height_m,
                          aim=aim.tolist(), aim_time_s=t + flight)
 

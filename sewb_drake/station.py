@@ -135,14 +135,11 @@ class ScriptedObstacles(LeafSystem):
         self.DeclareVectorOutputPort("truth.obstacle_position", 3 * n, self._calc_p, deps)
         self.DeclareVectorOutputPort("truth.obstacle_velocity", 3 * n, self._calc_v, deps)
 
-    def _motions(self, context: Context) -> list:
+    def resolved_motions(self, context: Context) -> list:
+        """The motion of each sphere as it ran (reactive ones resolved, or as scripted)."""
         resolved = context.get_abstract_state(self._resolved).get_value()
         return [r if r is not None else s.motion for s, r in zip(self._spheres, resolved,
                                                                   strict=True)]
-
-    def resolved_motions(self, context: Context) -> list:
-        """The motion of each sphere as it ran (reactive ones resolved, or as scripted)."""
-        return self._motions(context)
 
     def _resolve(self, context: Context, state) -> None:
         t = context.get_time()
@@ -175,12 +172,12 @@ class ScriptedObstacles(LeafSystem):
     def _calc_p(self, context: Context, output: BasicVector) -> None:
         t = context.get_time()
         output.SetFromVector(np.concatenate(
-            [m.position_at(t) for m in self._motions(context)] or [np.zeros(0)]))
+            [m.position_at(t) for m in self.resolved_motions(context)] or [np.zeros(0)]))
 
     def _calc_v(self, context: Context, output: BasicVector) -> None:
         t = context.get_time()
         output.SetFromVector(np.concatenate(
-            [m.velocity_at(t) for m in self._motions(context)] or [np.zeros(0)]))
+            [m.velocity_at(t) for m in self.resolved_motions(context)] or [np.zeros(0)]))
 
 
 class ObstacleSensor(LeafSystem):
