@@ -585,9 +585,16 @@ class AimedThrow:
     at launch plus ``offset`` [m, W], plus the EE velocity times the flight time when
     ``lead`` (the thrower leads a moving target). The ball passes the aim after
     ``flight_time_s`` [s] at ``speed`` [m/s], coming from ``approach_yaw_deg`` and
-    descending at ``descent_deg``. If the thrower's hand would then be nearer the robot
-    than ``min_clearance_m`` (a person stands off the robot), the approach yaw is turned in
-    30 degree steps until it is not (the farthest one if none is clear).
+    descending at ``descent_deg``. Two things make a throw one a person can make at the
+    arm, and the approach yaw is turned in 30 degree steps until both hold (the best of
+    the twelve if none does):
+
+    - the thrower's hand is at least ``min_clearance_m`` off the robot (a person stands
+      off it);
+    - the ball's centre stays ``min_path_clearance_m`` off the robot until it is within
+      twice that of the aim (a ball whose path runs through the base would hit the base
+      first: it is not a throw at the arm). The path is checked against the robot as it
+      stands at the launch, carried along at the EE's velocity when ``lead``.
     """
 
     launch_time_s: float = 1.0
@@ -598,6 +605,7 @@ class AimedThrow:
     flight_time_s: float = 0.5
     lead: bool = True
     min_clearance_m: float = 0.6
+    min_path_clearance_m: float = 0.15
     min_launch_height_m: float = 0.5
     gravity: float = GRAVITY
     end_height_m: float = 0.1
@@ -614,6 +622,9 @@ class AimedThrow:
         if not (math.isfinite(self.min_clearance_m) and self.min_clearance_m >= 0):
             raise ScenarioError(f"{where}.min_clearance_m = {self.min_clearance_m}: expected "
                                 ">= 0 [m]")
+        if not (math.isfinite(self.min_path_clearance_m) and self.min_path_clearance_m >= 0):
+            raise ScenarioError(f"{where}.min_path_clearance_m = {self.min_path_clearance_m}: "
+                                "expected >= 0 [m]")
         _finite(self.min_launch_height_m, f"{where}.min_launch_height_m")
         _positive(self.gravity, f"{where}.gravity")
         _finite(self.end_height_m, f"{where}.end_height_m")
@@ -645,15 +656,34 @@ class AimedThrow:
                 aim[2] = max(aim[2], self.min_launch_height_m)
                 flight = _flight_from_hand(aim[2], v_aim[2], T, self.min_launch_height_m, g)
             p0, v0 = _launch(aim, v_aim, flight, g)
-            room = clearance(p0)
-            if best is None or room > best[0]:
-                best = (room, p0, v0, flight, aim)
-            if room >= self.min_clearance_m:
+            # how far each test is from failing [m]; the throw is made when neither fails
+            margin = min(clearance(p0) - self.min_clearance_m,
+                         self._path_margin(p0, v0, aim, flight, lead, clearance))
+            if best is None or margin > best[0]:
+                best = (margin, p0, v0, flight, aim)
+            if margin >= 0.0:
                 break
         _, p0, v0, flight, aim = best
         return Ballistic(launch_position=p0.tolist(), launch_velocity=v0.tolist(),
                          launch_time_s=t, gravity=g, end_height_m=self.end_height_m,
                          aim=aim.tolist(), aim_time_s=t + flight)
+
+    def _path_margin(self, p0: np.ndarray, v0: np.ndarray, aim: np.ndarray, flight: float,
+                     lead: np.ndarray, clearance: typing.Callable[[np.ndarray], float]
+                     ) -> float:
+        """Smallest clearance of the ball's path, short of the aim, less the required one
+        [m]; the path is sampled every 1/16 of the flight, in the frame of a robot moving at
+        ``lead``."""
+        c = self.min_path_clearance_m
+        if c <= 0.0:
+            return 0.0
+        worst = math.inf
+        for t in np.linspace(0.0, flight, 17)[1:-1]:
+            p = p0 + v0 * t - 0.5 * self.gravity * t * t * np.array([0.0, 0.0, 1.0])
+            if np.linalg.norm(p - aim) < 2.0 * c:
+                break  # the final approach: near the aim the ball is meant to be near the arm
+            worst = min(worst, clearance(p - lead * t) - c)
+        return worst if worst < math.inf else 0.0
 
     def threats(self) -> list[Threat]:
         # The window's end is a bound: the ball is down by then from any aim below 2 m.
@@ -676,7 +706,7 @@ class ThrowAtRobot:
     ``descent_deg``; the flight time uniform in ``flight_time_range_s`` [s] (the throw's
     length follows: about speed x flight time). ``lead``: aim where the EE will be after
     the flight, at its velocity at launch. The hand stays ``min_clearance_m`` off the
-    robot (see ``AimedThrow``).
+    robot and the ball's path ``min_path_clearance_m`` (see ``AimedThrow``).
     """
 
     launch_time_range_s: list[float] = dc.field(default_factory=lambda: [1.0, 5.0])
@@ -688,6 +718,7 @@ class ThrowAtRobot:
     flight_time_range_s: list[float] = dc.field(default_factory=lambda: [0.4, 0.6])
     lead: bool = True
     min_clearance_m: float = 0.6
+    min_path_clearance_m: float = 0.15
     min_launch_height_m: float = 0.5
     gravity: float = GRAVITY
     end_height_m: float = 0.1
@@ -711,8 +742,10 @@ class ThrowAtRobot:
             speed=s, approach_yaw_deg=_draw(rng, self.approach_yaw_deg),
             descent_deg=_draw(rng, self.descent_deg),
             flight_time_s=_draw(rng, self.flight_time_range_s), lead=self.lead,
-            min_clearance_m=self.min_clearance_m, min_launch_height_m=self.min_launch_height_m,
-            gravity=self.gravity, end_height_m=self.end_height_m)
+            min_clearance_m=self.min_clearance_m,
+            min_path_clearance_m=self.min_path_clearance_m,
+            min_launch_height_m=self.min_launch_height_m, gravity=self.gravity,
+            end_height_m=self.end_height_m)
 
 
 @dc.dataclass

@@ -256,6 +256,36 @@ def test_aimed_throw_turns_until_the_hand_is_clear_of_the_robot():
     np.testing.assert_allclose(ball.position_at(ball.aim_time_s), [0.0, 0.0, 1.2], atol=1e-9)
 
 
+def test_aimed_throw_turns_until_its_path_is_clear_of_the_base():
+    """A ball whose path runs through the base on its way to the arm is no throw at the
+    arm: the yaw is turned until the path keeps its clearance short of the aim."""
+    base_xy, aim = np.array([0.45, 0.0]), np.array([0.0, 0.0, 0.9])
+
+    def clearance(p):  # a base disc of radius 0.2 m, 0.6 m high, 0.45 m from the aim in +x
+        return max(float(np.linalg.norm(p[:2] - base_xy)) - 0.2, p[2] - 0.6)
+
+    throw = AimedThrow(launch_time_s=0.0, offset=[0, 0, 0], speed=2.0, approach_yaw_deg=0.0,
+                       descent_deg=10.0, flight_time_s=0.45, lead=False, min_clearance_m=0.0,
+                       min_launch_height_m=0.2, min_path_clearance_m=0.15)
+
+    def path_clearance(ball):
+        worst = np.inf
+        for t in np.linspace(0.0, ball.aim_time_s, 60):
+            p = ball.position_at(t)
+            if np.linalg.norm(p - aim) >= 0.3:
+                worst = min(worst, clearance(p))
+        return worst
+
+    unchecked = dc.replace(throw, min_path_clearance_m=0.0).resolve(0.0, aim, np.zeros(3),
+                                                                     clearance)
+    assert path_clearance(unchecked) < 0.0  # from +x it rises through the base
+    ball = throw.resolve(0.0, aim, np.zeros(3), clearance)
+    assert path_clearance(ball) >= 0.15 - 1e-9
+    np.testing.assert_allclose(ball.position_at(ball.aim_time_s), aim, atol=1e-9)
+    with pytest.raises(ScenarioError, match="min_path_clearance_m"):
+        dc.replace(throw, min_path_clearance_m=-0.1).validate("throw")
+
+
 def test_throw_at_robot_draws_are_seeded_and_within_their_ranges():
     spec = ThrowAtRobot(launch_time_range_s=[1.0, 2.0], speed_range=[1.5, 2.0],
                         flight_time_range_s=[0.3, 0.5])
