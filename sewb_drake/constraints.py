@@ -140,14 +140,15 @@ def evaluate_barriers(kin: Kinematics, pairs: PairSet, grad: np.ndarray,
                 arm_now.append(i)
             if f or k >= num_spheres:  # statics are where they are now
                 arm_future.append(i)
+    p_WO = pairs.p_WC - pairs.distance[:, None] * pairs.nhat_W  # obstacle witness points
+
     def barrier(k: int, i: int, future: dict[int, int]) -> BaseBarrier:
         # A static obstacle is where it is now; a sphere whose prediction left the cut-off
         # adds nothing.
         j = future.get(k)
         g_pred = grad[j] if j is not None else (grad[i] if k >= num_spheres else _ZERO_U)
-        nhat = pairs.nhat_W[i]
-        return BaseBarrier(k, float(distance[i]), grad[i], g_pred, nhat,
-                           pairs.p_WC[i] - d_list[i] * nhat, v_obstacles[k])
+        return BaseBarrier(k, d_list[i] - margin, grad[i], g_pred, pairs.nhat_W[i], p_WO[i],
+                           v_obstacles[k])
 
     base = [barrier(k, i, base_future) for k, i in base_now.items()]
     closest = [barrier(k, i, closest_future) for k, i in closest_now.items()]
@@ -160,9 +161,8 @@ def evaluate_barriers(kin: Kinematics, pairs: PairSet, grad: np.ndarray,
     g_pred = (barriers.arm_barrier(distance[arm_future], grad[arm_future], config.softmin_z,
                                    m_arm, delta_s)[1] if arm_future else _ZERO_U)
     # dd/dt = -nhat . v_obs (statics have v = 0)
-    dd_dt = -np.einsum("ij,ij->i", pairs.nhat_W[arm_now], v_obstacles[pairs.obstacle[arm_now]])
-    arm = ArmBarrier(h, g, g_pred, float(dh_dd @ dd_dt),
-                     float(pairs.distance[arm_now].min()))
+    dd_dt = -(pairs.nhat_W[arm_now] * v_obstacles[pairs.obstacle[arm_now]]).sum(axis=1)
+    arm = ArmBarrier(h, g, g_pred, float(dh_dd @ dd_dt), min(d_list[i] for i in arm_now))
     return Barriers(base, arm, closest)
 
 

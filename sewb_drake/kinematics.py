@@ -85,7 +85,8 @@ class KinematicsEvaluator:
         return self._last
 
 
-_JOINT_INDEX = np.arange(7)
+# _MOVES[k, j] = 1 when arm joint j moves a point that k joints move (the first k)
+_MOVES = (np.arange(7)[None, :] < np.arange(8)[:, None]).astype(float)
 
 
 def point_gradients(kin: Kinematics, p_W: np.ndarray, nhat_W: np.ndarray,
@@ -102,7 +103,7 @@ def point_gradients(kin: Kinematics, p_W: np.ndarray, nhat_W: np.ndarray,
     out[:, 1] = nhat_W[:, 1] * r[:, 0] - nhat_W[:, 0] * r[:, 1]
     d = p_W - kin.p_WE
     out[:, 2:] = nhat_W @ kin.arm_linear + cross3(d, nhat_W) @ kin.arm_axes
-    out[:, 2:][_JOINT_INDEX[None, :] >= joints[:, None]] = 0.0
+    out[:, 2:] *= _MOVES[joints]
     return out
 
 

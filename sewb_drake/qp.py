@@ -16,6 +16,7 @@ Solvers, all with ``solve(problem) -> x`` raising :class:`NoSolutionFound`:
 from __future__ import annotations
 
 import dataclasses as dc
+import math
 
 import daqp
 import numpy as np
@@ -82,21 +83,23 @@ class DaqpSolver:
     def __init__(self, n: int, m: int):
         self._bu = np.empty(n + m)
         self._bl = np.empty(n + m)
+        self._gap = np.empty(n + m)
         self._sense = np.zeros(n + m, dtype=np.int32)
         self._n = n
         self.last_status = ""
 
     def solve(self, p: QpProblem) -> np.ndarray:
-        n = self._n
-        if np.any(p.lower > p.upper) or np.any(p.lb > p.ub):
+        n, bu, bl, gap = self._n, self._bu, self._bl, self._gap
+        bu[:n], bu[n:] = p.ub, p.upper
+        bl[:n], bl[n:] = p.lb, p.lower
+        np.subtract(bu, bl, out=gap)
+        if gap.min() < 0.0:
             raise NoSolutionFound(self.name, "crossed bounds")
-        self._bu[:n], self._bu[n:] = p.ub, p.upper
-        self._bl[:n], self._bl[n:] = p.lb, p.lower
-        self._sense[:] = 0
-        self._sense[n:][(p.upper - p.lower) <= 0.0] = 5  # equality rows
-        x, _, exitflag, _ = daqp.solve(p.H, p.f, p.A, self._bu, self._bl, self._sense)
+        self._sense[:n] = 0
+        np.multiply(gap[n:] <= 0.0, 5, out=self._sense[n:], casting="unsafe")  # equality rows
+        x, _, exitflag, _ = daqp.solve(p.H, p.f, p.A, bu, bl, self._sense)
         self.last_status = str(exitflag)
-        if exitflag < 1 or not np.all(np.isfinite(x)):
+        if exitflag < 1 or not all_finite(x):
             raise NoSolutionFound(self.name, str(exitflag))
         return np.asarray(x)
 
@@ -139,7 +142,7 @@ class DrakeSolver:
         result = self._solver.Solve(self._prog, None, self._options)
         self.last_status = result.get_solution_result().name
         x = result.GetSolution(self._x)
-        if not result.is_success() or not np.all(np.isfinite(x)):
+        if not result.is_success() or not all_finite(x):
             raise NoSolutionFound(self.name, self.last_status)
         return np.asarray(x)
 
@@ -182,6 +185,12 @@ def solve_checked(solver, p: QpProblem, tol: float = 1e-6) -> np.ndarray:
     if p.violation(x) > tol * scale:
         raise NoSolutionFound(solver.name, f"violation {p.violation(x):.2e}")
     return np.clip(x, p.lb, p.ub)  # rounding only: the check passed
+
+
+def all_finite(x: np.ndarray) -> bool:
+    """True when no entry of x is NaN or infinite (a sum is: one reduction, no mask; a
+    finite sum beyond 1.8e308 also reads as non-finite, on the safe side)."""
+    return math.isfinite(float(np.add.reduce(x, axis=None)))
 
 
 def _inf(b: np.ndarray) -> np.ndarray:

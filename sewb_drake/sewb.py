@@ -121,11 +121,11 @@ class SewbPolicy:
         x = self._solver.solve(p)
         n = len(self._row_family)
         margin = p.A[:n] @ x - p.lower[:n]
-        worst = max(-float(margin.min(initial=0.0)), float(np.max(p.lb - x)),
-                    float(np.max(x - p.ub)))
+        clipped = np.clip(x, p.lb, p.ub)  # rounding only when the check below passes
+        worst = max(-float(margin.min(initial=0.0)), float(np.abs(x - clipped).max()))
         if worst > FEASIBILITY_TOL * (1 + float(np.abs(p.lower[:n]).max(initial=0.0))):
             raise NoSolutionFound(self._solver.name, f"violation {worst:.2e}")
-        return np.clip(x, p.lb, p.ub), margin  # clip: rounding only, the check passed
+        return clipped, margin
 
     def __call__(self, tick: Tick) -> Outcome:
         blocks = self.rows(tick)

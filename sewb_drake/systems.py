@@ -23,6 +23,7 @@ from sewb_drake.mpc import MpcPolicy
 from sewb_drake.neo import NeoPolicy
 from sewb_drake.nominal import HolisticNominal
 from sewb_drake.profiling import TickProfiler
+from sewb_drake.qp import all_finite
 from sewb_drake.robot import NQ, NU, RobotLimits
 from sewb_drake.scenario import ControllerConfig, NominalConfig, TaskConfig
 from sewb_drake.sewb import Fallback, Outcome, SewbPolicy
@@ -88,7 +89,7 @@ class TaskSequencer(LeafSystem):
         if k >= len(self._targets):
             return
         q = self._state_in.Eval(context)[:NQ]
-        if not np.all(np.isfinite(q)):
+        if not all_finite(q):
             return
         p_WE = self._kin.ee_position(q)
         t = context.get_time()
@@ -143,7 +144,7 @@ class NominalController(LeafSystem):
         q = self._state_in.Eval(context)[:NQ]
         target = self._target_in.Eval(context)
         out = np.zeros(NU + 1)
-        if np.all(np.isfinite(q)) and np.all(np.isfinite(target)):
+        if all_finite(q) and all_finite(target):
             u_d, ok = self._nominal(self._kin(q), target)
             out[:NU], out[NU] = u_d, float(ok)
         value.set_value(out)
@@ -188,12 +189,14 @@ class ModelPositions(LeafSystem):
         q = self._state_in.Eval(context)[:NQ]
         p = _finite_rows(self._p_in.Eval(context).reshape(n, 3))
         pred = _finite_rows(self._pred_in.Eval(context).reshape(n, 3))
-        robot = q if np.all(np.isfinite(q)) else self._q[:NQ]
+        robot = q if all_finite(q) else self._q[:NQ]
         self._world.write_positions(self._q, robot, p, pred)
         output.SetFromVector(self._q)
 
 
 def _finite_rows(p: np.ndarray) -> np.ndarray:
+    if all_finite(p):
+        return p
     bad = ~np.all(np.isfinite(p), axis=1)
     if bad.any():
         p = p.copy()
@@ -294,7 +297,7 @@ class SewbController(LeafSystem):
         lap = prof.lap if prof is not None else _no_lap
         state = self._state_in.Eval(context)
         q = state[:NQ]
-        if not (np.all(np.isfinite(state)) and np.all(np.abs(q) < MAX_PLAUSIBLE_Q)):
+        if not (all_finite(state) and float(np.abs(q).max()) < MAX_PLAUSIBLE_Q):
             status[STATUS["bad_inputs"]] += 1
             status[STATUS["fallback"]] = Fallback.STOP
             status[STATUS["fallbacks"]] += 1
@@ -308,7 +311,8 @@ class SewbController(LeafSystem):
         pairs = self._world.read_pairs(query, self._cutoff, p, pred)
         lap("distances")
         grad = point_gradients(kin, pairs.p_WC, pairs.nhat_W, pairs.joints)
-        self._v_obstacles[:n] = np.nan_to_num(self._v_in.Eval(context).reshape(n, 3))
+        v = self._v_in.Eval(context).reshape(n, 3)
+        self._v_obstacles[:n] = v if all_finite(v) else np.nan_to_num(v)
         bars = evaluate_barriers(kin, pairs, grad, self._v_obstacles, self._config, self._m_arm,
                                  n)
         lap("gradients")
@@ -344,7 +348,7 @@ class SewbController(LeafSystem):
             "arm_aci", 0)
         s[STATUS["aci_relaxation"]] = outcome.aci_relaxation
         u = outcome.u
-        if not np.all(np.isfinite(u)):  # cannot happen after the policy's checks; belt and braces
+        if not all_finite(u):  # cannot happen after the policy's checks; belt and braces
             u = np.zeros(NU)
         return u, s
 

@@ -113,6 +113,7 @@ class WorldModel:
         self.robot_instance = add_robot(self.plant, robot)
         self._obstacle_instance = self.plant.AddModelInstance("obstacles")
         self._sphere_bodies = []
+        self._sphere_radius = np.array([float(s.radius) for s in spheres])
         for s in spheres:
             self._sphere_bodies.append(self._add_sphere(s, f"{s.name}", s.kind))
         self._pred_bodies = []
@@ -201,6 +202,8 @@ class WorldModel:
         n, ns = self.num_spheres, self.num_static
         self._slot_R = np.tile(np.eye(3), (2 * n + ns, 1, 1))
         self._slot_t = np.zeros((2 * n + ns, 3))
+        self._slot_radius = np.zeros(2 * n + ns)  # spheres' radii [m]; statics 0 (posed)
+        self._slot_radius[:n] = self._slot_radius[n + ns:] = self._sphere_radius
         for k, gid in enumerate(self._static_ids):
             X = inspector.GetPoseInFrame(gid)
             self._slot_R[n + k] = X.rotation().matrix()
@@ -247,38 +250,46 @@ class WorldModel:
         """Robot-obstacle pairs within ``cutoff`` [m].
 
         ``p_spheres`` (and ``p_predicted``) are the sphere centres the positions were
-        written with; they place the obstacle's witness point in W, and the robot's witness
-        point follows as p_WCo + distance * nhat (SceneGraph's convention).
+        written with. The robot's witness point is p_WCo + distance * nhat (SceneGraph's
+        convention), with the obstacle's witness point p_WCo = centre + radius * nhat on a
+        sphere, and posed from SceneGraph's witness point on a static obstacle (the only
+        pairs whose witness is read: each read from pybind costs about a microsecond).
         """
         roles = self._int_roles
-        rows_a, rows_b, distance, p_GCo, nhat = [], [], [], [], []
+        first_static = self.num_spheres
+        robot_rows, other_rows, distance, nhat, static_pairs = [], [], [], [], []
         for sd in query.ComputeSignedDistancePairwiseClosestPoints(cutoff):
             role_a = roles[sd.id_A.get_value()]
+            role_b = roles[sd.id_B.get_value()]
             if role_a[0] >= 0:  # A is the robot, B the obstacle
-                rows_a.append(role_a)
-                rows_b.append(roles[sd.id_B.get_value()])
-                p_GCo.append(sd.p_BCb)
+                robot_rows.append(role_a)
+                other_rows.append(role_b)
                 nhat.append(sd.nhat_BA_W)
-            else:  # the normal must point from the obstacle to the robot: flipped below
-                rows_a.append(roles[sd.id_B.get_value()])
-                rows_b.append(role_a)
-                p_GCo.append(sd.p_ACa)
+                if role_b[1] >= first_static:
+                    static_pairs.append((len(distance), sd.p_BCb))
+            else:  # the normal must point from the obstacle to the robot
+                robot_rows.append(role_b)
+                other_rows.append(role_a)
                 nhat.append(-sd.nhat_BA_W)
+                if role_a[1] >= first_static:
+                    static_pairs.append((len(distance), sd.p_ACa))
             distance.append(sd.distance)
-        P = len(distance)
-        if P == 0:
+        if not distance:
             return PairSet(np.zeros(0, int), np.zeros(0, int), np.zeros(0, bool), np.zeros(0),
                            np.zeros(0, int), np.zeros((0, 3)), np.zeros((0, 3)))
-        robot = np.array(rows_a)
-        other = np.array(rows_b)
+        robot = np.array(robot_rows)
+        other = np.array(other_rows)
         d = np.array(distance)
         nhat_W = np.array(nhat)
-        # The obstacle's witness point in W: spheres are translated only, statics posed.
         slot = other[:, 1] + (self.num_spheres + self.num_static) * other[:, 2]
-        X = self._slot_X(p_spheres, p_predicted)
-        p_WCo = np.einsum("kij,kj->ki", X[0][slot], np.array(p_GCo)) + X[1][slot]
+        R, t = self._slot_X(p_spheres, p_predicted)
+        # robot witness = obstacle witness + d nhat; on a sphere (radius r, statics 0 here)
+        # the obstacle witness is t + r nhat, on a static it is R p_GCo + t.
+        p_WC = t[slot] + (self._slot_radius[slot] + d)[:, None] * nhat_W
+        for i, p_GCo in static_pairs:
+            p_WC[i] += R[slot[i]] @ p_GCo
         return PairSet(robot[:, 0], other[:, 1], other[:, 2].astype(bool), d, robot[:, 1],
-                       p_WCo + d[:, None] * nhat_W, nhat_W)
+                       p_WC, nhat_W)
 
     def _slot_X(self, p_spheres: np.ndarray, p_predicted: np.ndarray | None
                 ) -> tuple[np.ndarray, np.ndarray]:
