@@ -2,7 +2,10 @@
 
 Per control tick it computes the true minimum distance robot-obstacle (base and arm
 apart; < 0 is a collision and the run goes on), the EE path length, and keeps log rows at
-``log_rate_hz``. :meth:`RunMonitor.metrics` turns the record into metrics.json.
+``log_rate_hz``. A log row's distances are queried out to ``TRUTH_CUTOFF_M``; between
+rows only as far as a running minimum can still change (:meth:`RunMonitor.cutoff_needed`),
+which gives the same metrics for a fraction of the query's cost.
+:meth:`RunMonitor.metrics` turns the record into metrics.json.
 
 Threats (a thrown ball's flight, a pole's stab or swing: ``obstacles.threats_of``) are
 reported one by one: the closest approach of that obstacle to the robot during its window;
@@ -186,9 +189,11 @@ class RunMonitor(LeafSystem):
         t = context.get_time()
         q = np.array(self._state.Eval(context)[:NQ])
         p_true = np.array(self._p_true.Eval(context)).reshape(self._n, 3)
-        pairs = self._world.read_pairs(self._query.Eval(context), TRUTH_CUTOFF_M, p_true)
-        d_base = float(pairs.distance[pairs.part == BASE].min(initial=TRUTH_CUTOFF_M))
-        d_arm = float(pairs.distance[pairs.part == ARM].min(initial=TRUTH_CUTOFF_M))
+        log_row = r.ticks % self._log_every == 0
+        cutoff = TRUTH_CUTOFF_M if log_row else self.cutoff_needed(t)
+        pairs = self._world.read_pairs(self._query.Eval(context), cutoff, p_true)
+        d_base = float(pairs.distance[pairs.part == BASE].min(initial=cutoff))
+        d_arm = float(pairs.distance[pairs.part == ARM].min(initial=cutoff))
         d = min(d_base, d_arm)
         r.min_distance, r.min_base, r.min_arm = (min(r.min_distance, d),
                                                  min(r.min_base, d_base), min(r.min_arm, d_arm))
@@ -198,11 +203,11 @@ class RunMonitor(LeafSystem):
                 r.collisions += 1
         self._in_collision = d < 0
         p_WE = self._kin.ee_position(q)
-        log_row = r.ticks % self._log_every == 0
         if r.threats or log_row:
             err = np.array(self._target.Eval(context)) - p_WE
         if r.threats:
-            self._update_threats(t, pairs, float(np.linalg.norm(err)), ~is_absent(p_true))
+            self._update_threats(t, pairs, cutoff, float(np.linalg.norm(err)),
+                                 ~is_absent(p_true))
         if self._last_ee is not None and r.done_time_s is None:
             r.path_length_m += float(np.linalg.norm(p_WE - self._last_ee))
         self._last_ee = p_WE
@@ -239,8 +244,19 @@ class RunMonitor(LeafSystem):
     def stalled(self) -> bool:
         return self.record.stalled_at_s is not None
 
-    def _update_threats(self, t: float, pairs, ee_err: float, present: np.ndarray) -> None:
-        per_obstacle = np.full(self._n, TRUTH_CUTOFF_M)
+    def cutoff_needed(self, t: float) -> float:
+        """The query's cut-off on a tick that logs no row [m]: a distance beyond every
+        running minimum (base, arm, each threat in its window) changes no metric."""
+        r = self.record
+        c = max(r.min_base, r.min_arm)
+        for th in r.threats:
+            if th.threat.start_s <= t <= th.end_s and th.recovered_at_s is None:
+                c = max(c, th.closest_m)
+        return min(TRUTH_CUTOFF_M, c)
+
+    def _update_threats(self, t: float, pairs, cutoff: float, ee_err: float,
+                        present: np.ndarray) -> None:
+        per_obstacle = np.full(self._n, cutoff)
         spheres = pairs.obstacle < self._n
         np.minimum.at(per_obstacle, pairs.obstacle[spheres], pairs.distance[spheres])
         for threat in self.record.threats:

@@ -11,7 +11,13 @@ from pydrake.systems.analysis import Simulator
 
 from sewb_drake.errors import ScenarioError
 from sewb_drake.kinematics import KinematicsEvaluator
-from sewb_drake.monitor import RECOVERY_TOLERANCE_M, ThreatRecord, threat_totals
+from sewb_drake.monitor import (
+    RECOVERY_TOLERANCE_M,
+    TRUTH_CUTOFF_M,
+    RunMonitor,
+    ThreatRecord,
+    threat_totals,
+)
 from sewb_drake.obstacles import (
     ABSENT_POSITION,
     AimedThrow,
@@ -412,6 +418,22 @@ def test_short_seeded_run_of_each_scenario(name, duration):
         assert metrics["collisions"] == 0
     rows = np.array(assembled.monitor.record.rows)
     assert np.all(np.isfinite(rows[:, 1:20]))  # q and u are never NaN
+
+
+def test_the_monitor_s_narrow_cutoff_between_log_rows_changes_no_metric(monkeypatch):
+    """Between log rows the monitor queries only as far as a running minimum can change;
+    the metrics are those of the full 3 m query every tick."""
+    scenario = realize_scenario(with_controller(load_scenario(
+        DIAGRAMS / "exp3b_two_poles.yaml"), "sewb"))
+    _, narrow = simulate(scenario, duration_s=4.0)
+    monkeypatch.setattr(RunMonitor, "cutoff_needed", lambda self, t: TRUTH_CUTOFF_M)
+    _, full = simulate(scenario, duration_s=4.0)
+    timing = ("tick_time_us", "tick_breakdown_us", "control_frequency_hz", "wall_time_s",
+              "realtime_factor")
+    for key in full:
+        if key not in timing:
+            assert narrow[key] == full[key], key
+    assert full["threats"] and full["min_arm_distance_m"] < TRUTH_CUTOFF_M
 
 
 def test_sphere_kinds_include_the_pole():
