@@ -3,7 +3,8 @@
 # The robot stands still with its EE on a fixed target; one attack per run, drawn from the
 # seed: a stab (thrust through a point on the arm and back) or a swing (an arc through it),
 # from the front or at an oblique angle, at about 1.5 m/s. The EE must dodge and return.
-# The pole's tip is a 4 cm sphere; its shaft is not in the distance model (see README).
+# The pole's tip is a 4 cm sphere; its shaft a 3 cm capsule from the tip to the hands,
+# tracked by a second marker there (a ShaftEnd obstacle; delete it for the tip alone).
 # Run:   sewb run diagrams/exp3b_two_poles.yaml --seed 3
 #        sewb bench diagrams/exp3b_two_poles.yaml --controllers sewb,neo --trials 100
 name: exp3b_two_poles
@@ -54,6 +55,14 @@ obstacles:
     sweep_deg: 120.0
     withdraw_m: 1.0
     swing_tilt_deg: [-30.0, 30.0]
+- name: pole_base_shaft  # the pole's shaft: a 3 cm capsule from the tip to a marker at the hands
+  radius: 0.015
+  kind: shaft
+  motion: !ShaftEnd {pole: pole_base}
+- name: pole_arm_shaft  # the pole's shaft: a 3 cm capsule from the tip to a marker at the hands
+  radius: 0.015
+  kind: shaft
+  motion: !ShaftEnd {pole: pole_arm}
 controller:
   d_m: 0.25
 predictor:

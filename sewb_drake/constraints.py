@@ -109,12 +109,13 @@ class Tick:
 
 
 def evaluate_barriers(kin: Kinematics, pairs: PairSet, grad: np.ndarray,
-                      v_obstacles: np.ndarray, config: ControllerConfig, m_arm: int,
+                      v_pairs: np.ndarray, config: ControllerConfig, m_arm: int,
                       num_spheres: int) -> Barriers:
     """h_b per obstacle and h_m, with gradients, from the pairs within the cut-off.
 
-    ``grad`` (P x 9) holds d distance / du per pair; ``v_obstacles`` (num_obstacles x 3)
-    the obstacle velocities (zero for static ones); ``m_arm`` the number of arm-obstacle
+    ``grad`` (P x 9) holds d distance / du per pair; ``v_pairs`` (P x 3) the obstacle's
+    velocity at each pair's witness point (zero for static ones; along a pole's shaft
+    it varies, see ``WorldModel.pair_velocities``); ``m_arm`` the number of arm-obstacle
     pairs in the scene (the m of the softmin, fixed so h_m does not jump with culling);
     obstacles ``>= num_spheres`` are static.
     """
@@ -148,7 +149,7 @@ def evaluate_barriers(kin: Kinematics, pairs: PairSet, grad: np.ndarray,
         j = future.get(k)
         g_pred = grad[j] if j is not None else (grad[i] if k >= num_spheres else _ZERO_U)
         return BaseBarrier(k, d_list[i] - margin, grad[i], g_pred, pairs.nhat_W[i], p_WO[i],
-                           v_obstacles[k])
+                           v_pairs[i])
 
     base = [barrier(k, i, base_future) for k, i in base_now.items()]
     closest = [barrier(k, i, closest_future) for k, i in closest_now.items()]
@@ -161,7 +162,7 @@ def evaluate_barriers(kin: Kinematics, pairs: PairSet, grad: np.ndarray,
     g_pred = (barriers.arm_barrier(distance[arm_future], grad[arm_future], config.softmin_z,
                                    m_arm, delta_s)[1] if arm_future else _ZERO_U)
     # dd/dt = -nhat . v_obs (statics have v = 0)
-    dd_dt = -(pairs.nhat_W[arm_now] * v_obstacles[pairs.obstacle[arm_now]]).sum(axis=1)
+    dd_dt = -(pairs.nhat_W[arm_now] * v_pairs[arm_now]).sum(axis=1)
     arm = ArmBarrier(h, g, g_pred, float(dh_dd @ dd_dt), min(d_list[i] for i in arm_now))
     return Barriers(base, arm, closest)
 

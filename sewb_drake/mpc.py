@@ -38,7 +38,7 @@ MAX_PAIRS = 16
 
 
 class MpcPolicy:
-    """``__call__(kin, target, pairs, grad, v_obstacles) -> (u_0, ok)``."""
+    """``__call__(kin, target, pairs, grad, v_pairs) -> (u_0, ok)``."""
 
     def __init__(self, *, config: ControllerConfig, limits: RobotLimits):
         self.config = config
@@ -58,7 +58,7 @@ class MpcPolicy:
         self._soft = SoftBrakeSolver(self._n, self._m)
 
     def build_qp(self, kin: Kinematics, target: np.ndarray, pairs: PairSet, grad: np.ndarray,
-                 v_obstacles: np.ndarray) -> QpProblem:
+                 v_pairs: np.ndarray) -> QpProblem:
         c, p, N, dt, L = self.config, self.problem, self.N, self.dt, self._L
         J = kin.J_u[3:]  # EE linear rows (3 x 9)
         e = kin.p_WE - target
@@ -75,8 +75,7 @@ class MpcPolicy:
         P = len(near)
         if P:
             G = grad[near]
-            closing = np.einsum("ij,ij->i", pairs.nhat_W[near],
-                                v_obstacles[pairs.obstacle[near]])
+            closing = (pairs.nhat_W[near] * v_pairs[near]).sum(axis=1)
             steps = np.arange(1, N + 1)[:, None]
             rows = P * N
             p.A[:rows] = np.kron(L, dt * G)
@@ -90,8 +89,8 @@ class MpcPolicy:
         return p
 
     def __call__(self, kin: Kinematics, target: np.ndarray, pairs: PairSet, grad: np.ndarray,
-                 v_obstacles: np.ndarray) -> tuple[np.ndarray, bool]:
-        p = self.build_qp(kin, target, pairs, grad, v_obstacles)
+                 v_pairs: np.ndarray) -> tuple[np.ndarray, bool]:
+        p = self.build_qp(kin, target, pairs, grad, v_pairs)
         try:
             return solve_checked(self._solver, p, tol=1e-5)[:NU], True
         except NoSolutionFound:

@@ -51,14 +51,15 @@ class NeoPolicy:
         self._solver = make_solver(config.solver, NV, self._rows)
         self._soft = SoftBrakeSolver(NV, self._rows)
 
-    def damper_rows(self, pairs: PairSet, grad: np.ndarray, v_obstacles: np.ndarray
+    def damper_rows(self, pairs: PairSet, grad: np.ndarray, v_pairs: np.ndarray
                     ) -> tuple[np.ndarray, np.ndarray]:
-        """G u >= h for the pairs within the influence distance (closest first)."""
+        """G u >= h for the pairs within the influence distance (closest first);
+        ``v_pairs`` (P x 3) the obstacle's velocity at each pair's witness point [m/s]."""
         c = self.config
         near = np.flatnonzero((pairs.distance < c.neo_influence_m) & ~pairs.predicted)
         near = near[np.argsort(pairs.distance[near])][:MAX_PAIR_ROWS]
         d = pairs.distance[near]
-        closing = np.einsum("ij,ij->i", pairs.nhat_W[near], v_obstacles[pairs.obstacle[near]])
+        closing = (pairs.nhat_W[near] * v_pairs[near]).sum(axis=1)
         h = -c.neo_gain * (d - c.neo_stop_m) / (c.neo_influence_m - c.neo_stop_m) + closing
         return grad[near], h
 
@@ -79,13 +80,13 @@ class NeoPolicy:
         return G, h
 
     def build_qp(self, kin: Kinematics, target: np.ndarray, pairs: PairSet, grad: np.ndarray,
-                 v_obstacles: np.ndarray) -> QpProblem:
+                 v_pairs: np.ndarray) -> QpProblem:
         task = self._task.build_qp(kin, target)
         p = self.problem
         p.H, p.f[:], p.lb[:], p.ub[:] = task.H, task.f, task.lb, task.ub
         p.clear_rows()
         p.A[:6], p.lower[:6], p.upper[:6] = task.A, task.lower, task.upper
-        G, h = self.damper_rows(pairs, grad, v_obstacles)
+        G, h = self.damper_rows(pairs, grad, v_pairs)
         k = 6 + len(h)
         p.A[6:k, :NU], p.lower[6:k] = G, h
         G, h = self.joint_rows(kin.q[3:])
@@ -93,8 +94,8 @@ class NeoPolicy:
         return p
 
     def __call__(self, kin: Kinematics, target: np.ndarray, pairs: PairSet, grad: np.ndarray,
-                 v_obstacles: np.ndarray) -> tuple[np.ndarray, bool]:
-        p = self.build_qp(kin, target, pairs, grad, v_obstacles)
+                 v_pairs: np.ndarray) -> tuple[np.ndarray, bool]:
+        p = self.build_qp(kin, target, pairs, grad, v_pairs)
         try:
             return solve_checked(self._solver, p)[:NU], True
         except NoSolutionFound:

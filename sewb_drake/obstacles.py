@@ -276,7 +276,9 @@ class Ballistic:
 class Stab:
     """A thrust with a hand-held pole: the tip rests at ``rest``; from ``start_time_s`` it
     moves straight through ``aim`` to ``overshoot_m`` beyond it at ``speed`` [m/s], holds
-    there ``hold_s``, and goes back to ``rest`` at ``retract_speed`` (default: ``speed``)."""
+    there ``hold_s``, and goes back to ``rest`` at ``retract_speed`` (default: ``speed``).
+    The pole lies along the thrust: its shaft runs ``shaft_length_m`` back from the tip to
+    the person's front hand (:meth:`shaft_end_at`)."""
 
     rest: Vec3 = dc.field(default_factory=lambda: [1.5, 0.0, 1.0])  # [m]
     aim: Vec3 = dc.field(default_factory=lambda: [0.5, 0.0, 1.0])  # [m]
@@ -285,8 +287,10 @@ class Stab:
     overshoot_m: float = 0.1
     hold_s: float = 0.2
     retract_speed: float | None = None
+    shaft_length_m: float = 1.0
 
     def validate(self, where: str) -> None:
+        _positive(self.shaft_length_m, f"{where}.shaft_length_m")
         rest, aim = _vec3(self.rest, f"{where}.rest"), _vec3(self.aim, f"{where}.aim")
         if np.linalg.norm(aim - rest) < 1e-6:
             raise ScenarioError(f"{where}: rest and aim are the same point {self.rest}")
@@ -332,6 +336,14 @@ class Stab:
             return -direction * self._retract
         return np.zeros(3)
 
+    def shaft_end_at(self, t: float) -> np.ndarray:
+        """Where the shaft ends, at the person's front hand [m]: behind the tip along the
+        thrust."""
+        return self.position_at(t) - self.shaft_length_m * self._path()[1]
+
+    def shaft_end_velocity_at(self, t: float) -> np.ndarray:
+        return self.velocity_at(t)  # the whole pole moves with the thrust
+
     def threats(self) -> list[Threat]:
         return [Threat("stab", self.start_time_s, self._path()[5], list(self.aim), self.speed)]
 
@@ -342,7 +354,8 @@ class Swing:
     along ``axis`` that passes through ``aim``, over ``sweep_deg`` centred on the aim, at a
     tip speed ``speed`` [m/s], from ``start_time_s``; before, it waits at the arc's start.
     After the arc the person pulls the pole back: the tip moves ``withdraw_m`` further
-    away from the aim at ``withdraw_speed`` [m/s] and stays there."""
+    away from the aim at ``withdraw_speed`` [m/s] and stays there. The shaft runs from the
+    tip to the hands at ``pivot`` (:meth:`shaft_end_at`), which the withdrawal moves too."""
 
     pivot: Vec3 = dc.field(default_factory=lambda: [1.5, 0.0, 1.0])  # the hands [m]
     aim: Vec3 = dc.field(default_factory=lambda: [0.5, 0.0, 1.0])  # [m]
@@ -409,9 +422,53 @@ class Swing:
             return self.withdraw_speed * self._withdraw_direction()
         return np.zeros(3)
 
+    @property
+    def shaft_length_m(self) -> float:
+        """The pole from the tip to the hands [m] (the tip's distance from the pivot)."""
+        return float(np.linalg.norm(np.asarray(self.aim, float) - np.asarray(self.pivot, float)))
+
+    def shaft_end_at(self, t: float) -> np.ndarray:
+        """The hands [m]: the pivot, and pulled back with the tip after the arc."""
+        t1, _ = self._times()
+        s = min(self.withdraw_m, max(0.0, t - t1) * self.withdraw_speed)
+        return np.asarray(self.pivot, float) + s * self._withdraw_direction()
+
+    def shaft_end_velocity_at(self, t: float) -> np.ndarray:
+        t1, t2 = self._times()
+        return self.withdraw_speed * self._withdraw_direction() if t1 <= t < t2 else np.zeros(3)
+
     def threats(self) -> list[Threat]:
         return [Threat("swing", self.start_time_s, self._times()[1], list(self.aim),
                        self.speed)]
+
+
+@dc.dataclass
+class ShaftEnd:
+    """The far end of a pole's shaft, where the person holds it: a second marker on the
+    pole whose tip is the obstacle named ``pole`` (its motion a ``Stab``, ``Swing`` or
+    ``PoleAttack``).
+
+    The obstacle with this motion (kind ``"shaft"``) is tracked at this end like any
+    marker; the world models give it a capsule of its radius from the pole's tip to it,
+    ``length_m`` long (None: the pole motion's ``shaft_length_m``). Its positions come from
+    the pole's motion (the sim station computes them); on its own it is absent.
+    """
+
+    pole: str = ""
+    length_m: float | None = None
+
+    def validate(self, where: str) -> None:
+        if not self.pole:
+            raise ScenarioError(f"{where}.pole = {self.pole!r}: expected the name of the "
+                                "pole obstacle whose shaft this is")
+        if self.length_m is not None:
+            _positive(self.length_m, f"{where}.length_m")
+
+    def position_at(self, t: float) -> np.ndarray:  # on its own: not in the scene
+        return np.array(ABSENT_POSITION)
+
+    def velocity_at(self, t: float) -> np.ndarray:
+        return np.zeros(3)
 
 
 @dc.dataclass
@@ -792,6 +849,11 @@ class PoleAttack:
         if not (0 < self.sweep_deg < 360):
             raise ScenarioError(f"{where}.sweep_deg = {self.sweep_deg}: expected in (0, 360)")
 
+    @property
+    def shaft_length_m(self) -> float:
+        """The pole from the tip to the front hand [m], for a stab as for a swing."""
+        return self.reach_m
+
     def realize(self, rng: np.random.Generator, speed: float | None = None) -> Stab | Swing:
         kind = self.kinds[int(rng.integers(len(self.kinds)))]
         aim = self.aim.sample(rng)
@@ -805,7 +867,8 @@ class PoleAttack:
         hands = aim + self.reach_m * towards_person
         if kind == "stab":
             return Stab(rest=hands.tolist(), aim=aim.tolist(), speed=s, start_time_s=start,
-                        overshoot_m=self.overshoot_m, hold_s=self.hold_s)
+                        overshoot_m=self.overshoot_m, hold_s=self.hold_s,
+                        shaft_length_m=self.reach_m)
         side = np.array([-math.sin(yaw), math.cos(yaw), 0.0])  # horizontal, across the approach
         axis = math.cos(tilt) * np.array([0.0, 0.0, 1.0]) + math.sin(tilt) * side
         return Swing(pivot=hands.tolist(), aim=aim.tolist(), axis=axis.tolist(),
@@ -814,10 +877,10 @@ class PoleAttack:
 
 
 Motion = typing.Union[Stationary, Straight, BackAndForth, Waypoints, Ballistic, Stab, Swing,
-                      Thrown, Tossed, ThrowAtRobot, AimedThrow, PoleAttack]
+                      Thrown, Tossed, ThrowAtRobot, AimedThrow, PoleAttack, ShaftEnd]
 
 
-SPHERE_KINDS = ("airborne", "ground", "pole")
+SPHERE_KINDS = ("airborne", "ground", "pole", "shaft")
 
 
 def realize_motion(motion, rng: np.random.Generator, speed: float | None = None):
@@ -832,13 +895,46 @@ class SphereObstacle:
     name: str = "ball"
     radius: float = 0.1
     motion: Motion = dc.field(default_factory=Stationary)
-    kind: str = "airborne"  # "airborne" (red in the paper), "ground" (green) or "pole" (tip)
+    # "airborne" (red in the paper), "ground" (green), "pole" (a pole's tip) or "shaft" (a
+    # pole's shaft: a capsule of this radius from the tip to this marker; ShaftEnd motion)
+    kind: str = "airborne"
 
     def validate(self, where: str) -> None:
         _positive(self.radius, f"{where}.radius")
         if self.kind not in SPHERE_KINDS:
             raise ScenarioError(f"{where}.kind = {self.kind!r}: expected one of {SPHERE_KINDS}")
+        if (self.kind == "shaft") != isinstance(self.motion, ShaftEnd):
+            raise ScenarioError(f"{where}: kind {self.kind!r} with motion "
+                                f"{type(self.motion).__name__}: a ShaftEnd motion goes with "
+                                "kind 'shaft' and kind 'shaft' with a ShaftEnd motion")
         self.motion.validate(f"{where}.motion")
+
+
+def shaft_links(obstacles: typing.Sequence[SphereObstacle]) -> dict[int, int]:
+    """{shaft obstacle index: its pole's (tip's) index}; ScenarioError when a ShaftEnd
+    names no pole obstacle."""
+    index = {o.name: k for k, o in enumerate(obstacles)}
+    links = {}
+    for k, o in enumerate(obstacles):
+        if isinstance(o.motion, ShaftEnd):
+            i = index.get(o.motion.pole)
+            if i is None or obstacles[i].kind != "pole":
+                raise ScenarioError(f"obstacles[{k}].motion.pole = {o.motion.pole!r}: expected "
+                                    "the name of an obstacle of kind 'pole'")
+            links[k] = i
+    return links
+
+
+def shaft_length(obstacles: typing.Sequence[SphereObstacle], k: int, pole: int) -> float:
+    """The length [m] of shaft obstacle k (its ShaftEnd's, or its pole's motion's)."""
+    end = obstacles[k].motion
+    if end.length_m is not None:
+        return float(end.length_m)
+    motion = obstacles[pole].motion
+    if not hasattr(motion, "shaft_length_m"):
+        raise ScenarioError(f"obstacles[{k}].motion.length_m: expected a length [m]; the "
+                            f"pole's motion {type(motion).__name__} does not give one")
+    return float(motion.shaft_length_m)
 
 
 @dc.dataclass

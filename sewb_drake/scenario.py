@@ -20,7 +20,13 @@ from pydrake.common.yaml import yaml_dump_typed, yaml_load_typed
 from sewb_drake.drivers.fci import FciDriver, validate_fci_driver
 from sewb_drake.drivers.ros import RosDriver, validate_ros_driver
 from sewb_drake.errors import ScenarioError
-from sewb_drake.obstacles import SphereObstacle, StaticObstacle, realize_motion
+from sewb_drake.obstacles import (
+    SphereObstacle,
+    StaticObstacle,
+    realize_motion,
+    shaft_length,
+    shaft_links,
+)
 from sewb_drake.predictor import PredictorConfig
 
 HOME_ARM_Q = [0.0, -0.785, 0.0, -2.356, 0.0, 1.571, 0.785]  # Franka "ready"
@@ -315,6 +321,8 @@ def validate_scenario(s: Scenario) -> None:
     names = [o.name for o in s.obstacles] + [o.name for o in s.static_obstacles]
     dupes = sorted({n for n in names if names.count(n) > 1})
     _check(not dupes, "obstacles[].name", dupes, "unique names")
+    for k, pole in shaft_links(s.obstacles).items():
+        shaft_length(s.obstacles, k, pole)  # raises when there is no length
     c = s.controller
     _check(_finite_pos(c.rate_hz), "controller.rate_hz", c.rate_hz, "> 0 [Hz]")
     _check(0 < c.zeta < 1, "controller.zeta", c.zeta, "in (0, 1)")

@@ -40,8 +40,9 @@ from pydrake.systems.framework import (
 )
 
 from sewb_drake import robot as robot_model
+from sewb_drake.errors import ScenarioError
 from sewb_drake.kinematics import KinematicsEvaluator
-from sewb_drake.obstacles import SphereObstacle, is_absent
+from sewb_drake.obstacles import SphereObstacle, is_absent, realize_motion, shaft_links
 from sewb_drake.robot import NQ, NU, RobotLimits
 from sewb_drake.scenario import FciDriver, RosDriver, Scenario, SimDriver, draw_start_pose
 from sewb_drake.world_model import RobotGeometry, WorldModel
@@ -120,6 +121,14 @@ class ScriptedObstacles(LeafSystem):
         self._spheres = spheres
         n = len(spheres)
         self._reactive = [k for k, s in enumerate(spheres) if hasattr(s.motion, "resolve")]
+        self._shafts = shaft_links(spheres)  # a shaft's end moves with its pole's motion
+        for k, pole in self._shafts.items():
+            if not hasattr(realize_motion(spheres[pole].motion, np.random.default_rng(0)),
+                           "shaft_end_at"):
+                raise ScenarioError(f"obstacles[{k}].motion.pole = {spheres[k].motion.pole!r}: "
+                                    "the sim station moves a shaft with its pole, so the "
+                                    "pole's motion must be a Stab, a Swing or a PoleAttack, "
+                                    f"not {type(spheres[pole].motion).__name__}")
         self._state_in = self.DeclareVectorInputPort("mm.state_measured", 2 * NQ)
         self._query_in = self.DeclareAbstractInputPort("truth.query",
                                                        AbstractValue.Make(QueryObject()))
@@ -171,13 +180,19 @@ class ScriptedObstacles(LeafSystem):
 
     def _calc_p(self, context: Context, output: BasicVector) -> None:
         t = context.get_time()
-        output.SetFromVector(np.concatenate(
-            [m.position_at(t) for m in self.resolved_motions(context)] or [np.zeros(0)]))
+        motions = self.resolved_motions(context)
+        p = [m.position_at(t) for m in motions]
+        for k, pole in self._shafts.items():
+            p[k] = motions[pole].shaft_end_at(t)
+        output.SetFromVector(np.concatenate(p or [np.zeros(0)]))
 
     def _calc_v(self, context: Context, output: BasicVector) -> None:
         t = context.get_time()
-        output.SetFromVector(np.concatenate(
-            [m.velocity_at(t) for m in self.resolved_motions(context)] or [np.zeros(0)]))
+        motions = self.resolved_motions(context)
+        v = [m.velocity_at(t) for m in motions]
+        for k, pole in self._shafts.items():
+            v[k] = motions[pole].shaft_end_velocity_at(t)
+        output.SetFromVector(np.concatenate(v or [np.zeros(0)]))
 
 
 class ObstacleSensor(LeafSystem):

@@ -313,12 +313,11 @@ class SewbController(LeafSystem):
         grad = point_gradients(kin, pairs.p_WC, pairs.nhat_W, pairs.joints)
         v = self._v_in.Eval(context).reshape(n, 3)
         self._v_obstacles[:n] = v if all_finite(v) else np.nan_to_num(v)
-        bars = evaluate_barriers(kin, pairs, grad, self._v_obstacles, self._config, self._m_arm,
-                                 n)
+        v_pairs = self._world.pair_velocities(pairs, self._v_obstacles, p, pred)
+        bars = evaluate_barriers(kin, pairs, grad, v_pairs, self._config, self._m_arm, n)
         lap("gradients")
         if self._baseline is not None:
-            u, ok = self._baseline(kin, self._target_in.Eval(context), pairs, grad,
-                              self._v_obstacles)
+            u, ok = self._baseline(kin, self._target_in.Eval(context), pairs, grad, v_pairs)
             lap("primary_qp")
             outcome = Outcome(u, Fallback.NONE if ok else Fallback.SOFT_BRAKE, "", {}, 0)
         else:

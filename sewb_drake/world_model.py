@@ -15,11 +15,15 @@ body per sphere (quaternion wxyz, then p_WO).
 from __future__ import annotations
 
 import dataclasses as dc
+import math
 import typing
 
 import numpy as np
 from pydrake.geometry import (
     Box as BoxShape,
+)
+from pydrake.geometry import (
+    Capsule as CapsuleShape,
 )
 from pydrake.geometry import (
     CollisionFilterDeclaration,
@@ -40,14 +44,21 @@ from pydrake.multibody.tree import SpatialInertia, UnitInertia
 from pydrake.systems.framework import DiagramBuilder
 from pydrake.systems.rendering import MultibodyPositionToGeometryPose
 
-from sewb_drake.obstacles import Box, Cylinder, SphereObstacle, StaticObstacle
+from sewb_drake.obstacles import (
+    Box,
+    Cylinder,
+    SphereObstacle,
+    StaticObstacle,
+    shaft_length,
+    shaft_links,
+)
 from sewb_drake.robot import BASE_BODY, NQ, add_robot
 from sewb_drake.scenario import RobotConfig
 
 BASE, ARM = 0, 1
 FAR_BELOW = np.array([0.0, 0.0, -1000.0])  # where untracked spheres are parked [m]
 COLORS = {"airborne": [0.9, 0.1, 0.1, 1.0], "ground": [0.1, 0.7, 0.2, 1.0],
-          "pole": [0.15, 0.35, 0.9, 1.0],
+          "pole": [0.15, 0.35, 0.9, 1.0], "shaft": [0.45, 0.3, 0.15, 1.0],
           "static": [0.55, 0.45, 0.35, 1.0]}
 
 
@@ -83,6 +94,28 @@ class PairSet:
         return len(self.distance)
 
 
+def shaft_pose(p_tip: np.ndarray, p_end: np.ndarray
+               ) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """(R_WG, p_WG, quaternion wxyz) of a capsule from ``p_tip`` to ``p_end`` (its z axis
+    along the shaft, its origin half way); parked far below when an end is not in the scene
+    (below z = -50 m) or the two ends meet."""
+    axis = p_end - p_tip
+    norm = math.sqrt(float(axis @ axis))
+    if p_tip[2] < -50.0 or p_end[2] < -50.0 or not norm > 1e-9:
+        return np.eye(3), FAR_BELOW.copy(), np.array([1.0, 0.0, 0.0, 0.0])
+    u = axis / norm
+    if u[2] < -1.0 + 1e-12:  # pointing straight down: half a turn about x
+        quat = np.array([0.0, 1.0, 0.0, 0.0])
+    else:  # the shortest rotation taking z to u: (1 + z.u, z x u), normalized
+        quat = np.array([1.0 + u[2], -u[1], u[0], 0.0])
+        quat /= math.sqrt(float(quat @ quat))
+    w, x, y, z = quat
+    R = np.array([[1 - 2 * (y * y + z * z), 2 * (x * y - w * z), 2 * (x * z + w * y)],
+                  [2 * (x * y + w * z), 1 - 2 * (x * x + z * z), 2 * (y * z - w * x)],
+                  [2 * (x * z - w * y), 2 * (y * z + w * x), 1 - 2 * (x * x + y * y)]])
+    return R, 0.5 * (p_tip + p_end), quat
+
+
 def arm_joints_moving(body_name: str) -> int:
     """How many arm joints move a point on this body (base and link0: none; hand: all 7)."""
     if body_name.startswith("panda_link"):
@@ -112,14 +145,20 @@ class WorldModel:
         self.plant.RegisterAsSourceForSceneGraph(self.scene_graph)
         self.robot_instance = add_robot(self.plant, robot)
         self._obstacle_instance = self.plant.AddModelInstance("obstacles")
+        # A shaft obstacle (kind "shaft") is a capsule from its pole's tip to its own marker.
+        self.shafts = shaft_links(spheres)  # {shaft index: pole (tip) index}
+        lengths = {k: shaft_length(spheres, k, i) for k, i in self.shafts.items()}
         self._sphere_bodies = []
-        self._sphere_radius = np.array([float(s.radius) for s in spheres])
-        for s in spheres:
-            self._sphere_bodies.append(self._add_sphere(s, f"{s.name}", s.kind))
+        self._sphere_radius = np.array([0.0 if k in self.shafts else float(s.radius)
+                                        for k, s in enumerate(spheres)])
+        for k, s in enumerate(spheres):
+            self._sphere_bodies.append(self._add_sphere(s, f"{s.name}", s.kind,
+                                                        lengths.get(k)))
         self._pred_bodies = []
         if with_predicted:
-            for s in spheres:
-                self._pred_bodies.append(self._add_sphere(s, f"{s.name}_predicted", "predicted"))
+            for k, s in enumerate(spheres):
+                self._pred_bodies.append(self._add_sphere(s, f"{s.name}_predicted", "predicted",
+                                                          lengths.get(k)))
         self._static_ids = [self._add_static(o) for o in statics]
         self.plant.Finalize()
         self.ee_frame = self.plant.GetFrameByName("panda_tcp")
@@ -131,11 +170,12 @@ class WorldModel:
         self._filter_collisions()
 
     # -- construction -------------------------------------------------------------------
-    def _add_sphere(self, s: SphereObstacle, name: str, kind: str):
+    def _add_sphere(self, s: SphereObstacle, name: str, kind: str, length: float | None):
+        """A free body: a sphere, or (``length`` given) a capsule along its z axis."""
         inertia = SpatialInertia(mass=1.0, p_PScm_E=np.zeros(3),
                                  G_SP_E=UnitInertia.SolidSphere(s.radius))
         body = self.plant.AddRigidBody(name, self._obstacle_instance, inertia)
-        shape = SphereShape(s.radius)
+        shape = SphereShape(s.radius) if length is None else CapsuleShape(s.radius, length)
         self.plant.RegisterCollisionGeometry(body, RigidTransform(), shape, name,
                                              CoulombFriction(0.5, 0.5))
         color = COLORS.get(kind, [0.9, 0.5, 0.1, 0.25])
@@ -202,8 +242,10 @@ class WorldModel:
         n, ns = self.num_spheres, self.num_static
         self._slot_R = np.tile(np.eye(3), (2 * n + ns, 1, 1))
         self._slot_t = np.zeros((2 * n + ns, 3))
-        self._slot_radius = np.zeros(2 * n + ns)  # spheres' radii [m]; statics 0 (posed)
+        self._slot_radius = np.zeros(2 * n + ns)  # spheres' radii [m]; posed slots 0
         self._slot_radius[:n] = self._slot_radius[n + ns:] = self._sphere_radius
+        # per obstacle index: its witness point is posed (R p + t), not centre + r nhat
+        self._posed = [k in self.shafts for k in range(n)] + [True] * ns
         for k, gid in enumerate(self._static_ids):
             X = inspector.GetPoseInFrame(gid)
             self._slot_R[n + k] = X.rotation().matrix()
@@ -237,27 +279,35 @@ class WorldModel:
 
     def write_positions(self, q_full: np.ndarray, q_robot: np.ndarray, p_spheres: np.ndarray,
                         p_predicted: np.ndarray | None = None) -> None:
-        """Writes robot q (10) and sphere centres (N x 3, W) into ``q_full`` in place."""
+        """Writes robot q (10) and sphere centres (N x 3, W) into ``q_full`` in place; a
+        shaft's capsule is posed between its pole's tip and its own marker."""
         q_full[:NQ] = q_robot
         for k, start in enumerate(self._sphere_q):
             q_full[start + 4:start + 7] = p_spheres[k]
         if p_predicted is not None:
             for k, start in enumerate(self._pred_q):
                 q_full[start + 4:start + 7] = p_predicted[k]
+        for k, pole in self.shafts.items():
+            for starts, p in ((self._sphere_q, p_spheres), (self._pred_q, p_predicted)):
+                if starts and p is not None:
+                    _, t, quat = shaft_pose(p[pole], p[k])
+                    q_full[starts[k]:starts[k] + 4] = quat
+                    q_full[starts[k] + 4:starts[k] + 7] = t
 
     def read_pairs(self, query: QueryObject, cutoff: float, p_spheres: np.ndarray,
                    p_predicted: np.ndarray | None = None) -> PairSet:
         """Robot-obstacle pairs within ``cutoff`` [m].
 
-        ``p_spheres`` (and ``p_predicted``) are the sphere centres the positions were
-        written with. The robot's witness point is p_WCo + distance * nhat (SceneGraph's
-        convention), with the obstacle's witness point p_WCo = centre + radius * nhat on a
-        sphere, and posed from SceneGraph's witness point on a static obstacle (the only
-        pairs whose witness is read: each read from pybind costs about a microsecond).
+        ``p_spheres`` (and ``p_predicted``) are the obstacle positions the positions were
+        written with (for a shaft, its marker). The robot's witness point is p_WCo +
+        distance * nhat (SceneGraph's convention), with the obstacle's witness point p_WCo =
+        centre + radius * nhat on a sphere, and posed from SceneGraph's witness point on a
+        static obstacle or a shaft (the only pairs whose witness is read: each read from
+        pybind costs about a microsecond).
         """
         roles = self._int_roles
-        first_static = self.num_spheres
-        robot_rows, other_rows, distance, nhat, static_pairs = [], [], [], [], []
+        posed = self._posed
+        robot_rows, other_rows, distance, nhat, posed_pairs = [], [], [], [], []
         for sd in query.ComputeSignedDistancePairwiseClosestPoints(cutoff):
             role_a = roles[sd.id_A.get_value()]
             role_b = roles[sd.id_B.get_value()]
@@ -265,14 +315,14 @@ class WorldModel:
                 robot_rows.append(role_a)
                 other_rows.append(role_b)
                 nhat.append(sd.nhat_BA_W)
-                if role_b[1] >= first_static:
-                    static_pairs.append((len(distance), sd.p_BCb))
+                if posed[role_b[1]]:
+                    posed_pairs.append((len(distance), sd.p_BCb))
             else:  # the normal must point from the obstacle to the robot
                 robot_rows.append(role_b)
                 other_rows.append(role_a)
                 nhat.append(-sd.nhat_BA_W)
-                if role_a[1] >= first_static:
-                    static_pairs.append((len(distance), sd.p_ACa))
+                if posed[role_a[1]]:
+                    posed_pairs.append((len(distance), sd.p_ACa))
             distance.append(sd.distance)
         if not distance:
             return PairSet(np.zeros(0, int), np.zeros(0, int), np.zeros(0, bool), np.zeros(0),
@@ -283,10 +333,10 @@ class WorldModel:
         nhat_W = np.array(nhat)
         slot = other[:, 1] + (self.num_spheres + self.num_static) * other[:, 2]
         R, t = self._slot_X(p_spheres, p_predicted)
-        # robot witness = obstacle witness + d nhat; on a sphere (radius r, statics 0 here)
-        # the obstacle witness is t + r nhat, on a static it is R p_GCo + t.
+        # robot witness = obstacle witness + d nhat; on a sphere (radius r; posed slots 0
+        # here) the obstacle witness is t + r nhat, on a static or a shaft R p_GCo + t.
         p_WC = t[slot] + (self._slot_radius[slot] + d)[:, None] * nhat_W
-        for i, p_GCo in static_pairs:
+        for i, p_GCo in posed_pairs:
             p_WC[i] += R[slot[i]] @ p_GCo
         return PairSet(robot[:, 0], other[:, 1], other[:, 2].astype(bool), d, robot[:, 1],
                        p_WC, nhat_W)
@@ -295,11 +345,34 @@ class WorldModel:
                 ) -> tuple[np.ndarray, np.ndarray]:
         """Rotations (K, 3, 3) and translations (K, 3) of the obstacle slots in W."""
         n, ns = self.num_spheres, self.num_static
-        t = self._slot_t
+        R, t = self._slot_R, self._slot_t
         t[:n] = p_spheres
         if p_predicted is not None:
             t[n + ns:] = p_predicted
-        return self._slot_R, t
+        for k, pole in self.shafts.items():
+            R[k], t[k], _ = shaft_pose(p_spheres[pole], p_spheres[k])
+            if p_predicted is not None:
+                R[n + ns + k], t[n + ns + k], _ = shaft_pose(p_predicted[pole], p_predicted[k])
+        return R, t
+
+    def pair_velocities(self, pairs: PairSet, v_obstacles: np.ndarray, p_spheres: np.ndarray,
+                        p_predicted: np.ndarray | None = None) -> np.ndarray:
+        """The obstacle's velocity at each pair's witness point (P x 3) [m/s]: the
+        obstacle's own, and along a shaft interpolated between its tip and its marker.
+        ``v_obstacles`` (num_obstacles x 3) per obstacle index."""
+        v = v_obstacles[pairs.obstacle]
+        if not self.shafts:
+            return v
+        for i in np.flatnonzero(np.isin(pairs.obstacle, list(self.shafts))).tolist():
+            k = int(pairs.obstacle[i])
+            pole = self.shafts[k]
+            p = p_predicted if pairs.predicted[i] and p_predicted is not None else p_spheres
+            a, b = p[pole], p[k]
+            ab = b - a
+            p_WO = pairs.p_WC[i] - pairs.distance[i] * pairs.nhat_W[i]
+            s = float(np.clip((p_WO - a) @ ab / max(float(ab @ ab), 1e-12), 0.0, 1.0))
+            v[i] = (1.0 - s) * v_obstacles[pole] + s * v_obstacles[k]
+        return v
 
     def role_counts(self) -> tuple[int, int]:
         """(base geometries, arm geometries)."""

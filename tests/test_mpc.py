@@ -30,7 +30,7 @@ def test_distance_rows_hold_along_the_whole_horizon(kin_eval):
     pairs = _pair(kin, 0.2)  # an obstacle 0.2 m ahead of the EE, the target beyond it
     grad = point_gradients(kin, pairs.p_WC, pairs.nhat_W, pairs.joints)
     policy = MpcPolicy(config=CONFIG, limits=LIMITS)
-    p = policy.build_qp(kin, kin.p_WE + [2.0, 0.0, 0.0], pairs, grad, np.zeros((1, 3)))
+    p = policy.build_qp(kin, kin.p_WE + [2.0, 0.0, 0.0], pairs, grad, np.zeros((len(pairs), 3)))
     x = DaqpSolver(p.num_variables, p.num_rows).solve(p)
     assert p.violation(x) <= 1e-6
     U = x.reshape(CONFIG.mpc_horizon, NU)
@@ -40,7 +40,7 @@ def test_distance_rows_hold_along_the_whole_horizon(kin_eval):
     # ...and without the obstacle the first step heads for the target faster.
     no_pairs = pairs.select(np.array([False]))
     free = policy.build_qp(kin, kin.p_WE + [2.0, 0.0, 0.0], no_pairs, np.zeros((0, NU)),
-                           np.zeros((1, 3)))
+                           np.zeros((0, 3)))
     x_free = DaqpSolver(free.num_variables, free.num_rows).solve(free)
     assert (kin.J_u[3:] @ x_free[:NU])[0] > (kin.J_u[3:] @ x[:NU])[0]
 

@@ -42,8 +42,7 @@ def test_dampers_only_within_the_influence_distance_and_with_the_source_gain(kin
     kin = kin_eval(np.r_[0.0, 0.0, 0.0, 0.0, -0.785, 0.0, -2.356, 0.0, 1.571, 0.785])
     pairs = _pairs(kin, [0.1, 0.2, 0.5])
     grad = point_gradients(kin, pairs.p_WC, pairs.nhat_W, pairs.joints)
-    v = np.zeros((1, 3))
-    v[0] = [0.5, 0.0, 0.0]  # the obstacle moves towards the robot along -nhat... away here
+    v = np.tile([0.5, 0.0, 0.0], (len(pairs), 1))  # the obstacle moves along -nhat: away
     G, h = _policy().damper_rows(pairs, grad, v)
     assert len(h) == 2  # 0.5 m is outside d_i = 0.3 m
     xi, d_i, d_s = CONFIG.neo_gain, CONFIG.neo_influence_m, CONFIG.neo_stop_m
@@ -71,12 +70,12 @@ def test_one_qp_holds_the_task_equality_and_the_dampers(kin_eval):
     pairs = _pairs(kin, [0.08, 0.15])
     grad = point_gradients(kin, pairs.p_WC, pairs.nhat_W, pairs.joints)
     policy = _policy()
-    p = policy.build_qp(kin, np.array([3.0, 0.0, 0.8]), pairs, grad, np.zeros((1, 3)))
+    p = policy.build_qp(kin, np.array([3.0, 0.0, 0.8]), pairs, grad, np.zeros((len(pairs), 3)))
     assert p.num_variables == NV
     x = DaqpSolver(NV, p.num_rows).solve(p)
     assert p.violation(x) <= 1e-6
     np.testing.assert_allclose(kin.J_u @ x[:NU] + x[NU:], p.lower[:6], atol=1e-6)
-    u, ok = policy(kin, np.array([3.0, 0.0, 0.8]), pairs, grad, np.zeros((1, 3)))
+    u, ok = policy(kin, np.array([3.0, 0.0, 0.8]), pairs, grad, np.zeros((len(pairs), 3)))
     assert ok and np.all(np.abs(u) <= LIMITS.u_max + 1e-9)
 
 

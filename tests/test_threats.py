@@ -24,6 +24,7 @@ from sewb_drake.obstacles import (
     Ballistic,
     PoleAttack,
     Region,
+    ShaftEnd,
     SphereObstacle,
     Stab,
     Swing,
@@ -175,6 +176,64 @@ def test_swing_sweeps_through_its_aim_on_a_circle_at_its_speed():
     assert threat.end_s == pytest.approx(t_end + 1.0)  # the withdrawal: 0.5 m at 0.5 m/s
     end = swing.position_at(threat.end_s + 5.0)
     assert np.linalg.norm(end - swing.aim) > np.linalg.norm(swing.position_at(t_end) - swing.aim)
+
+
+def test_a_stab_s_shaft_trails_the_tip_along_the_thrust():
+    stab = Stab(rest=[1.5, 0.0, 1.0], aim=[0.5, 0.0, 1.0], speed=1.5, start_time_s=1.0,
+                shaft_length_m=1.2)
+    for t in (0.5, 1.3, 1.7, 2.4, 4.0):
+        tip, end = stab.position_at(t), stab.shaft_end_at(t)
+        np.testing.assert_allclose(end - tip, [1.2, 0.0, 0.0], atol=1e-12)  # behind the tip
+        np.testing.assert_allclose(stab.shaft_end_velocity_at(t), stab.velocity_at(t))
+    attack = PoleAttack(kinds=["stab"], aim=Region([0, 0, 1], [0, 0, 1]), reach_m=1.3)
+    assert attack.realize(np.random.default_rng(0)).shaft_length_m == 1.3
+
+
+def test_a_swing_s_shaft_runs_from_the_tip_to_the_hands():
+    swing = Swing(pivot=[1.5, 0.0, 1.0], aim=[0.5, 0.0, 1.0], axis=[0.0, 0.3, 1.0],
+                  sweep_deg=90.0, speed=1.5, start_time_s=1.0, withdraw_m=0.6)
+    t1 = 1.0 + math.radians(90.0) * swing._circle()[1] / 1.5
+    for t in np.linspace(0.0, t1, 7):  # the hands hold still at the pivot during the arc
+        np.testing.assert_allclose(swing.shaft_end_at(t), swing.pivot, atol=1e-12)
+        assert np.linalg.norm(swing.position_at(t) - swing.shaft_end_at(t)) == pytest.approx(
+            swing.shaft_length_m)
+    later = t1 + 5.0  # pulled back with the tip
+    np.testing.assert_allclose(swing.shaft_end_at(later) - swing.pivot,
+                               swing.position_at(later) - swing.position_at(t1), atol=1e-12)
+    np.testing.assert_allclose(swing.shaft_end_velocity_at(t1 + 0.1),
+                               swing.velocity_at(t1 + 0.1), atol=1e-12)
+
+
+def test_a_shaft_must_name_a_pole_and_go_with_kind_shaft():
+    shaft = SphereObstacle("s", 0.015, ShaftEnd(pole="tip"), kind="shaft")
+    shaft.validate("obstacles[1]")
+    with pytest.raises(ScenarioError, match="kind"):
+        SphereObstacle("s", 0.015, ShaftEnd(pole="tip"), kind="pole").validate("obstacles[1]")
+    with pytest.raises(ScenarioError, match="pole"):
+        SphereObstacle("s", 0.015, ShaftEnd(pole=""), kind="shaft").validate("obstacles[1]")
+    with pytest.raises(ScenarioError, match=r"obstacles\[1\]\.motion\.pole = 'nope'"):
+        load_scenario(DIAGRAMS / "exp3a_single_pole.yaml",
+                      overrides="{obstacles: [{name: tip, radius: 0.04, kind: pole, motion: "
+                                "!Stationary {position: [1, 0, 1]}}, {name: s, radius: 0.015, "
+                                "kind: shaft, motion: !ShaftEnd {pole: nope}}]}")
+    with pytest.raises(ScenarioError, match="length_m"):  # no length from a Stationary pole
+        load_scenario(DIAGRAMS / "exp3a_single_pole.yaml",
+                      overrides="{obstacles: [{name: tip, radius: 0.04, kind: pole, motion: "
+                                "!Stationary {position: [1, 0, 1]}}, {name: s, radius: 0.015, "
+                                "kind: shaft, motion: !ShaftEnd {pole: tip}}]}")
+
+
+def test_the_station_moves_a_shaft_s_marker_with_its_pole():
+    scenario = realize_scenario(load_scenario(DIAGRAMS / "exp3a_single_pole.yaml"))
+    pole = scenario.obstacles[0].motion
+    station, _ = MakeStation(scenario)
+    context = station.CreateDefaultContext()
+    station.GetInputPort("mm.velocity_commanded").FixValue(context, np.zeros(9))
+    for t in (0.0, 2.0, 3.0):
+        context.SetTime(t)
+        p = station.GetOutputPort("truth.obstacle_position").Eval(context).reshape(-1, 3)
+        np.testing.assert_allclose(p[0], pole.position_at(t))
+        np.testing.assert_allclose(p[1], pole.shaft_end_at(t))
 
 
 def test_swing_with_its_aim_on_the_axis_is_rejected():

@@ -292,3 +292,86 @@ def test_predicted_spheres_are_placed_and_flagged():
     assert pred[0] == pytest.approx(0.1, abs=1e-6)
     p_WO = base.p_WC[base.predicted][0] - pred[0] * base.nhat_W[base.predicted][0]
     assert np.linalg.norm(p_WO - p_pred[0]) == pytest.approx(SPHERE_R, abs=1e-6)
+
+
+# --------------------------------------------------------------------------- pole shafts
+SHAFT_R, SHAFT_L = 0.015, 1.0
+
+
+@pytest.fixture(scope="module")
+def shaft_scene():
+    """A pole tip (sphere) and its shaft (a ShaftEnd obstacle: capsule tip -> marker)."""
+    from sewb_drake.obstacles import ShaftEnd
+
+    scene = Scene.__new__(Scene)
+    spheres = [SphereObstacle("tip", 0.04, kind="pole"),
+               SphereObstacle("shaft", SHAFT_R, ShaftEnd(pole="tip", length_m=SHAFT_L),
+                              kind="shaft")]
+    scene.world = WorldModel(robot=RobotConfig(), spheres=spheres, statics=[],
+                             with_predicted=True)
+    builder = DiagramBuilder()
+    scene.sg, to_pose = scene.world.add_to_builder(builder, "model")
+    scene.q = scene.world.default_positions()
+    scene.source = builder.AddSystem(ConstantVectorSource(scene.q))
+    builder.Connect(scene.source.get_output_port(), to_pose.get_input_port())
+    scene.diagram = builder.Build()
+    scene.context = scene.diagram.CreateDefaultContext()
+    scene.plant_context = scene.world.plant.CreateDefaultContext()
+    return scene
+
+
+@pytest.mark.parametrize("seed", range(4))
+def test_a_shaft_beside_the_base_is_a_capsule_from_tip_to_marker(shaft_scene, seed):
+    """A vertical shaft beside the base, within its height: the distance is the gap
+    between the axis lines less both radii, the normal horizontal, the witness on the
+    base's side; a horizontal one pointing at the base: its tip end is the closest."""
+    rng = np.random.default_rng(seed)
+    q = _q_robot(*rng.uniform(-0.5, 0.5, 2), rng.uniform(-math.pi, math.pi))
+    axis = _base_axis(q)
+    angle = rng.uniform(-math.pi, math.pi)
+    radial = np.array([math.cos(angle), math.sin(angle), 0.0])
+    gap = rng.uniform(0.05, 0.3)
+    r = BASE_RADIUS + SHAFT_R + gap
+    foot = np.array([*axis, 0.0]) + r * radial
+    p = np.array([[*foot[:2], 0.2 - SHAFT_L], [*foot[:2], 0.2]])  # tip below, marker above
+    # ...the shaft then spans z in [0.2 - L, 0.2]: beside the base from the floor up to 0.2
+    pairs = _select(shaft_scene.world.read_pairs(shaft_scene.query(q, p, p), 0.6, p, p),
+                    BASE, 1)
+    assert len(pairs) == 1
+    assert pairs.distance[0] == pytest.approx(gap, abs=1e-5)
+    # (capsule-cylinder goes through FCL's convex solver: its normal is good to ~1e-3)
+    np.testing.assert_allclose(pairs.nhat_W[0], -radial, atol=5e-3)
+    assert np.linalg.norm(pairs.p_WC[0][:2] - axis) == pytest.approx(BASE_RADIUS, abs=2e-3)
+    # pointing at the base, 0.15 m high: the tip end is where it is closest
+    tip = np.array([*axis, 0.0]) + (BASE_RADIUS + SHAFT_R + gap) * radial + [0, 0, 0.15]
+    p = np.array([tip, tip + SHAFT_L * radial])
+    pairs = _select(shaft_scene.world.read_pairs(shaft_scene.query(q, p, p), 0.6, p, p),
+                    BASE, 1)
+    assert pairs.distance[0] == pytest.approx(gap, abs=1e-5)
+    p_WO = pairs.p_WC[0] - pairs.distance[0] * pairs.nhat_W[0]
+    assert np.linalg.norm(p_WO - tip) == pytest.approx(SHAFT_R, abs=2e-3)
+    # ...and the velocity there is the tip's, a point half way has the mean of the ends'
+    v = np.array([[1.0, 0.0, 0.0], [0.0, 2.0, 0.0]])
+    np.testing.assert_allclose(shaft_scene.world.pair_velocities(pairs, v, p)[0], v[0],
+                               atol=5e-3)
+
+
+def test_shaft_velocity_is_interpolated_along_it(shaft_scene):
+    """Beside the base with its middle closest, the shaft's velocity there is the mean."""
+    q = _q_robot(0.0, 0.0, 0.0)
+    axis = _base_axis(q)
+    x = axis[0] + BASE_RADIUS + SHAFT_R + 0.1
+    p = np.array([[x, axis[1] - 0.5, 0.2], [x, axis[1] + 0.5, 0.2]])  # across, 0.1 m off
+    pairs = _select(shaft_scene.world.read_pairs(shaft_scene.query(q, p, p), 0.6, p, p),
+                    BASE, 1)
+    assert pairs.distance[0] == pytest.approx(0.1, abs=1e-5)
+    v = np.array([[1.0, 0.0, 0.0], [0.0, 2.0, 0.0]])
+    np.testing.assert_allclose(shaft_scene.world.pair_velocities(pairs, v, p, p)[0],
+                               [0.5, 1.0, 0.0], atol=5e-3)
+
+
+def test_a_shaft_with_an_end_out_of_the_scene_is_parked(shaft_scene):
+    q = _q_robot(0.0, 0.0, 0.0)
+    p = np.array([[0.6, 0.0, 0.2], [0.0, 0.0, -100.0]])  # the marker is not seen
+    pairs = shaft_scene.world.read_pairs(shaft_scene.query(q, p, p), 2.0, p, p)
+    assert np.any(pairs.obstacle == 0) and not np.any(pairs.obstacle == 1)
