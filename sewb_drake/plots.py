@@ -40,7 +40,8 @@ CURVE = "curve"  # gid of data curves
 REFERENCE = "reference"  # gid of zero and limit lines
 DPI = 110
 FILES = ("min_distance.png", "ee_error.png", "joint_velocities.png", "ee_path.png")
-SPHERE_COLOR = {"airborne": "tab:red", "ground": "tab:green", "pole": "tab:blue"}
+SPHERE_COLOR = {"airborne": "tab:red", "ground": "tab:green", "pole": "tab:blue",
+                "shaft": "tab:brown"}
 
 Log = dict[str, np.ndarray]
 

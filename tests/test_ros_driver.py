@@ -262,12 +262,15 @@ def test_watchdog_zeroes_the_command_when_the_loop_stalls(fake_robot):
         link.start()
         simulator.AdvanceTo(1.0)
         assert np.any(np.isclose(probe.twists()[:, 1], 0.2))
+        # a hiccup of the paced loop beyond 20 ms on a busy machine trips it too: count
+        # from here
+        trips_before = link.sender.counters.watchdog_trips
         stalled_at = time.time()  # the diagram is no longer stepped from here
         zero = _wait(lambda: [r for r in probe.twists() if r[0] > stalled_at and r[1] == 0.0],
                      10.0, "a zero command after the stall")[0]
         timeout = scenario.driver.watchdog_timeout_s
         assert zero[0] - stalled_at < timeout + 0.5  # 20 ms, plus a busy machine's latency
-        assert link.sender.counters.watchdog_trips == 1
+        assert link.sender.counters.watchdog_trips == trips_before + 1  # once per stall
         simulator.ResetStatistics()  # pace from now on, rather than catch up on the stall
         resumed_at = time.time()
         simulator.AdvanceTo(2.0)  # ticking again: the command ramps back up

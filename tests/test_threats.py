@@ -401,14 +401,15 @@ def test_realized_scenario_is_reproducible_and_round_trips(name):
     assert realize_scenario(a) == a  # idempotent: nothing left to draw
     other = realize_scenario(dc.replace(scenario, random_seed=1))
     assert other.obstacles != a.obstacles
-    assert all(threats_of(o.motion) for o in a.obstacles)
+    assert all(threats_of(o.motion) for o in a.obstacles if o.kind != "shaft")  # a shaft: none
     back = yaml_load_typed(schema=Scenario, data=yaml_dump_typed(a))
     assert back.obstacles == a.obstacles  # the run folder's scenario.yaml replays the draw
 
 
 def test_threat_speed_overrides_every_draw():
     scenario = load_scenario(DIAGRAMS / "exp3b_two_poles.yaml", overrides="threat_speed_m_s: 3.0")
-    assert all(o.motion.speed == 3.0 for o in realize_scenario(scenario).obstacles)
+    assert all(o.motion.speed == 3.0 for o in realize_scenario(scenario).obstacles
+               if o.kind != "shaft")
     with pytest.raises(ScenarioError, match="threat_speed_m_s"):
         load_scenario(DIAGRAMS / "exp3b_two_poles.yaml", overrides="threat_speed_m_s: -1")
 
