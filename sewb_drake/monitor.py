@@ -33,6 +33,7 @@ from sewb_drake.systems import STATUS, STATUS_FIELDS
 from sewb_drake.world_model import ARM, BASE, WorldModel
 
 TRUTH_CUTOFF_M = 3.0  # distances beyond this are reported as this [m]
+MIN_CUTOFF_M = 0.01  # the narrowest query between log rows [m] (RunMonitor.cutoff_needed)
 RECOVERY_TOLERANCE_M = 0.01  # the EE is back when within this of its target [m]
 LOGGED_STATUS = ("solved", "fallback", "active_rows", "num_rows", "h_b_min", "h_m",
                  "active_cbf", "active_aci", "base_aci_rows", "arm_aci_rows")
@@ -246,9 +247,11 @@ class RunMonitor(LeafSystem):
 
     def cutoff_needed(self, t: float) -> float:
         """The query's cut-off on a tick that logs no row [m]: a distance beyond every
-        running minimum (base, arm, each threat in its window) changes no metric."""
+        running minimum (base, arm, each threat in its window) changes no metric. Never
+        below ``MIN_CUTOFF_M`` > 0: after a collision the running minimum is negative, and
+        the end of the collision (every distance >= 0 again) must still be seen."""
         r = self.record
-        c = max(r.min_base, r.min_arm)
+        c = max(r.min_base, r.min_arm, MIN_CUTOFF_M)
         for th in r.threats:
             if th.threat.start_s <= t <= th.end_s and th.recovered_at_s is None:
                 c = max(c, th.closest_m)
