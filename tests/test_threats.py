@@ -484,12 +484,13 @@ def test_the_monitor_s_narrow_cutoff_between_log_rows_changes_no_metric(monkeypa
     """Between log rows the monitor queries only as far as a running minimum can change;
     the metrics are those of the full 3 m query every tick."""
     # seed 99: the base pole's shaft sweeps the base at 3.3-3.9 s, so the run has a
-    # collision that ends (a negative running minimum must not hide its end)
+    # collision that ends, and after the attacks both running minima are negative (a
+    # cut-off below zero then hid the end of the collision)
     scenario = realize_scenario(with_controller(load_scenario(
         DIAGRAMS / "exp3b_two_poles.yaml", overrides="random_seed: 99"), "sewb"))
-    _, narrow = simulate(scenario, duration_s=4.5)
+    _, narrow = simulate(scenario, duration_s=7.0)
     monkeypatch.setattr(RunMonitor, "cutoff_needed", lambda self, t: TRUTH_CUTOFF_M)
-    _, full = simulate(scenario, duration_s=4.5)
+    _, full = simulate(scenario, duration_s=7.0)
     assert full["collisions"] >= 1 and full["time_in_collision_s"] < 1.0
     timing = ("tick_time_us", "tick_breakdown_us", "control_frequency_hz", "wall_time_s",
               "realtime_factor")
