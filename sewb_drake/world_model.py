@@ -9,7 +9,9 @@ filtered out.
 Notation: W world frame; B a robot body frame; G a geometry frame; C a witness point.
 ``p_BC`` is the witness point on the robot in B [m]; ``nhat_W`` the unit normal from the
 obstacle to the robot, in W. Positions of the plant: the robot's 10 first, then one free
-body per sphere (quaternion wxyz, then p_WO).
+body per moving obstacle (quaternion wxyz, then p_WO): a sphere at its position, or for a
+pole's shaft (kind "shaft") a capsule posed between the pole's tip and the shaft's marker
+(:func:`shaft_pose`).
 """
 
 from __future__ import annotations
