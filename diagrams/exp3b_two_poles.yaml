@@ -1,10 +1,12 @@
 # Experiment 3b of the paper (§6.3): two people attack at once, one pole at the base and
 # one at the arm.
-# The robot stands still with its EE on a fixed target; one attack per run, drawn from the
-# seed: a stab (thrust through a point on the arm and back) or a swing (an arc through it),
-# from the front or at an oblique angle, at about 1.5 m/s. The EE must dodge and return.
-# The pole's tip is a 4 cm sphere; its shaft a 3 cm capsule from the tip to the hands,
-# tracked by a second marker there (a ShaftEnd obstacle; delete it for the tip alone).
+# The robot stands still with its EE on a fixed target; one attack per pole per run, both
+# at about the same time, drawn from the seed: a stab (a thrust through a point on the
+# base or the arm, and back) or a swing (an arc through it), at about 1.5 m/s; the base's
+# from any side but straight behind, the arm's from the front or at an oblique angle. The
+# EE must dodge and return. Each pole's tip is a 4 cm sphere, its shaft a 3 cm capsule
+# from the tip to the hands, tracked by a second marker there (a ShaftEnd obstacle;
+# delete those for the tips alone).
 # Run:   sewb run diagrams/exp3b_two_poles.yaml --seed 3
 #        sewb bench diagrams/exp3b_two_poles.yaml --controllers sewb,neo --trials 100
 name: exp3b_two_poles
