@@ -248,6 +248,9 @@ class WorldModel:
         self._slot_radius[:n] = self._slot_radius[n + ns:] = self._sphere_radius
         # per obstacle index: its witness point is posed (R p + t), not centre + r nhat
         self._posed = [k in self.shafts for k in range(n)] + [True] * ns
+        self._pole_of = np.full(n + ns, -1)  # per obstacle index: its pole's, for a shaft
+        for k, pole in self.shafts.items():
+            self._pole_of[k] = pole
         for k, gid in enumerate(self._static_ids):
             X = inspector.GetPoseInFrame(gid)
             self._slot_R[n + k] = X.rotation().matrix()
@@ -338,8 +341,10 @@ class WorldModel:
         # robot witness = obstacle witness + d nhat; on a sphere (radius r; posed slots 0
         # here) the obstacle witness is t + r nhat, on a static or a shaft R p_GCo + t.
         p_WC = t[slot] + (self._slot_radius[slot] + d)[:, None] * nhat_W
-        for i, p_GCo in posed_pairs:
-            p_WC[i] += R[slot[i]] @ p_GCo
+        if posed_pairs:
+            index = [i for i, _ in posed_pairs]
+            p_GCo = np.array([p for _, p in posed_pairs])
+            p_WC[index] += np.matmul(R[slot[index]], p_GCo[:, :, None])[:, :, 0]
         return PairSet(robot[:, 0], other[:, 1], other[:, 2].astype(bool), d, robot[:, 1],
                        p_WC, nhat_W)
 
@@ -365,15 +370,19 @@ class WorldModel:
         v = v_obstacles[pairs.obstacle]
         if not self.shafts:
             return v
-        for i in np.flatnonzero(np.isin(pairs.obstacle, list(self.shafts))).tolist():
-            k = int(pairs.obstacle[i])
-            pole = self.shafts[k]
-            p = p_predicted if pairs.predicted[i] and p_predicted is not None else p_spheres
-            a, b = p[pole], p[k]
-            ab = b - a
-            p_WO = pairs.p_WC[i] - pairs.distance[i] * pairs.nhat_W[i]
-            s = float(np.clip((p_WO - a) @ ab / max(float(ab @ ab), 1e-12), 0.0, 1.0))
-            v[i] = (1.0 - s) * v_obstacles[pole] + s * v_obstacles[k]
+        k = pairs.obstacle
+        shaft = np.flatnonzero(self._pole_of[np.minimum(k, len(self._pole_of) - 1)] >= 0)
+        if len(shaft) == 0:
+            return v
+        k, pole = k[shaft], self._pole_of[k[shaft]]
+        predicted = pairs.predicted[shaft, None] & (p_predicted is not None)
+        ends = p_predicted if p_predicted is not None else p_spheres
+        a = np.where(predicted, ends[pole], p_spheres[pole])
+        ab = np.where(predicted, ends[k], p_spheres[k]) - a
+        p_WO = pairs.p_WC[shaft] - pairs.distance[shaft, None] * pairs.nhat_W[shaft]
+        s = np.clip(((p_WO - a) * ab).sum(axis=1) / np.maximum((ab * ab).sum(axis=1), 1e-12),
+                    0.0, 1.0)[:, None]
+        v[shaft] = (1.0 - s) * v_obstacles[pole] + s * v_obstacles[k]
         return v
 
     def role_counts(self) -> tuple[int, int]:
