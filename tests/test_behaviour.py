@@ -183,3 +183,33 @@ def test_exp1_sewb_every_seed_reaches_all_targets_without_collision(seed):
     assert m["targets_reached"] == 4
     assert m["collisions"] == 0
     assert m["min_obstacle_distance_m"] > 0.0
+
+
+def test_a_pole_s_shaft_keeps_the_arm_off_it_and_the_tip_alone_would_not():
+    """A pole held still across the way to the EE's target, its tip off to the side: with
+    the shaft in the scene the arm stays off it; with the tip alone the EE goes straight
+    through where the shaft is."""
+    tip = ("{name: tip, radius: 0.04, kind: pole, motion: !Stab {rest: [0.75, 0.8, 0.8], "
+           "aim: [0.75, 2.0, 0.8], start_time_s: 100.0, shaft_length_m: 1.3}}")
+    shaft = "{name: shaft, radius: 0.015, kind: shaft, motion: !ShaftEnd {pole: tip}}"
+    a, b = np.array([0.75, 0.8, 0.8]), np.array([0.75, -0.5, 0.8])  # the shaft's axis
+
+    def run(obstacles):
+        scenario = with_controller(load_scenario(
+            ROOT / "diagrams" / "exp3a_single_pole.yaml",
+            overrides="{time_limit_s: 6.0, task: {targets: [[1.1, 0.0, 0.8]]}, obstacles: ["
+                      + ", ".join(obstacles) + "]}"), "sewb")
+        assembled, metrics = simulate(scenario, duration_s=6.0)
+        rows = np.array(assembled.monitor.record.rows)
+        cols = RunMonitor.columns(len(scenario.obstacles))
+        ee = rows[:, [cols.index(c) for c in ("ee_x", "ee_y", "ee_z")]]
+        s = np.clip((ee - a) @ (b - a) / ((b - a) @ (b - a)), 0.0, 1.0)
+        return metrics, float(np.linalg.norm(ee - (a + s[:, None] * (b - a)), axis=1).min())
+
+    with_shaft, ee_to_axis = run([tip, shaft])
+    assert with_shaft["collisions"] == 0
+    assert 0.0 < with_shaft["min_arm_distance_m"] < 0.3  # it came up to the shaft...
+    assert ee_to_axis > 0.1  # ...and kept off it
+    tip_only, ee_to_axis = run([tip])
+    assert tip_only["min_arm_distance_m"] > 0.4  # the tip is nowhere near
+    assert ee_to_axis < 0.06  # the EE went through where the shaft is
