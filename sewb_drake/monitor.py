@@ -8,7 +8,8 @@ which gives the same metrics for a fraction of the query's cost.
 :meth:`RunMonitor.metrics` turns the record into metrics.json.
 
 Threats (a thrown ball's flight, a pole's stab or swing: ``obstacles.threats_of``) are
-reported one by one: the closest approach of that obstacle to the robot during its window;
+reported one by one: the closest approach of that obstacle to the robot during its window
+(of a pole: its tip or its shaft, whichever is closer);
 the largest EE error (to the current target) from the window's start until the EE is back;
 the recovery time, from the window's end until the EE is within ``RECOVERY_TOLERANCE_M`` of
 its target (None if it never is before the run ends). A window ends early when its
@@ -262,6 +263,8 @@ class RunMonitor(LeafSystem):
         per_obstacle = np.full(self._n, cutoff)
         spheres = pairs.obstacle < self._n
         np.minimum.at(per_obstacle, pairs.obstacle[spheres], pairs.distance[spheres])
+        for k, pole in self._world.shafts.items():  # a pole is its tip and its shaft
+            per_obstacle[pole] = min(per_obstacle[pole], per_obstacle[k])
         for threat in self.record.threats:
             threat.update(t, float(per_obstacle[threat.obstacle]), ee_err,
                           bool(present[threat.obstacle]))

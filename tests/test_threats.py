@@ -492,6 +492,11 @@ def test_the_monitor_s_narrow_cutoff_between_log_rows_changes_no_metric(monkeypa
     monkeypatch.setattr(RunMonitor, "cutoff_needed", lambda self, t: TRUTH_CUTOFF_M)
     _, full = simulate(scenario, duration_s=7.0)
     assert full["collisions"] >= 1 and full["time_in_collision_s"] < 1.0
+    # the shaft of the base's pole made the run's deepest contact (its tip stayed 0.27 m
+    # off): that pole's threat reports it
+    (base_pole,) = [t for t in full["threats"] if t["obstacle"] == "pole_base"]
+    assert base_pole["closest_approach_m"] == pytest.approx(full["min_obstacle_distance_m"])
+    assert base_pole["closest_approach_m"] < 0.0
     timing = ("tick_time_us", "tick_breakdown_us", "control_frequency_hz", "wall_time_s",
               "realtime_factor")
     for key in full:
