@@ -633,7 +633,36 @@ class Tossed:
 
 
 @dc.dataclass
-class AimedThrow:
+class Thrower:
+    """What a person throwing at the robot keeps to; the fields a draw (``ThrowAtRobot``)
+    hands on unchanged to the throw it draws (``AimedThrow``): see ``AimedThrow``."""
+
+    lead: bool = True
+    min_clearance_m: float = 0.6
+    min_path_clearance_m: float = 0.15
+    min_launch_height_m: float = 0.5
+    gravity: float = GRAVITY
+    end_height_m: float = 0.1
+
+    def validate_thrower(self, where: str) -> None:
+        for name in ("min_clearance_m", "min_path_clearance_m"):
+            value = getattr(self, name)
+            if not (math.isfinite(value) and value >= 0):
+                raise ScenarioError(f"{where}.{name} = {value}: expected >= 0 [m]")
+        _finite(self.min_launch_height_m, f"{where}.min_launch_height_m")
+        _positive(self.gravity, f"{where}.gravity")
+        _finite(self.end_height_m, f"{where}.end_height_m")
+        if self.min_launch_height_m <= self.end_height_m:
+            raise ScenarioError(f"{where}.min_launch_height_m = {self.min_launch_height_m}: "
+                                f"expected above end_height_m = {self.end_height_m} [m]")
+
+    def thrower(self) -> dict:
+        """The Thrower fields, as keyword arguments."""
+        return {f.name: getattr(self, f.name) for f in dc.fields(Thrower)}
+
+
+@dc.dataclass
+class AimedThrow(Thrower):
     """A ball thrown at the robot *where it is at the launch*, as drawn by ``ThrowAtRobot``.
 
     A reactive motion: the station resolves it at ``launch_time_s`` with :meth:`resolve`,
@@ -660,12 +689,6 @@ class AimedThrow:
     approach_yaw_deg: float = 0.0
     descent_deg: float = 10.0
     flight_time_s: float = 0.5
-    lead: bool = True
-    min_clearance_m: float = 0.6
-    min_path_clearance_m: float = 0.15
-    min_launch_height_m: float = 0.5
-    gravity: float = GRAVITY
-    end_height_m: float = 0.1
 
     def validate(self, where: str) -> None:
         _finite(self.launch_time_s, f"{where}.launch_time_s")
@@ -676,18 +699,7 @@ class AimedThrow:
             raise ScenarioError(f"{where}.descent_deg = {self.descent_deg}: expected in "
                                 "[-89, 89] [deg]")
         _positive(self.flight_time_s, f"{where}.flight_time_s")
-        if not (math.isfinite(self.min_clearance_m) and self.min_clearance_m >= 0):
-            raise ScenarioError(f"{where}.min_clearance_m = {self.min_clearance_m}: expected "
-                                ">= 0 [m]")
-        if not (math.isfinite(self.min_path_clearance_m) and self.min_path_clearance_m >= 0):
-            raise ScenarioError(f"{where}.min_path_clearance_m = {self.min_path_clearance_m}: "
-                                "expected >= 0 [m]")
-        _finite(self.min_launch_height_m, f"{where}.min_launch_height_m")
-        _positive(self.gravity, f"{where}.gravity")
-        _finite(self.end_height_m, f"{where}.end_height_m")
-        if self.min_launch_height_m <= self.end_height_m:
-            raise ScenarioError(f"{where}.min_launch_height_m = {self.min_launch_height_m}: "
-                                f"expected above end_height_m = {self.end_height_m} [m]")
+        self.validate_thrower(where)
 
     def position_at(self, t: float) -> np.ndarray:  # unresolved: not thrown
         return np.array(ABSENT_POSITION)
@@ -752,7 +764,7 @@ class AimedThrow:
 
 
 @dc.dataclass
-class ThrowAtRobot:
+class ThrowAtRobot(Thrower):
     """Balls thrown at the robot from a distance, drawn from the run's seed, realized as
     an ``AimedThrow`` (which the station aims at the robot at the launch).
 
@@ -773,12 +785,6 @@ class ThrowAtRobot:
     approach_yaw_deg: list[float] = dc.field(default_factory=lambda: [0.0, 360.0])
     descent_deg: list[float] = dc.field(default_factory=lambda: [0.0, 20.0])
     flight_time_range_s: list[float] = dc.field(default_factory=lambda: [0.4, 0.6])
-    lead: bool = True
-    min_clearance_m: float = 0.6
-    min_path_clearance_m: float = 0.15
-    min_launch_height_m: float = 0.5
-    gravity: float = GRAVITY
-    end_height_m: float = 0.1
 
     def validate(self, where: str) -> None:
         _interval(self.launch_time_range_s, f"{where}.launch_time_range_s")
@@ -789,7 +795,7 @@ class ThrowAtRobot:
         if self.descent_deg[1] > 89.0:
             raise ScenarioError(f"{where}.descent_deg = {self.descent_deg}: expected <= 89")
         _interval(self.flight_time_range_s, f"{where}.flight_time_range_s", 1e-3)
-        self.realize(np.random.default_rng(0)).validate(where)  # the scalar fields
+        self.validate_thrower(where)
 
     def realize(self, rng: np.random.Generator, speed: float | None = None) -> AimedThrow:
         offset = self.offset.sample(rng)
@@ -798,11 +804,7 @@ class ThrowAtRobot:
             launch_time_s=_draw(rng, self.launch_time_range_s), offset=offset.tolist(),
             speed=s, approach_yaw_deg=_draw(rng, self.approach_yaw_deg),
             descent_deg=_draw(rng, self.descent_deg),
-            flight_time_s=_draw(rng, self.flight_time_range_s), lead=self.lead,
-            min_clearance_m=self.min_clearance_m,
-            min_path_clearance_m=self.min_path_clearance_m,
-            min_launch_height_m=self.min_launch_height_m, gravity=self.gravity,
-            end_height_m=self.end_height_m)
+            flight_time_s=_draw(rng, self.flight_time_range_s), **self.thrower())
 
 
 @dc.dataclass

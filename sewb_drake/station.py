@@ -123,6 +123,7 @@ class ScriptedObstacles(LeafSystem):
         self._reactive = [k for k, s in enumerate(spheres) if hasattr(s.motion, "resolve")]
         self._shafts = shaft_links(spheres)  # a shaft's end moves with its pole's motion
         for k, pole in self._shafts.items():
+            # the motion as it will run (a station's ports may be built before the draw)
             if not hasattr(realize_motion(spheres[pole].motion, np.random.default_rng(0)),
                            "shaft_end_at"):
                 raise ScenarioError(f"obstacles[{k}].motion.pole = {spheres[k].motion.pole!r}: "

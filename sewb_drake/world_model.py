@@ -370,15 +370,17 @@ class WorldModel:
         v = v_obstacles[pairs.obstacle]
         if not self.shafts:
             return v
-        k = pairs.obstacle
-        shaft = np.flatnonzero(self._pole_of[np.minimum(k, len(self._pole_of) - 1)] >= 0)
+        shaft = np.flatnonzero(self._pole_of[pairs.obstacle] >= 0)
         if len(shaft) == 0:
             return v
-        k, pole = k[shaft], self._pole_of[k[shaft]]
-        predicted = pairs.predicted[shaft, None] & (p_predicted is not None)
-        ends = p_predicted if p_predicted is not None else p_spheres
-        a = np.where(predicted, ends[pole], p_spheres[pole])
-        ab = np.where(predicted, ends[k], p_spheres[k]) - a
+        k = pairs.obstacle[shaft]
+        pole = self._pole_of[k]
+        a, b = p_spheres[pole], p_spheres[k]  # the shaft's tip and marker
+        if p_predicted is not None:  # a predicted shaft: between the predicted ends
+            predicted = pairs.predicted[shaft, None]
+            a = np.where(predicted, p_predicted[pole], a)
+            b = np.where(predicted, p_predicted[k], b)
+        ab = b - a
         p_WO = pairs.p_WC[shaft] - pairs.distance[shaft, None] * pairs.nhat_W[shaft]
         s = np.clip(((p_WO - a) * ab).sum(axis=1) / np.maximum((ab * ab).sum(axis=1), 1e-12),
                     0.0, 1.0)[:, None]

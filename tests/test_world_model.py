@@ -37,9 +37,10 @@ AXLE_BEHIND = GEN.AXLE_BEHIND_CENTRE
 class Scene:
     """A WorldModel in a Diagram whose plant positions come from a ConstantVectorSource."""
 
-    def __init__(self, with_predicted=False):
-        self.world = WorldModel(robot=RobotConfig(), spheres=[SphereObstacle("ball", SPHERE_R)],
-                                statics=[PILLAR, CRATE], with_predicted=with_predicted)
+    def __init__(self, with_predicted=False, spheres=None, statics=(PILLAR, CRATE)):
+        spheres = [SphereObstacle("ball", SPHERE_R)] if spheres is None else spheres
+        self.world = WorldModel(robot=RobotConfig(), spheres=spheres, statics=list(statics),
+                                with_predicted=with_predicted)
         builder = DiagramBuilder()
         self.sg, to_pose = self.world.add_to_builder(builder, "model")
         self.q = self.world.default_positions()
@@ -303,21 +304,9 @@ def shaft_scene():
     """A pole tip (sphere) and its shaft (a ShaftEnd obstacle: capsule tip -> marker)."""
     from sewb_drake.obstacles import ShaftEnd
 
-    scene = Scene.__new__(Scene)
-    spheres = [SphereObstacle("tip", 0.04, kind="pole"),
-               SphereObstacle("shaft", SHAFT_R, ShaftEnd(pole="tip", length_m=SHAFT_L),
-                              kind="shaft")]
-    scene.world = WorldModel(robot=RobotConfig(), spheres=spheres, statics=[],
-                             with_predicted=True)
-    builder = DiagramBuilder()
-    scene.sg, to_pose = scene.world.add_to_builder(builder, "model")
-    scene.q = scene.world.default_positions()
-    scene.source = builder.AddSystem(ConstantVectorSource(scene.q))
-    builder.Connect(scene.source.get_output_port(), to_pose.get_input_port())
-    scene.diagram = builder.Build()
-    scene.context = scene.diagram.CreateDefaultContext()
-    scene.plant_context = scene.world.plant.CreateDefaultContext()
-    return scene
+    return Scene(with_predicted=True, statics=(), spheres=[
+        SphereObstacle("tip", 0.04, kind="pole"),
+        SphereObstacle("shaft", SHAFT_R, ShaftEnd(pole="tip", length_m=SHAFT_L), kind="shaft")])
 
 
 @pytest.mark.parametrize("seed", range(4))
