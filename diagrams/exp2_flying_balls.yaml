@@ -6,7 +6,9 @@
 # descent there and its flight time. At the launch the thrower aims at where the EE will
 # be (its position and velocity then), stands at least 0.6 m off the robot, and throws
 # so that the ball's path keeps 0.15 m off the robot until it nears the aim (a ball that
-# would go through the base on its way is no throw at the arm). Gravity
+# would go through the base on its way is no throw at the arm); if no direction allows
+# that, the aim goes up (at most 0.2 m), and if nothing does, the ball is not thrown
+# (metrics.json: throws_not_made). Gravity
 # fixes the rest: a ball that reaches the arm at 2 m/s after 0.3-0.5 s left the hand
 # 0.5-1 m away and lower (from farther it could not arrive so slowly). The throw as drawn
 # is in the run folder's scenario.yaml, the launch point and aim in metrics.json.

@@ -116,6 +116,7 @@ def _threat_summary(ran: Sequence[dict]) -> dict:
     recovery = values("threat_recovery_time_max_s")
     return {
         "threats": total,
+        "throws_not_made": sum(int(r.get("throws_not_made_total", 0) or 0) for r in ran),
         "threats_recovered": sum(int(r.get("threats_recovered", 0) or 0) for r in ran),
         "threats_passed": sum(int(r.get("threats_passed", 0) or 0) for r in ran),
         "threat_closest_worst_m": min(closest) if closest else None,
@@ -176,6 +177,12 @@ def table_markdown(summary: dict) -> str:
                   "threat's start until the EE is back; recovered = EE back within 1 cm of its "
                   "target after the threat has passed (of the threats that passed before the "
                   "run ended); recovery time per run is its slowest threat's."]
+        not_made = {k: s["throws_not_made"] for k, s in with_threats.items()
+                    if s.get("throws_not_made")}
+        if not_made:
+            lines += ["", "Throws not made (no hand position kept the thrower's rules; not "
+                      "counted as threats): " + ", ".join(f"{k} {n}" for k, n in
+                                                          not_made.items()) + "."]
     return "\n".join(lines) + "\n"
 
 

@@ -632,6 +632,29 @@ class Tossed:
                          aim_time_s=arrival)
 
 
+AIM_RAISE_STEP_M = 0.05  # AimedThrow: the aim goes up in these steps [m]
+
+
+@dc.dataclass
+class NoThrow:
+    """A throw that could not be made (``AimedThrow.resolve``): the ball stays out of the
+    scene. Not a scenario type: what a reactive throw resolves to when no hand position
+    keeps the thrower's rules."""
+
+    launch_time_s: float
+    aim: Vec3  # the point it was to be thrown at [m, W]
+    reason: str
+
+    def position_at(self, t: float) -> np.ndarray:
+        return np.array(ABSENT_POSITION)
+
+    def velocity_at(self, t: float) -> np.ndarray:
+        return np.zeros(3)
+
+    def threats(self) -> list[Threat]:
+        return []
+
+
 @dc.dataclass
 class Thrower:
     """What a person throwing at the robot keeps to; the fields a draw (``ThrowAtRobot``)
@@ -640,12 +663,13 @@ class Thrower:
     lead: bool = True
     min_clearance_m: float = 0.6
     min_path_clearance_m: float = 0.15
+    max_aim_raise_m: float = 0.2  # when no direction works, the aim may go up this much [m]
     min_launch_height_m: float = 0.5
     gravity: float = GRAVITY
     end_height_m: float = 0.1
 
     def validate_thrower(self, where: str) -> None:
-        for name in ("min_clearance_m", "min_path_clearance_m"):
+        for name in ("min_clearance_m", "min_path_clearance_m", "max_aim_raise_m"):
             value = getattr(self, name)
             if not (math.isfinite(value) and value >= 0):
                 raise ScenarioError(f"{where}.{name} = {value}: expected >= 0 [m]")
@@ -672,8 +696,7 @@ class AimedThrow(Thrower):
     ``lead`` (the thrower leads a moving target). The ball passes the aim after
     ``flight_time_s`` [s] at ``speed`` [m/s], coming from ``approach_yaw_deg`` and
     descending at ``descent_deg``. Two things make a throw one a person can make at the
-    arm, and the approach yaw is turned in 30 degree steps until both hold (the best of
-    the twelve if none does):
+    arm:
 
     - the thrower's hand is at least ``min_clearance_m`` off the robot (a person stands
       off it);
@@ -681,6 +704,13 @@ class AimedThrow(Thrower):
       twice that of the aim (a ball whose path runs through the base would hit the base
       first: it is not a throw at the arm). The path is checked against the robot as it
       stands at the launch, carried along at the EE's velocity when ``lead``.
+
+    The approach yaw is turned in 30 degree steps until both hold. If no yaw does, the
+    aim is raised in steps of ``AIM_RAISE_STEP_M``, up to ``max_aim_raise_m``: a ball
+    that must arrive low at that speed and descent has to leave the hand close to the
+    robot, and a person standing off it throws higher. If nothing holds, the throw is
+    not made (:class:`NoThrow`; the run's ``metrics.json`` lists it in
+    ``throws_not_made``).
     """
 
     launch_time_s: float = 1.0
@@ -715,27 +745,27 @@ class AimedThrow(Thrower):
         gamma = math.radians(self.descent_deg)
         at_ee = np.asarray(p_WE, float) + np.asarray(self.offset, float)
         lead = np.asarray(v_WE, float) if self.lead else np.zeros(3)
-        best = None
-        for k in range(12):
-            v_aim = _approach_velocity(self.speed, math.radians(self.approach_yaw_deg + 30 * k),
-                                       gamma)
-            flight = T
-            for _ in range(3):  # the lead depends on the flight, shortened by the hand height
-                aim = at_ee + flight * lead
-                aim[2] = max(aim[2], self.min_launch_height_m)
-                flight = _flight_from_hand(aim[2], v_aim[2], T, self.min_launch_height_m, g)
-            p0, v0 = _launch(aim, v_aim, flight, g)
-            # how far each test is from failing [m]; the throw is made when neither fails
-            margin = min(clearance(p0) - self.min_clearance_m,
-                         self._path_margin(p0, v0, aim, flight, lead, clearance))
-            if best is None or margin > best[0]:
-                best = (margin, p0, v0, flight, aim)
-            if margin >= 0.0:
-                break
-        _, p0, v0, flight, aim = best
-        return Ballistic(launch_position=p0.tolist(), launch_velocity=v0.tolist(),
-                         launch_time_s=t, gravity=g, end_height_m=self.end_height_m,
-                         aim=aim.tolist(), aim_time_s=t + flight)
+        raises = int(math.floor(self.max_aim_raise_m / AIM_RAISE_STEP_M + 1e-9))
+        for lift in AIM_RAISE_STEP_M * np.arange(raises + 1):
+            for k in range(12):
+                v_aim = _approach_velocity(self.speed,
+                                           math.radians(self.approach_yaw_deg + 30 * k), gamma)
+                flight = T
+                for _ in range(3):  # the lead depends on the flight, shortened by the hand
+                    aim = at_ee + flight * lead
+                    aim[2] = max(aim[2] + lift, self.min_launch_height_m)
+                    flight = _flight_from_hand(aim[2], v_aim[2], T, self.min_launch_height_m,
+                                               g)
+                p0, v0 = _launch(aim, v_aim, flight, g)
+                if (clearance(p0) >= self.min_clearance_m
+                        and self._path_margin(p0, v0, aim, flight, lead, clearance) >= 0.0):
+                    return Ballistic(launch_position=p0.tolist(), launch_velocity=v0.tolist(),
+                                     launch_time_s=t, gravity=g, end_height_m=self.end_height_m,
+                                     aim=aim.tolist(), aim_time_s=t + flight)
+        return NoThrow(launch_time_s=t, aim=at_ee.tolist(), reason=(
+            f"no hand {self.min_clearance_m} m off the robot with a path "
+            f"{self.min_path_clearance_m} m off it, from any of 12 directions, with the aim "
+            f"raised up to {self.max_aim_raise_m} m"))
 
     def _path_margin(self, p0: np.ndarray, v0: np.ndarray, aim: np.ndarray, flight: float,
                      lead: np.ndarray, clearance: typing.Callable[[np.ndarray], float]

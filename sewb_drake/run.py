@@ -22,8 +22,8 @@ from pydrake.systems.analysis import Simulator
 from pydrake.systems.framework import Diagram, DiagramBuilder, EventStatus
 
 from sewb_drake.controller import ControllerParts, MakeController
-from sewb_drake.monitor import RunMonitor
-from sewb_drake.obstacles import Ballistic, threats_of
+from sewb_drake.monitor import RunMonitor, threat_totals
+from sewb_drake.obstacles import Ballistic, NoThrow, threats_of
 from sewb_drake.plots import write_plots
 from sewb_drake.profiling import TickProfiler
 from sewb_drake.scenario import Scenario, dump_scenario, realize_scenario
@@ -146,13 +146,21 @@ def simulate(scenario: Scenario, assembled: Assembled | None = None,
 
 def _add_resolved_throws(a: Assembled, context, metrics: dict) -> None:
     """The launch point and aim of each throw aimed at the robot during the run (a
-    reactive motion is resolved only at its launch) into its threat's report."""
+    reactive motion is resolved only at its launch) into its threat's report. A throw
+    that could not be made (``NoThrow``) is no threat: its report moves to
+    ``throws_not_made`` and the run's threat totals are taken without it."""
     station = a.diagram.GetSubsystemByName("station")
     if not station.HasSubsystemNamed("obstacles"):  # not the sim station
         return
     obstacles = station.GetSubsystemByName("obstacles")
     motions = obstacles.resolved_motions(obstacles.GetMyContextFromRoot(context))
+    not_made = []
     for sphere, motion in zip(a.scenario.obstacles, motions, strict=True):
+        if isinstance(motion, NoThrow):
+            not_made.append({"obstacle": sphere.name, "launch_time_s": motion.launch_time_s,
+                             "aim": [float(x) for x in motion.aim], "reason": motion.reason})
+            metrics["threats"] = [r for r in metrics["threats"]
+                                  if not (r["obstacle"] == sphere.name and r["kind"] == "throw")]
         if motion is sphere.motion or not isinstance(motion, Ballistic):
             continue
         for report in metrics["threats"]:
@@ -160,6 +168,10 @@ def _add_resolved_throws(a: Assembled, context, metrics: dict) -> None:
                 report["aim"] = [float(x) for x in motion.aim]
                 report["launch_position"] = [float(x) for x in motion.launch_position]
                 report["aim_time_s"] = float(motion.aim_time_s)
+    metrics["throws_not_made"] = not_made
+    metrics["throws_not_made_total"] = len(not_made)
+    if not_made:
+        metrics.update(threat_totals(metrics["threats"]))
 
 
 def write_run(out_dir: Path, scenario: Scenario, assembled: Assembled, metrics: dict,

@@ -20,8 +20,10 @@ from sewb_drake.monitor import (
 )
 from sewb_drake.obstacles import (
     ABSENT_POSITION,
+    AIM_RAISE_STEP_M,
     AimedThrow,
     Ballistic,
+    NoThrow,
     PoleAttack,
     Region,
     ShaftEnd,
@@ -351,6 +353,50 @@ def test_aimed_throw_turns_until_its_path_is_clear_of_the_base():
         dc.replace(throw, min_path_clearance_m=-0.1).validate("throw")
 
 
+def test_aimed_throw_raises_a_low_aim_rather_than_throw_from_next_to_the_robot():
+    """A ball that must pass 0.6 m up at 2 m/s, from a hand at least 0.5 m up, leaves the
+    hand 0.36 m from its aim; with the robot a 0.1 m column at the aim no direction keeps
+    the hand 0.3 m off it. One step up (0.05 m) the flight is long enough."""
+
+    def clearance(p):
+        return float(np.linalg.norm(p[:2])) - 0.1
+
+    throw = AimedThrow(launch_time_s=0.0, offset=[0, 0, 0], speed=2.0, approach_yaw_deg=0.0,
+                       descent_deg=10.0, flight_time_s=0.4, lead=False, min_clearance_m=0.3,
+                       min_path_clearance_m=0.0, min_launch_height_m=0.5)
+    p_WE = np.array([0.0, 0.0, 0.6])
+    ball = throw.resolve(0.0, p_WE, np.zeros(3), clearance)
+    assert isinstance(ball, Ballistic)
+    np.testing.assert_allclose(ball.aim, [0.0, 0.0, 0.6 + AIM_RAISE_STEP_M], atol=1e-9)
+    assert clearance(np.array(ball.launch_position)) >= 0.3
+    np.testing.assert_allclose(ball.position_at(ball.aim_time_s), ball.aim, atol=1e-9)
+    # not allowed to raise it: the throw is not made, and the ball never enters the scene
+    none = dc.replace(throw, max_aim_raise_m=0.0).resolve(0.0, p_WE, np.zeros(3), clearance)
+    assert isinstance(none, NoThrow) and none.threats() == []
+    assert is_absent(none.position_at(0.1)) and np.all(none.velocity_at(0.1) == 0.0)
+    assert "0.3 m off the robot" in none.reason
+    np.testing.assert_allclose(none.aim, p_WE)
+    with pytest.raises(ScenarioError, match="max_aim_raise_m"):
+        dc.replace(throw, max_aim_raise_m=-0.1).validate("throw")
+
+
+def test_a_throw_not_made_is_listed_and_is_no_threat():
+    """A thrower who must stand 5 m off the robot in a 9 m hall cannot throw from 0.4 s
+    of flight: the run lists the throw in ``throws_not_made`` and counts no threat."""
+    scenario = realize_scenario(with_controller(load_scenario(
+        DIAGRAMS / "exp2_flying_balls.yaml", overrides=(
+            "{obstacles: [{name: b, radius: 0.1, motion: !AimedThrow {launch_time_s: 0.3, "
+            "offset: [0.0, 0.0, -0.1], speed: 2.0, flight_time_s: 0.4, "
+            "min_clearance_m: 5.0}}]}")), "sewb"))
+    _, metrics = simulate(scenario, duration_s=1.0)
+    assert metrics["throws_not_made_total"] == 1
+    (entry,) = metrics["throws_not_made"]
+    assert entry["obstacle"] == "b" and entry["launch_time_s"] == pytest.approx(0.3, abs=0.003)
+    assert "5.0 m off the robot" in entry["reason"]
+    assert metrics["threats_total"] == 0 and metrics["threats"] == []
+    assert metrics["min_obstacle_distance_m"] > 0.3  # nothing came
+
+
 def test_throw_at_robot_draws_are_seeded_and_within_their_ranges():
     spec = ThrowAtRobot(launch_time_range_s=[1.0, 2.0], speed_range=[1.5, 2.0],
                         flight_time_range_s=[0.3, 0.5])
@@ -371,7 +417,7 @@ def test_station_throws_at_a_still_robot_and_hits_the_ee():
     scenario = realize_scenario(load_scenario(DIAGRAMS / "exp2_flying_balls.yaml", overrides=(
         "{obstacles: [{name: b, radius: 0.1, motion: !AimedThrow {launch_time_s: 0.5, "
         "offset: [0.0, 0.0, -0.1], speed: 2.0, approach_yaw_deg: 90.0, descent_deg: 10.0, "
-        "flight_time_s: 0.35, min_clearance_m: 0.6}}]}")))
+        "flight_time_s: 0.35, min_clearance_m: 0.4}}]}")))
     station, world = MakeStation(scenario)
     simulator = Simulator(station)
     context = simulator.get_mutable_context()
@@ -389,6 +435,7 @@ def test_station_throws_at_a_still_robot_and_hits_the_ee():
     p_WE = KinematicsEvaluator(world.plant, world.robot_instance, world.ee_frame).ee_position(q)
     p = station.GetOutputPort("truth.obstacle_position").Eval(context)
     np.testing.assert_allclose(p, p_WE + [0.0, 0.0, -0.1], atol=1e-6)
+    np.testing.assert_allclose(ball.aim, p, atol=1e-6)  # made as drawn: the aim not raised
 
 
 # --- scenarios: draws, YAML, the sensor --------------------------------------------------
@@ -461,8 +508,8 @@ def test_short_seeded_run_of_each_scenario(name, duration):
                                                 "sewb"))
     assembled, metrics = simulate(scenario, duration_s=duration)
     assert metrics["simulated_s"] == pytest.approx(duration, abs=0.01)
-    assert metrics["threats_total"] == sum(len(threats_of(o.motion))
-                                           for o in scenario.obstacles)
+    assert metrics["threats_total"] + metrics.get("throws_not_made_total", 0) == sum(
+        len(threats_of(o.motion)) for o in scenario.obstacles)
     assert len(metrics["threats"]) == metrics["threats_total"]
     started = [t for t in metrics["threats"] if t["start_s"] <= duration]
     assert started, "the scenario's first threat should come within the short run"
