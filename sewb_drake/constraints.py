@@ -37,6 +37,7 @@ _GRAD_EPS = 1e-6
 _ZERO_U = np.zeros(NU)
 _ZERO_U.flags.writeable = False
 RELEASE_MARGIN_M = 0.05  # the base side lock is released at h_b > d_b + this [m]
+URGENCY_FLOOR_M = 0.02  # distances below this weigh as this in the braking fallback [m]
 
 
 @dc.dataclass(frozen=True)
@@ -44,6 +45,9 @@ class Rows:
     G: np.ndarray  # (k, 9)
     h: np.ndarray  # (k,)
     family: str
+    # per row, what one unit of its violation costs in the braking fallback relative to
+    # others (None: 1); see SewbPolicy's soft brake
+    urgency: np.ndarray | None = None
 
     @staticmethod
     def empty(family: str) -> Rows:
@@ -179,7 +183,7 @@ class BaseCbf:
     config: ControllerConfig
 
     def compute_qp_inequalities(self, tick: Tick) -> Rows:
-        rows, rhs = [], []
+        rows, rhs, urgency = [], [], []
         for b in tick.barriers.base:
             if np.linalg.norm(b.grad) < _GRAD_EPS:
                 continue
@@ -188,7 +192,9 @@ class BaseCbf:
                 h += float(b.nhat_W @ b.v_obstacle)
             rows.append(b.grad)
             rhs.append(h)
-        return Rows(np.array(rows).reshape(-1, NU), np.array(rhs), "base_cbf")
+            urgency.append(1.0 / max(b.h, URGENCY_FLOOR_M))
+        return Rows(np.array(rows).reshape(-1, NU), np.array(rhs), "base_cbf",
+                    np.array(urgency))
 
 
 @dc.dataclass(frozen=True)
@@ -275,7 +281,10 @@ class ArmCbf:
         h = -self.config.cbf_alpha * arm.h
         if self.config.time_varying:
             h -= arm.dh_dt
-        return Rows(g[None, :], np.array([h]), "arm_cbf")
+        # h_m ~ d^2 / 2, so its row is about d (grad d . u): per unit of closing speed
+        # relative to the distance, 1 / d^2
+        d = max(arm.min_distance - self.config.safety_margin_m, URGENCY_FLOOR_M)
+        return Rows(g[None, :], np.array([h]), "arm_cbf", np.array([1.0 / (d * d)]))
 
 
 @dc.dataclass(frozen=True)

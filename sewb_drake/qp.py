@@ -165,12 +165,18 @@ class SoftBrakeSolver:
         self._p.lb[n:] = 0.0
         self.last_status = ""
 
-    def solve(self, p: QpProblem) -> np.ndarray:
+    def solve(self, p: QpProblem, row_weight: np.ndarray | None = None) -> np.ndarray:
+        """``row_weight`` (m,) scales rows (A and lower alike): the same constraint, its
+        violation costing that much more."""
         n, q = self._n, self._p
         q.lb[:n], q.ub[:n] = p.lb, p.ub
-        q.A[:, :n] = p.A
         used = p.lower > -INF / 2
-        q.lower[:] = np.where(used, p.lower, -INF)
+        if row_weight is None:
+            q.A[:, :n] = p.A
+            q.lower[:] = np.where(used, p.lower, -INF)
+        else:
+            np.multiply(p.A, row_weight[:, None], out=q.A[:, :n])
+            q.lower[:] = np.where(used, p.lower * row_weight, -INF)
         q.ub[n:] = np.where(used, INF, 0.0)  # unused rows: no slack
         x = self._inner.solve(q)
         self.last_status = self._inner.last_status

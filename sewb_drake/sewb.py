@@ -85,6 +85,7 @@ class SewbPolicy:
         self.problem.lb[NU:] = self.problem.ub[NU:] = 0.0
         self._solver = make_solver(config.solver, nx, self.problem.num_rows)
         self._soft = SoftBrakeSolver(nx, self.problem.num_rows)
+        self._urgency = np.ones(self.problem.num_rows)  # per row of the last build_qp
         self._row_family: list[str] = []
         self.last_failure: tuple[NoSolutionFound, QpProblem] | None = None  # for diagnosis
 
@@ -100,6 +101,7 @@ class SewbPolicy:
         p.clear_rows()
         p.ub[NU:] = 0.0
         self._row_family = []
+        self._urgency[:] = 1.0
         k, s = 0, NU
         for block in blocks:
             if block.family in skip:
@@ -107,6 +109,8 @@ class SewbPolicy:
             r = len(block.h)
             p.A[k:k + r, :NU] = block.G
             p.lower[k:k + r] = block.h
+            if block.urgency is not None:
+                self._urgency[k:k + r] = block.urgency
             if self._num_slack and block.family in SOFT_FAMILIES:
                 for i in range(r):
                     p.A[k + i, s] = 1.0
@@ -147,7 +151,7 @@ class SewbPolicy:
                            float(x[NU:].sum()))
         p = self.build_qp(tick, blocks, ARM_DIRECTIONAL + BASE_DIRECTIONAL)
         try:
-            x = self._soft.solve(p)
+            x = self._soft.solve(p, self._urgency if self.config.brake_urgency else None)
             return Outcome(x[:NU], Fallback.SOFT_BRAKE, self._soft.last_status, {},
                            len(self._row_family))
         except NoSolutionFound as e:
