@@ -80,8 +80,8 @@ class ControllerConfig:
     rate_hz: float = 500.0  # control rate [Hz]
     cbf_alpha: float = 2.0  # class-K gain a in alpha(h) = -a h [1/s]
     # Braking fallback: weigh each CBF row's violation by 1 / its distance (closing speed
-    # relative to the distance), so the nearest threat is violated least.
-    brake_urgency: bool = False
+    # relative to the distance), so the nearest threat is violated least (sewb.py).
+    brake_urgency: bool = True
     safety_margin_m: float = 0.05  # distances enter h_b and h_m less this margin [m]
     aci_base: bool = True  # ACI rows for the base (paper Eq. aci with T_b)
     aci_arm: bool = True  # ACI rows for the arm (T_m)

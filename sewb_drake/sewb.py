@@ -13,8 +13,13 @@ it, checks the answer, and falls back when it must:
 3. on failure, without any ACI row ("cbf_only");
 4. on failure, a braking QP with the remaining rows made soft ("soft_brake"):
    min |u|^2 + rho |s|^2 s.t. G u + s >= h, s >= 0 and the velocity bounds. It always has
-   a solution; when the rows cannot all hold (an obstacle faster than the robot's escape),
-   it violates them the least. A plain stop would wait for the ball;
+   a solution; when the rows cannot all hold (an obstacle faster than the robot's escape,
+   two threats squeezing the robot), it violates them the least. A plain stop would wait
+   for the ball. With ``brake_urgency`` (the default) each CBF row is weighed by
+   1 / its distance first, the closing speed relative to the distance (the base's rows
+   by 1 / h_b; the arm's by 1 / d^2, h_m being about d^2 / 2, so that its row is about
+   d grad d): otherwise the arm's row, a tenth as steep at 0.1 m, looks cheap to violate
+   and the nearer threat is the one let through;
 5. if even that fails, zero velocity ("stop"), which satisfies every static CBF row while
    h >= 0.
 

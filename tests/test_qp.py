@@ -335,3 +335,60 @@ def test_policy_falls_back_when_the_full_qp_is_infeasible(kin_eval):
     np.testing.assert_allclose(out.u, np.r_[-1.5, np.zeros(NU - 1)], atol=1e-6)
     assert np.all(np.isfinite(out.u)) and np.all(np.abs(out.u) <= LIMITS.u_max + 1e-12)
     assert policy.last_failure is not None
+
+
+def _squeezed_tick(kin):
+    """A ball closing on the base from ahead (only backing off keeps its row: v <= -0.5)
+    while a pole closes on the arm from behind (only driving forward keeps its row:
+    v >= 0.5); the base's barrier is 0.3 m, the arm's distance 0.1 m after the margin.
+    Either row alone is feasible, the two together are not."""
+    grad_b = np.zeros(NU)
+    grad_b[0] = -1.0
+    base = BaseBarrier(obstacle=0, h=0.3, grad=grad_b, grad_predicted=grad_b.copy(),
+                       nhat_W=np.array([-1.0, 0.0, 0.0]), p_WO=kin.p_axle + [0.7, 0.0, 0.2],
+                       v_obstacle=np.array([-1.1, 0.0, 0.0]))  # -a h + nhat . v = -0.6 + 1.1
+    grad_m = np.zeros(NU)
+    grad_m[0] = 0.1  # about d grad d, d = 0.1 m
+    arm = ArmBarrier(h=0.002, grad=grad_m, grad_predicted=grad_m.copy(), dh_dt=-0.054,
+                     min_distance=0.1 + CONFIG.safety_margin_m)  # -a h - dh/dt = 0.05
+    return Tick(kin=kin, barriers=Barriers([base], arm), u_d=np.zeros(NU),
+                memory=Memory(np.zeros(1), np.zeros(NU)))
+
+
+def test_braking_fallback_with_urgency_spares_the_nearer_threat(kin_eval):
+    """Without weights the braking fallback's least violation favours the base's row (the
+    arm's h_m row is about d grad d: at 0.1 m a tenth as steep, so its violation looks
+    cheap) and the base backs off into the pole at the arm. With ``brake_urgency`` each
+    CBF row counts per unit of closing speed relative to its distance, and the nearer
+    threat, the arm's, is violated least."""
+    kin = kin_eval(_q_home())
+    plain = SewbPolicy(config=CONFIG, limits=LIMITS, num_obstacles=1)(_squeezed_tick(kin))
+    urgent = SewbPolicy(config=dc.replace(CONFIG, brake_urgency=True), limits=LIMITS,
+                        num_obstacles=1)(_squeezed_tick(kin))
+    assert plain.fallback == urgent.fallback == Fallback.SOFT_BRAKE
+    v_plain, v_urgent = plain.u[0], urgent.u[0]
+    assert v_plain < -0.4  # the base's row nearly kept: the arm's short by 0.9 m/s
+    assert v_urgent > 0.3  # the arm's row nearly kept
+    arm_short, base_short = 0.5 - v_urgent, v_urgent + 0.5  # in closing speed [m/s]
+    assert arm_short < 0.25 * base_short
+    for out in (plain, urgent):
+        assert np.all(np.isfinite(out.u)) and np.all(np.abs(out.u) <= LIMITS.u_max + 1e-12)
+
+
+def test_soft_brake_row_weights_scale_the_violation_not_the_rows():
+    """Two rows that cannot both hold (x >= 1 and x <= -1, i.e. -x >= 1): equal weights
+    split the violation, a heavier row is violated less; a feasible problem's answer does
+    not depend on the weights."""
+    from sewb_drake.qp import SoftBrakeSolver
+
+    p = QpProblem.allocate(1, 2)
+    p.lb[:], p.ub[:] = -5.0, 5.0
+    p.A[:, 0] = [1.0, -1.0]
+    p.lower[:] = [1.0, 1.0]
+    soft = SoftBrakeSolver(1, 2)
+    assert soft.solve(p)[0] == pytest.approx(0.0, abs=1e-6)
+    x = soft.solve(p, np.array([3.0, 1.0]))[0]
+    assert x == pytest.approx(0.8, abs=1e-3)  # min 9 (1 - x)^2 + (1 + x)^2
+    p.lower[:] = [1.0, -3.0]  # x >= 1 and x <= 3: feasible, the least |x| is 1 (less
+    # about 1 / rho: |x|^2 is traded against the slack's rho s^2)
+    assert soft.solve(p, np.array([3.0, 1.0]))[0] == pytest.approx(1.0, abs=1e-4)
