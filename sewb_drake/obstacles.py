@@ -642,7 +642,7 @@ class NoThrow:
     keeps the thrower's rules."""
 
     launch_time_s: float
-    aim: Vec3  # the point it was to be thrown at [m, W]
+    aim: Vec3  # what it was to be thrown at: the EE plus the offset at the launch [m, W]
     reason: str
 
     def position_at(self, t: float) -> np.ndarray:

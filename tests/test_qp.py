@@ -362,9 +362,10 @@ def test_braking_fallback_with_urgency_spares_the_nearer_threat(kin_eval):
     CBF row counts per unit of closing speed relative to its distance, and the nearer
     threat, the arm's, is violated least."""
     kin = kin_eval(_q_home())
-    plain = SewbPolicy(config=CONFIG, limits=LIMITS, num_obstacles=1)(_squeezed_tick(kin))
-    urgent = SewbPolicy(config=dc.replace(CONFIG, brake_urgency=True), limits=LIMITS,
-                        num_obstacles=1)(_squeezed_tick(kin))
+    assert CONFIG.brake_urgency  # the default
+    plain = SewbPolicy(config=dc.replace(CONFIG, brake_urgency=False), limits=LIMITS,
+                       num_obstacles=1)(_squeezed_tick(kin))
+    urgent = SewbPolicy(config=CONFIG, limits=LIMITS, num_obstacles=1)(_squeezed_tick(kin))
     assert plain.fallback == urgent.fallback == Fallback.SOFT_BRAKE
     v_plain, v_urgent = plain.u[0], urgent.u[0]
     assert v_plain < -0.4  # the base's row nearly kept: the arm's short by 0.9 m/s

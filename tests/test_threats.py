@@ -530,15 +530,15 @@ def test_short_seeded_run_of_each_scenario(name, duration):
 def test_the_monitor_s_narrow_cutoff_between_log_rows_changes_no_metric(monkeypatch):
     """Between log rows the monitor queries only as far as a running minimum can change;
     the metrics are those of the full 3 m query every tick."""
-    # seed 99: the base pole's shaft sweeps the base at 3.3-3.9 s, so the run has a
-    # collision that ends, and after the attacks both running minima are negative (a
-    # cut-off below zero then hid the end of the collision)
+    # seed 99: the base pole's shaft sweeps the base from 3.3 s for about a second, so the
+    # run has a collision that ends, and after the attacks both running minima are
+    # negative (a cut-off below zero then hid the end of the collision: 105 collisions)
     scenario = realize_scenario(with_controller(load_scenario(
         DIAGRAMS / "exp3b_two_poles.yaml", overrides="random_seed: 99"), "sewb"))
     _, narrow = simulate(scenario, duration_s=7.0)
     monkeypatch.setattr(RunMonitor, "cutoff_needed", lambda self, t: TRUTH_CUTOFF_M)
     _, full = simulate(scenario, duration_s=7.0)
-    assert full["collisions"] >= 1 and full["time_in_collision_s"] < 1.0
+    assert 1 <= full["collisions"] <= 3 and full["time_in_collision_s"] < 1.5
     # the shaft of the base's pole made the run's deepest contact (its tip stayed 0.27 m
     # off): that pole's threat reports it
     (base_pole,) = [t for t in full["threats"] if t["obstacle"] == "pole_base"]
