@@ -163,20 +163,18 @@ class SoftBrakeSolver:
         self._p.H = np.diag(np.concatenate([np.full(n, 2.0), np.full(m, 2.0 * rho)]))
         self._p.A[:, n:] = np.eye(m)
         self._p.lb[n:] = 0.0
+        self._ones = np.ones(m)
         self.last_status = ""
 
     def solve(self, p: QpProblem, row_weight: np.ndarray | None = None) -> np.ndarray:
         """``row_weight`` (m,) scales rows (A and lower alike): the same constraint, its
         violation costing that much more."""
         n, q = self._n, self._p
+        w = self._ones if row_weight is None else row_weight
         q.lb[:n], q.ub[:n] = p.lb, p.ub
         used = p.lower > -INF / 2
-        if row_weight is None:
-            q.A[:, :n] = p.A
-            q.lower[:] = np.where(used, p.lower, -INF)
-        else:
-            np.multiply(p.A, row_weight[:, None], out=q.A[:, :n])
-            q.lower[:] = np.where(used, p.lower * row_weight, -INF)
+        np.multiply(p.A, w[:, None], out=q.A[:, :n])
+        q.lower[:] = np.where(used, p.lower * w, -INF)
         q.ub[n:] = np.where(used, INF, 0.0)  # unused rows: no slack
         x = self._inner.solve(q)
         self.last_status = self._inner.last_status

@@ -90,7 +90,7 @@ class SewbPolicy:
         self.problem.lb[NU:] = self.problem.ub[NU:] = 0.0
         self._solver = make_solver(config.solver, nx, self.problem.num_rows)
         self._soft = SoftBrakeSolver(nx, self.problem.num_rows)
-        self._urgency = np.ones(self.problem.num_rows)  # per row of the last build_qp
+        self._urgency = np.ones(self.problem.num_rows)  # row weights of the soft brake
         self._row_family: list[str] = []
         self.last_failure: tuple[NoSolutionFound, QpProblem] | None = None  # for diagnosis
 
@@ -106,7 +106,6 @@ class SewbPolicy:
         p.clear_rows()
         p.ub[NU:] = 0.0
         self._row_family = []
-        self._urgency[:] = 1.0
         k, s = 0, NU
         for block in blocks:
             if block.family in skip:
@@ -114,8 +113,6 @@ class SewbPolicy:
             r = len(block.h)
             p.A[k:k + r, :NU] = block.G
             p.lower[k:k + r] = block.h
-            if block.urgency is not None:
-                self._urgency[k:k + r] = block.urgency
             if self._num_slack and block.family in SOFT_FAMILIES:
                 for i in range(r):
                     p.A[k + i, s] = 1.0
@@ -124,6 +121,21 @@ class SewbPolicy:
             self._row_family += [block.family] * r
             k += r
         return p
+
+    def _row_urgency(self, blocks: list[Rows], skip: tuple[str, ...]) -> np.ndarray | None:
+        """The soft brake's row weights, in build_qp's row order (None: unweighted)."""
+        if not self.config.brake_urgency:
+            return None
+        w = self._urgency
+        w[:] = 1.0
+        k = 0
+        for block in blocks:
+            if block.family in skip:
+                continue
+            if block.urgency is not None:
+                w[k:k + len(block.h)] = block.urgency
+            k += len(block.h)
+        return w
 
     def _solve_checked(self, p: QpProblem) -> tuple[np.ndarray, np.ndarray]:
         """The solution x = (u, s) and the margin of the used rows (all rows G x >= h)."""
@@ -154,9 +166,10 @@ class SewbPolicy:
             return Outcome(x[:NU], fallback, self._solver.last_status,
                            self._active(p, x, margin), len(self._row_family),
                            float(x[NU:].sum()))
-        p = self.build_qp(tick, blocks, ARM_DIRECTIONAL + BASE_DIRECTIONAL)
+        skip = ARM_DIRECTIONAL + BASE_DIRECTIONAL
+        p = self.build_qp(tick, blocks, skip)
         try:
-            x = self._soft.solve(p, self._urgency if self.config.brake_urgency else None)
+            x = self._soft.solve(p, self._row_urgency(blocks, skip))
             return Outcome(x[:NU], Fallback.SOFT_BRAKE, self._soft.last_status, {},
                            len(self._row_family))
         except NoSolutionFound as e:
