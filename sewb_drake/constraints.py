@@ -9,6 +9,7 @@ the barrier values and gradients they share are evaluated once per tick into
 family                    row                                         paper
 ========================  ==========================================  ===============
 BaseCbf                   grad h_b . u >= -a h_b (+ n . v_obs)        Eq. cbf, §5.1
+BaseLanding               grad h_L . u >= s - a (h_L + s tau_L)       (ours, landing.py)
 BaseAci                   l*_b . u >= k_b (d_b - h_b)                 Eq. aci, d_b
 ArmCbf                    grad h_m . u >= -a h_m (- dh_m/dt)          Eq. cbf, §5.1
 ArmAci                    l*_m . u >= k_m (d_m - h_m)                 Eq. aci, d_m
@@ -29,6 +30,7 @@ import numpy as np
 
 from sewb_drake import aci, barriers
 from sewb_drake.kinematics import Kinematics
+from sewb_drake.landing import LandingBarrier
 from sewb_drake.robot import NU, RobotLimits
 from sewb_drake.scenario import ControllerConfig
 from sewb_drake.world_model import BASE, PairSet
@@ -56,21 +58,30 @@ class Rows:
 
 @dc.dataclass
 class Memory:
-    """What the ACI carries from one tick to the next (kept in the system's Context)."""
+    """What the ACI and the landing barrier carry from one tick to the next (kept in the
+    system's Context)."""
 
     base_side: np.ndarray  # (num_obstacles,) locked circulation sense, 0 = none
     arm_l_prev: np.ndarray  # (9,) previous l*_m, zeros when the arm ACI was off
+    # (num_obstacles,) the way the base drives out from under each ball's path (+1 ahead,
+    # -1 back), 0 = none (landing.escape_sense); None: zeros
+    landing_sense: np.ndarray | None = None
+
+    def __post_init__(self):
+        if self.landing_sense is None:
+            self.landing_sense = np.zeros(len(self.base_side))
 
     @staticmethod
     def size(num_obstacles: int) -> int:
-        return num_obstacles + NU
+        return 2 * num_obstacles + NU
 
     def to_vector(self) -> np.ndarray:
-        return np.concatenate([self.base_side, self.arm_l_prev])
+        return np.concatenate([self.base_side, self.arm_l_prev, self.landing_sense])
 
     @staticmethod
     def from_vector(x: np.ndarray, num_obstacles: int) -> Memory:
-        return Memory(x[:num_obstacles].copy(), x[num_obstacles:num_obstacles + NU].copy())
+        n = num_obstacles
+        return Memory(x[:n].copy(), x[n:n + NU].copy(), x[n + NU:2 * n + NU].copy())
 
 
 @dc.dataclass
@@ -100,6 +111,8 @@ class Barriers:
     # Per obstacle near any part of the robot, the closest pair (base or arm) as a barrier
     # through all inputs: what the base ACI circulates with "closest_part".
     closest: list[BaseBarrier] = dc.field(default_factory=list)
+    # Per ball coming down on the deck: where and when (sewb_drake/landing.py).
+    landing: list[LandingBarrier] = dc.field(default_factory=list)
 
 
 @dc.dataclass
@@ -195,6 +208,25 @@ class BaseCbf:
             urgency.append(1.0 / max(b.h, URGENCY_FLOOR_M))
         return Rows(np.array(rows).reshape(-1, NU), np.array(rhs), "base_cbf",
                     np.array(urgency))
+
+
+_NO_LANDING = Rows.empty("base_landing")  # shared, never written to
+
+
+@dc.dataclass(frozen=True)
+class BaseLanding:
+    """The landing rows grad_u h_L . u >= s - alpha H (sewb_drake/landing.py)."""
+
+    config: ControllerConfig
+
+    def compute_qp_inequalities(self, tick: Tick) -> Rows:
+        c = self.config
+        bars = tick.barriers.landing
+        if not bars:
+            return _NO_LANDING
+        return Rows(np.array([b.grad for b in bars]),
+                    np.array([c.landing_escape_speed - c.cbf_alpha * b.H for b in bars]),
+                    "base_landing", np.array([1.0 / max(b.H, URGENCY_FLOOR_M) for b in bars]))
 
 
 @dc.dataclass(frozen=True)
@@ -356,6 +388,8 @@ class SelfCollisionReach:
 def make_families(config: ControllerConfig, limits: RobotLimits) -> list:
     """The families of a controller configuration, in row order."""
     families: list = [BaseCbf(config)]
+    if config.base_landing:
+        families.append(BaseLanding(config))
     if config.aci_base:
         families.append(BaseAci(config))
     families.append(ArmCbf(config))
@@ -386,8 +420,10 @@ def directional_rows(config: ControllerConfig, num_obstacles: int) -> int:
 
 def max_rows(config: ControllerConfig, num_obstacles: int) -> int:
     """Rows of the primary QP at most: the CBF rows (one per obstacle for the base, one for
-    the arm), the directional rows, 7 joint limits and the reach barrier."""
-    return num_obstacles + 1 + directional_rows(config, num_obstacles) + 7 + 1
+    the arm), the landing rows (one per obstacle), the directional rows, 7 joint limits and
+    the reach barrier."""
+    landing = num_obstacles if config.base_landing else 0
+    return num_obstacles + landing + 1 + directional_rows(config, num_obstacles) + 7 + 1
 
 
 def cutoff_distance(config: ControllerConfig) -> float:

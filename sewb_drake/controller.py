@@ -64,7 +64,8 @@ def MakeController(scenario: Scenario, profiler: TickProfiler | None = None) -> 
         config=scenario.nominal, limits=limits, kinematics=kin))
     sewb = builder.AddNamedSystem("sewb", SewbController(
         config=scenario.controller, limits=limits, world=world, kinematics=kin,
-        profiler=profiler, nominal=scenario.nominal))
+        profiler=profiler, nominal=scenario.nominal,
+        predictor_horizon_s=scenario.predictor.horizon_s))
 
     state_ports = [positions.GetInputPort("mm.state_measured"),
                    task.GetInputPort("mm.state_measured"),

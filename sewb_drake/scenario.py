@@ -137,6 +137,12 @@ class ControllerConfig:
     # Add dh/dt of a moving obstacle (-nhat . v_obs, from the predictor) to the CBF rows.
     # The paper's Eq. cbf omits it (false); with it the CBF sees a ball coming.
     time_varying: bool = True
+    # The landing barrier (sewb_drake/landing.py, not in the paper): a ball coming down on
+    # the deck within landing_horizon_s gives a row that drives the base out from under
+    # where it will land, at escape speed s = landing_escape_speed [m/s], from the throw on.
+    base_landing: bool = True
+    landing_escape_speed: float = 1.0  # s [m/s]; below the base's top speed
+    landing_horizon_s: float = 1.0  # balls landing later than this add no row [s]
     gamma_jl: float = 0.1  # joint-limit barrier gain (Eq. jl) [1/s]
     gamma_sc: float = 0.1  # self-collision reach barrier gain (Eq. sc) [1/s]
     reach_max_m: float = 0.85  # p_max of the reach barrier [m]
@@ -330,8 +336,11 @@ def validate_scenario(s: Scenario) -> None:
     _check(_finite_pos(c.rate_hz), "controller.rate_hz", c.rate_hz, "> 0 [Hz]")
     _check(0 < c.zeta < 1, "controller.zeta", c.zeta, "in (0, 1)")
     for key in ("cbf_alpha", "d_b", "d_m", "aci_gain_base", "aci_gain_arm", "softmin_z",
-                "gamma_jl", "gamma_sc", "reach_max_m", "cutoff_m"):
+                "gamma_jl", "gamma_sc", "reach_max_m", "cutoff_m", "landing_escape_speed",
+                "landing_horizon_s"):
         _check(_finite_pos(getattr(c, key)), f"controller.{key}", getattr(c, key), "> 0")
+    _check(c.landing_escape_speed < s.robot.base_v_max, "controller.landing_escape_speed",
+           c.landing_escape_speed, f"< robot.base_v_max = {s.robot.base_v_max} [m/s]")
     _check(c.l_star in ("closed_form", "sampling"), "controller.l_star", c.l_star,
            "'closed_form' or 'sampling'")
     _check(c.l_star_samples >= 2, "controller.l_star_samples", c.l_star_samples, ">= 2")

@@ -108,9 +108,9 @@ class SewbPolicy:
         self._row_family = []
         k, s = 0, NU
         for block in blocks:
-            if block.family in skip:
-                continue
             r = len(block.h)
+            if r == 0 or block.family in skip:
+                continue
             p.A[k:k + r, :NU] = block.G
             p.lower[k:k + r] = block.h
             if self._num_slack and block.family in SOFT_FAMILIES:

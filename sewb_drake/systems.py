@@ -6,6 +6,8 @@ robot.py, generalized velocities of the plant (planar joint in W, then the arm).
 
 from __future__ import annotations
 
+import math
+
 import numpy as np
 from pydrake.common.value import AbstractValue
 from pydrake.geometry import QueryObject
@@ -19,6 +21,7 @@ from pydrake.systems.framework import (
 
 from sewb_drake.constraints import Memory, Tick, cutoff_distance, evaluate_barriers
 from sewb_drake.kinematics import KinematicsEvaluator, point_gradients
+from sewb_drake.landing import landing_barriers, static_room, time_to_height
 from sewb_drake.mpc import MpcPolicy
 from sewb_drake.neo import NeoPolicy
 from sewb_drake.nominal import HolisticNominal
@@ -233,9 +236,28 @@ class SewbController(LeafSystem):
 
     def __init__(self, *, config: ControllerConfig, limits: RobotLimits, world: WorldModel,
                  kinematics: KinematicsEvaluator, profiler: TickProfiler | None = None,
-                 nominal: NominalConfig | None = None):
+                 nominal: NominalConfig | None = None, predictor_horizon_s: float = 0.25):
         super().__init__()
         self._config = config
+        # The landing barrier reads the predictor's vertical acceleration back from its
+        # prediction, a_z = 2 (p_pred - p - v dt)_z / dt^2, dt = the predictor's horizon.
+        self._footprint = world.base_footprint() if config.base_landing else None
+        if config.base_landing and self._footprint is None:
+            raise ValueError("controller.base_landing = true: needs the base's collision "
+                             "geometry to be one upright cylinder on its axis (the deck); "
+                             "set base_landing: false for this robot model")
+        if not predictor_horizon_s > 0:
+            raise ValueError(f"SewbController: predictor_horizon_s = {predictor_horizon_s!r}: "
+                             "expected > 0 [s]")
+        self._horizon = float(predictor_horizon_s)
+        self._v_prev = 0.0
+        self._v_max = float(limits.u_max[0])
+        # The balls in free flight (kind "airborne") and the height their centre must be
+        # above to come down on the deck (z_L of landing.py) [m].
+        fp, r = self._footprint, world.sphere_radius
+        self._falling = [] if fp is None else [
+            (k, fp.top_m + float(r[k]) + config.safety_margin_m)
+            for k, kind in enumerate(world.sphere_kinds) if kind == "airborne"]
         # Baselines with the same ports and world model: NEO's single QP or the MPC instead
         # of SEWB's nominal + primary QP.
         self._baseline = (NeoPolicy(config=config, nominal=nominal or NominalConfig(),
@@ -273,6 +295,36 @@ class SewbController(LeafSystem):
         self.DeclareVectorOutputPort("sewb.status", len(STATUS_FIELDS), self._calc_status,
                                      {self.xd_ticket()})
 
+    def _landing(self, kin, p: np.ndarray, pred: np.ndarray, bars,
+                 senses: np.ndarray) -> list:
+        """The landing barriers of the balls that come down on the deck plane within the
+        horizon (sewb_drake/landing.py); ``senses`` (memory) keeps each ball's way while it
+        has one. Most ticks have no such ball: the test is a few floats per ball."""
+        c, dt = self._config, self._horizon
+        v = self._v_obstacles
+        down, a_down = [], []
+        for k, z_L in self._falling:
+            z, vz = float(p[k, 2]), float(v[k, 2])
+            if not z > z_L:  # below the plane, or no position (NaN)
+                continue
+            a_z = 2.0 * (float(pred[k, 2]) - z - vz * dt) / (dt * dt)
+            if math.isfinite(a_z) and time_to_height(z, vz, a_z, z_L, c.landing_horizon_s):
+                down.append(k)
+                a_down.append(a_z)
+        if not down:
+            senses[:] = 0.0
+            return []
+        out = landing_barriers(kin, p[down], v[down], np.array(a_down),
+                               self._world.sphere_radius[down], self._footprint,
+                               c.safety_margin_m, c.landing_escape_speed, c.landing_horizon_s,
+                               self._v_max, self._v_prev, static_room(bars.base, len(p)), down,
+                               senses)
+        kept = {b.obstacle for b in out}
+        for k in range(len(senses)):
+            if k not in kept:
+                senses[k] = 0.0
+        return out
+
     @property
     def policy(self) -> SewbPolicy:
         return self._policy
@@ -284,6 +336,7 @@ class SewbController(LeafSystem):
         x = context.get_discrete_state(self._xd).get_value()
         status = x[NU + self._memory_size:].copy()
         memory = Memory.from_vector(x[NU:NU + self._memory_size], self._num_obstacles)
+        self._v_prev = float(x[0])  # the last command's forward speed [m/s]
         u, tick_status = self._tick(context, memory, status, prof)
         out = discrete_state.get_mutable_vector(self._xd).get_mutable_value()
         out[:NU] = u
@@ -315,6 +368,8 @@ class SewbController(LeafSystem):
         self._v_obstacles[:n] = v if all_finite(v) else np.nan_to_num(v)
         v_pairs = self._world.pair_velocities(pairs, self._v_obstacles, p, pred)
         bars = evaluate_barriers(kin, pairs, grad, v_pairs, self._config, self._m_arm, n)
+        if self._footprint is not None and self._baseline is None:
+            bars.landing = self._landing(kin, p, pred, bars, memory.landing_sense)
         lap("gradients")
         if self._baseline is not None:
             u, ok = self._baseline(kin, self._target_in.Eval(context), pairs, grad, v_pairs)

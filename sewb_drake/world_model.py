@@ -46,6 +46,7 @@ from pydrake.multibody.tree import SpatialInertia, UnitInertia
 from pydrake.systems.framework import DiagramBuilder
 from pydrake.systems.rendering import MultibodyPositionToGeometryPose
 
+from sewb_drake.landing import BaseFootprint
 from sewb_drake.obstacles import (
     Box,
     Cylinder,
@@ -140,6 +141,7 @@ class WorldModel:
     def __init__(self, *, robot: RobotConfig, spheres: typing.Sequence[SphereObstacle],
                  statics: typing.Sequence[StaticObstacle], with_predicted: bool):
         self.num_spheres = len(spheres)
+        self.sphere_kinds = [s.kind for s in spheres]  # SphereObstacle.kind per sphere
         self.num_static = len(statics)
         self.with_predicted = with_predicted
         self.plant = MultibodyPlant(time_step=0.0)
@@ -257,6 +259,26 @@ class WorldModel:
             self._slot_t[n + k] = X.translation()
         self.num_arm_geometries = sum(
             1 for r in self._roles.values() if isinstance(r, RobotGeometry) and r.part == ARM)
+
+    @property
+    def sphere_radius(self) -> np.ndarray:
+        """(num_spheres,) each sphere obstacle's radius [m]; 0 for a shaft."""
+        return self._sphere_radius
+
+    def base_footprint(self) -> BaseFootprint | None:
+        """The base's collision geometry as the landing barrier's deck, if it is one
+        upright cylinder on the base's axis; else None."""
+        ids = self.plant.GetCollisionGeometriesForBody(self.base_body)
+        if len(ids) != 1:
+            return None
+        inspector = self.scene_graph.model_inspector()
+        shape = inspector.GetShape(ids[0])
+        X = inspector.GetPoseInFrame(ids[0])
+        upright = abs(X.rotation().matrix()[2, 2] - 1.0) < 1e-9
+        if not (isinstance(shape, CylinderShape) and upright and abs(X.translation()[1]) < 1e-9):
+            return None
+        return BaseFootprint(float(X.translation()[0]), shape.radius(),
+                             float(X.translation()[2]) + shape.length() / 2)
 
     def _filter_collisions(self) -> None:
         manager = self.scene_graph.collision_filter_manager()

@@ -1,0 +1,242 @@
+"""The landing barrier (sewb_drake/landing.py): where a falling ball meets the deck plane,
+its gradient against finite differences, its row, and a ball dropped onto the deck."""
+
+import math
+import xml.etree.ElementTree as ET
+
+import numpy as np
+import pytest
+
+from sewb_drake.constraints import URGENCY_FLOOR_M, Barriers, BaseLanding, Memory, Tick
+from sewb_drake.kinematics import Kinematics
+from sewb_drake.landing import (
+    SENSE_HYSTERESIS_M,
+    BaseFootprint,
+    along_track_clearance,
+    escape_sense,
+    landing_barriers,
+    static_room,
+    time_to_height,
+)
+from sewb_drake.robot import NU, input_map
+from sewb_drake.run import simulate
+from sewb_drake.scenario import ControllerConfig, load_scenario, project_root, with_controller
+from sewb_drake.world_model import WorldModel
+
+G = 9.81
+DECK = BaseFootprint(offset_m=0.1, radius_m=0.35, top_m=0.4)
+
+
+def _kin(x: float, y: float, phi: float) -> Kinematics:
+    return Kinematics.make(np.array([x, y, phi] + [0.0] * 7), np.zeros(3), np.zeros((6, NU)))
+
+
+def test_time_to_height_is_the_falling_root_of_the_parabola():
+    # dropped from rest: z_L = z - g tau^2 / 2
+    assert time_to_height(1.0, 0.0, -G, 0.5, 2.0) == pytest.approx(math.sqrt(2 * 0.5 / G))
+    # thrown up at 2 m/s from 0.7 m: the second (falling) crossing of 0.5 m
+    tau = time_to_height(0.7, 2.0, -G, 0.5, 2.0)
+    assert 0.7 + 2.0 * tau - 0.5 * G * tau ** 2 == pytest.approx(0.5)
+    assert 2.0 - G * tau < 0  # coming down there
+    assert time_to_height(0.7, -1.0, 0.0, 0.5, 2.0) == pytest.approx(0.2)  # no acceleration
+
+
+@pytest.mark.parametrize("z, vz, az, horizon", [
+    (0.4, -1.0, -G, 2.0),  # already below the plane: the CBF rows' job
+    (1.0, 1.0, 0.0, 2.0),  # rising, never turned
+    (1.0, 0.0, 2.0, 2.0),  # pushed up
+    (3.0, 0.0, -G, 0.5),  # lands after the horizon
+])
+def test_time_to_height_is_none_when_it_does_not_come_down_in_time(z, vz, az, horizon):
+    assert time_to_height(z, vz, az, 0.5, horizon) is None
+
+
+def test_the_path_below_the_deck_plane_gives_its_nearest_point_and_clearance():
+    """A ball lobbed across the base from its right, 0.1 m behind the deck centre: the path
+    from the deck plane down to the floor crosses the heading's line, where the base has
+    the farthest to drive (forward, away from the ball's side) to clear it."""
+    kin = _kin(1.0, 2.0, 0.0)  # deck centre c = (1.1, 2.0)
+    r, margin, s = 0.1, 0.05, 1.0
+    p = np.array([[1.0, 1.2, 0.9]])
+    v = np.array([[0.0, 1.6, 1.0]])
+    (b,) = landing_barriers(kin, p, v, np.array([-G]), np.array([r]), DECK, margin, s, 2.0)
+    z_L = DECK.top_m + r + margin
+    tau1 = (1.0 + math.sqrt(1.0 + 2 * G * (0.9 - z_L))) / G  # down to the deck plane
+    tau2 = (1.0 + math.sqrt(1.0 + 2 * G * (0.9 - r))) / G  # down to the floor
+    y1, y2 = 1.2 + 1.6 * tau1, 1.2 + 1.6 * tau2
+    assert y1 < 2.0 < y2  # the path crosses the heading's line
+    np.testing.assert_allclose(b.p_P, [1.0, 2.0], atol=1e-12)
+    assert b.tau_P == pytest.approx((2.0 - 1.2) / 1.6)
+    assert b.h_L == pytest.approx(0.1 - (0.35 + r + margin))  # drive rho - 0.1 forward
+    np.testing.assert_allclose(b.grad[:2], [1.0, 0.0], atol=1e-12)
+    assert b.H == pytest.approx(b.h_L + s * b.tau_P)
+
+
+def test_a_ball_landing_short_of_the_base_is_measured_at_its_end_nearest_the_base():
+    kin = _kin(0.0, 0.0, 0.0)  # c = (0.1, 0)
+    p = np.array([[2.0, 0.0, 1.0]])
+    v = np.array([[-0.5, 0.0, 0.0]])  # dropped, drifting towards the base
+    (b,) = landing_barriers(kin, p, v, np.array([-G]), np.array([0.1]), DECK, 0.05, 1.0, 2.0)
+    tau2 = math.sqrt(2 * (1.0 - 0.1) / G)
+    np.testing.assert_allclose(b.p_P, [2.0 - 0.5 * tau2, 0.0])
+    assert b.tau_P == pytest.approx(tau2) and b.h_L > 1.0
+    np.testing.assert_allclose(b.grad[:2], [-1.0, 0.0])  # backing away opens it
+
+
+def test_a_ball_landing_beside_the_centre_is_escaped_along_the_heading():
+    """Where the Euclidean distance's gradient has no (v, omega) part (the point is
+    straight left of the centre), the along-track clearance still says: drive."""
+    rho = 0.5
+    h, g_v, _ = along_track_clearance(0.0, 0.3, 0.1, rho, 1.0)
+    assert h == pytest.approx(-math.sqrt(rho ** 2 - 0.3 ** 2)) and g_v == 1.0
+    h, g_v, _ = along_track_clearance(0.0, 0.3, 0.1, rho, -1.0)
+    assert h == pytest.approx(-0.4) and g_v == -1.0
+    # continuous at the band's edge, and outside it the distance to its corner point
+    inside = along_track_clearance(0.2, rho - 1e-9, 0.1, rho, -1.0)[0]
+    outside = along_track_clearance(0.2, rho + 1e-9, 0.1, rho, -1.0)[0]
+    assert inside == pytest.approx(0.2, abs=1e-4) and outside == pytest.approx(0.2, abs=1e-6)
+    assert along_track_clearance(0.3, rho + 0.4, 0.1, rho, 1.0)[0] == pytest.approx(0.5)
+
+
+def test_the_escape_goes_away_from_the_path_or_on_the_way_it_is_driving():
+    rho, reach = 0.5, 2.0
+    assert escape_sense(0.3, 0.0, rho, reach, 0.0) == -1.0  # away: back
+    assert escape_sense(-0.3, 0.0, rho, reach, 0.0) == 1.0  # away: ahead
+    assert escape_sense(0.3, 0.0, rho, reach, 1.0) == -1.0  # far ahead: back, however driving
+    assert escape_sense(0.5 * SENSE_HYSTERESIS_M, 0.0, rho, reach, 1.0) == 1.0  # near: on
+    assert escape_sense(-0.5 * SENSE_HYSTERESIS_M, 0.0, rho, reach, -0.7) == -1.0
+
+
+def test_the_escape_keeps_its_way_while_both_ways_make_it():
+    """The estimate of the path wanders: a way once chosen is kept while it does not fall
+    short, even with the path now on its side."""
+    rho, reach = 0.5, 2.0
+    assert escape_sense(0.2, 0.0, rho, reach, 1.0, locked=1.0) == 1.0
+    assert escape_sense(0.2, 0.0, rho, 0.6, 1.0, locked=1.0) == -1.0  # ahead 0.7 m: short
+
+
+def test_the_escape_does_not_drive_into_a_wall_when_the_other_way_is_open():
+    rho, lx, reach = 0.5, -0.02, 1.0  # backing needs 0.52 m, going ahead 0.48 m
+    assert escape_sense(lx, 0.0, rho, reach, -1.0) == -1.0  # keeps backing...
+    assert escape_sense(lx, 0.0, rho, reach, -1.0, room=(0.24, 1.3)) == 1.0  # ...not into it
+    assert escape_sense(lx, 0.0, rho, reach, -1.0, room=(0.24, 0.22)) == -1.0  # both as shut
+    # away is shut, but ahead is too far to make in time: the shorter shortfall, back
+    assert escape_sense(0.34, 0.0, rho, 0.58, -0.6, room=(0.08, 2.0)) == -1.0
+    assert escape_sense(0.3, 0.0, rho, 1.0, 0.0, room=(0.1, 2.0)) == 1.0  # ahead makes it
+
+
+def test_static_room_is_the_drive_left_before_each_wall():
+    class B:  # the fields of a BaseBarrier that static_room reads
+        def __init__(self, obstacle, h, g_v):
+            self.obstacle, self.h, self.grad = obstacle, h, np.array([g_v] + [0.0] * 8)
+
+    bars = [B(0, 0.1, 1.0),  # a ball: not a wall
+            B(3, 0.18, 0.72),  # behind (driving back closes it): 0.25 m
+            B(4, 0.6, 0.5), B(5, 1.1, -0.84)]  # behind, farther; ahead: 1.31 m
+    back, ahead = static_room(bars, num_spheres=2)
+    assert back == pytest.approx(0.25) and ahead == pytest.approx(1.1 / 0.84)
+    assert static_room([], 2) == (math.inf, math.inf)
+
+
+@pytest.mark.parametrize("sense", [1.0, -1.0])
+@pytest.mark.parametrize("lx, ly", [(0.1, 0.2), (-0.3, -0.35), (0.2, 0.7), (-0.4, -0.9)])
+def test_along_track_gradient_matches_the_motion_of_the_point(lx, ly, sense):
+    """dh/dt from (d lx/dt, d ly/dt) = (omega ly - v, -omega (lx + o)) by finite steps."""
+    o, rho, eps = 0.1, 0.5, 1e-7
+    h, g_v, g_w = along_track_clearance(lx, ly, o, rho, sense)
+    for v, w in ((1.0, 0.0), (0.0, 1.0), (-0.6, 0.8)):
+        lx2, ly2 = lx + eps * (w * ly - v), ly + eps * (-w * (lx + o))
+        fd = (along_track_clearance(lx2, ly2, o, rho, sense)[0] - h) / eps
+        assert g_v * v + g_w * w == pytest.approx(fd, abs=1e-5)
+
+
+def test_balls_that_come_down_late_or_are_no_balls_add_no_barrier():
+    kin = _kin(0.0, 0.0, 0.0)
+    p = np.array([[0.5, 0.0, 3.0], [0.5, 0.0, 1.0], [0.5, 0.0, 0.3]])
+    v = np.zeros((3, 3))
+    a_z = np.full(3, -G)
+    radius = np.array([0.1, 0.0, 0.1])  # far up; a shaft; level with the base already
+    assert landing_barriers(kin, p, v, a_z, radius, DECK, 0.05, 1.0, 0.5) == []
+
+
+@pytest.mark.parametrize("phi", [0.3, 2.0, -2.5])
+def test_landing_gradient_matches_finite_differences_of_the_base_motion(phi):
+    rng = np.random.default_rng(int(phi * 10) % 7)
+    q = np.array([0.2, -0.4, phi])
+    p = np.array([[0.5, 0.1, 1.2]])
+    v = np.array([[-0.5, 0.3, 0.0]])
+
+    def h(q3):
+        (b,) = landing_barriers(_kin(*q3), p, v, np.array([-G]), np.array([0.1]), DECK, 0.05,
+                                1.0, 2.0)
+        return b
+
+    g = h(q).grad
+    assert np.all(g[2:] == 0.0)
+    for _ in range(3):
+        u = np.zeros(NU)
+        u[:2] = rng.normal(size=2)
+        eps = 1e-6
+        qdot = input_map(phi)[:3, :2] @ u[:2]
+        fd = (h(q + eps * qdot).h_L - h(q - eps * qdot).h_L) / (2 * eps)
+        assert g @ u == pytest.approx(fd, abs=1e-6)
+
+
+def test_the_landing_row_asks_the_base_out_from_under_the_ball():
+    """A ball dropped 0.1 m behind the deck centre: the row asks for forward speed, the
+    more the less time is left, and weighs it by 1 / H in the braking fallback."""
+    config = ControllerConfig()
+    family = BaseLanding(config)
+
+    def row(tau):
+        kin = _kin(0.0, 0.0, 0.0)  # c = (0.1, 0)
+        z_L = DECK.top_m + 0.1 + config.safety_margin_m
+        p = np.array([[0.0, 0.0, z_L + 0.5 * G * tau ** 2]])  # at rest, tau above z_L
+        bars = landing_barriers(kin, p, np.zeros((1, 3)), np.array([-G]),
+                                np.array([0.1]), DECK, config.safety_margin_m,
+                                config.landing_escape_speed, config.landing_horizon_s)
+        tick = Tick(kin, Barriers([], None, [], bars), np.zeros(NU),
+                    Memory(np.zeros(1), np.zeros(NU)))
+        return family.compute_qp_inequalities(tick), bars[0]
+
+    (early, b_early), (late, _) = row(0.6), row(0.3)
+    np.testing.assert_allclose(early.G[0, :2], [1.0, 0.0])  # forward, away from the ball
+    s, alpha = config.landing_escape_speed, config.cbf_alpha
+    assert early.h[0] == pytest.approx(s - alpha * b_early.H)
+    assert late.h[0] > early.h[0] > 0  # forward speed needed, more when later
+    assert early.urgency[0] == pytest.approx(1.0 / max(b_early.H, URGENCY_FLOOR_M))
+    assert early.family == "base_landing"
+
+
+def test_the_footprint_is_read_from_the_model():
+    world = WorldModel(robot=load_scenario(project_root() / "diagrams/exp1_dynamic.yaml").robot,
+                       spheres=[], statics=[], with_predicted=False)
+    urdf = ET.parse(project_root() / "models/mobile_panda.urdf")
+    col = urdf.find(".//link[@name='base_link']/collision")
+    x, _, z = map(float, col.find("origin").get("xyz").split())
+    cyl = col.find("geometry/cylinder")
+    radius, length = float(cyl.get("radius")), float(cyl.get("length"))
+    assert world.base_footprint() == BaseFootprint(pytest.approx(x), pytest.approx(radius),
+                                                   pytest.approx(z + length / 2))
+
+
+def _drop_on_deck(landing: bool):
+    """The robot holds its EE; a ball drops from above onto the rear of its deck. The
+    distance's normal points up, so moving the base does not change it to first order. The
+    arm's rows act on the arm alone here (``arm_only``), so that only the base's own rows
+    can move the base (whole-body, the arm's row pushes the base clear of this ball too)."""
+    scenario = load_scenario(project_root() / "diagrams/exp2_flying_balls.yaml", overrides=(
+        "{start: {x_range: [-1.9, -1.9], y_range: [-1.5, -1.5], yaw_range: [0.0, 0.0]}, "
+        "task: {targets: [[-1.5, -1.5, 1.1]]}, static_obstacles: [], "
+        "obstacles: [{name: drop, radius: 0.1, kind: airborne, motion: !Ballistic "
+        "{launch_position: [-2.1, -1.5, 1.6], launch_velocity: [0.0, 0.0, 0.0], "
+        "launch_time_s: 0.3, end_height_m: 0.15}}], "
+        f"controller: {{base_landing: {str(landing).lower()}, arm_cbf_inputs: arm_only}}}}"))
+    _, metrics = simulate(with_controller(scenario, "sewb"), duration_s=1.2)
+    return metrics
+
+
+def test_a_ball_dropped_onto_the_deck_is_dodged_only_with_the_landing_barrier():
+    without, with_ = _drop_on_deck(False), _drop_on_deck(True)
+    assert without["min_base_distance_m"] < 0  # the CBF rows cannot move a base sideways
+    assert with_["collisions"] == 0 and with_["min_obstacle_distance_m"] > 0
