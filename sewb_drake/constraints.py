@@ -9,7 +9,7 @@ the barrier values and gradients they share are evaluated once per tick into
 family                    row                                         paper
 ========================  ==========================================  ===============
 BaseCbf                   grad h_b . u >= -a h_b (+ n . v_obs)        Eq. cbf, §5.1
-BaseLanding               grad h_L . u >= s - a (h_L + s tau_L)       (ours, landing.py)
+BaseLanding               grad h_L . u >= s - a (h_L + s tau_P)       (ours, landing.py)
 BaseAci                   l*_b . u >= k_b (d_b - h_b)                 Eq. aci, d_b
 ArmCbf                    grad h_m . u >= -a h_m (- dh_m/dt)          Eq. cbf, §5.1
 ArmAci                    l*_m . u >= k_m (d_m - h_m)                 Eq. aci, d_m

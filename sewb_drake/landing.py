@@ -30,11 +30,12 @@ w + sense l_x, w = sqrt(rho^2 - l_y^2), in the direction ``sense`` (+1 ahead, -1
 
 (The Euclidean distance |l| - rho would do for a base that moves any way; for a point
 straight beside the centre its gradient in (v, omega) is zero, and the base would not
-move.) ``sense`` is away from the point along the heading, except that within 5 cm of the
-centre the base keeps the way it is driving, and never into a static obstacle when the
-other way has room (:func:`escape_sense`). The path's worst point l_P (at tau_P) is the
-least h along the segment (its ends, or inside the band its one minimum: h is convex
-along a straight path). The barrier is
+move.) ``sense`` is chosen when the ball first gives a barrier (away from the point along
+the heading; within 5 cm of the centre, the way the base is driving) and kept while the
+ball has one, unless the other way falls clearly less short of the drive it needs, short
+of time or of room before a static obstacle (:func:`escape_sense`). The path's worst
+point l_P (at tau_P) is the least h along the segment (its ends, or inside the band its
+one minimum: h is convex along a straight path). The barrier is
 
     h_L = h(l_P) [m],   H = h_L + s tau_P
 

@@ -239,10 +239,18 @@ class SewbController(LeafSystem):
                  nominal: NominalConfig | None = None, predictor_horizon_s: float = 0.25):
         super().__init__()
         self._config = config
+        # Baselines with the same ports and world model: NEO's single QP or the MPC instead
+        # of SEWB's nominal + primary QP.
+        self._baseline = (NeoPolicy(config=config, nominal=nominal or NominalConfig(),
+                               limits=limits, num_spheres=world.num_spheres)
+                     if config.method == "neo" else
+                     MpcPolicy(config=config, limits=limits) if config.method == "mpc"
+                     else None)
         # The landing barrier reads the predictor's vertical acceleration back from its
         # prediction, a_z = 2 (p_pred - p - v dt)_z / dt^2, dt = the predictor's horizon.
-        self._footprint = world.base_footprint() if config.base_landing else None
-        if config.base_landing and self._footprint is None:
+        landing = config.base_landing and self._baseline is None  # SEWB's rows only
+        self._footprint = world.base_footprint() if landing else None
+        if landing and self._footprint is None:
             raise ValueError("controller.base_landing = true: needs the base's collision "
                              "geometry to be one upright cylinder on its axis (the deck); "
                              "set base_landing: false for this robot model")
@@ -258,13 +266,6 @@ class SewbController(LeafSystem):
         self._falling = [] if fp is None else [
             (k, fp.top_m + float(r[k]) + config.safety_margin_m)
             for k, kind in enumerate(world.sphere_kinds) if kind == "airborne"]
-        # Baselines with the same ports and world model: NEO's single QP or the MPC instead
-        # of SEWB's nominal + primary QP.
-        self._baseline = (NeoPolicy(config=config, nominal=nominal or NominalConfig(),
-                               limits=limits, num_spheres=world.num_spheres)
-                     if config.method == "neo" else
-                     MpcPolicy(config=config, limits=limits) if config.method == "mpc"
-                     else None)
         self._world = world
         self._kin = kinematics
         self._profiler = profiler

@@ -1,6 +1,7 @@
 """The landing barrier (sewb_drake/landing.py): where a falling ball meets the deck plane,
 its gradient against finite differences, its row, and a ball dropped onto the deck."""
 
+import dataclasses as dc
 import math
 import xml.etree.ElementTree as ET
 
@@ -8,6 +9,7 @@ import numpy as np
 import pytest
 
 from sewb_drake.constraints import URGENCY_FLOOR_M, Barriers, BaseLanding, Memory, Tick
+from sewb_drake.controller import MakeController
 from sewb_drake.kinematics import Kinematics
 from sewb_drake.landing import (
     SENSE_HYSTERESIS_M,
@@ -240,3 +242,20 @@ def test_a_ball_dropped_onto_the_deck_is_dodged_only_with_the_landing_barrier():
     without, with_ = _drop_on_deck(False), _drop_on_deck(True)
     assert without["min_base_distance_m"] < 0  # the CBF rows cannot move a base sideways
     assert with_["collisions"] == 0 and with_["min_obstacle_distance_m"] > 0
+
+
+def test_a_base_that_is_no_upright_cylinder_is_refused_with_the_switch_named(tmp_path):
+    urdf = (project_root() / "models/mobile_panda.urdf").read_text()
+    boxed = urdf.replace('<collision name="base_cylinder"><origin xyz="0.1 0 0.2" rpy="0 0 0"/>'
+                         '<geometry><cylinder radius="0.35" length="0.4"/></geometry>',
+                         '<collision name="base_box"><origin xyz="0.1 0 0.2" rpy="0 0 0"/>'
+                         '<geometry><box size="0.7 0.6 0.4"/></geometry>')
+    assert boxed != urdf
+    (tmp_path / "boxed.urdf").write_text(boxed)
+    model = f"robot: {{model: {tmp_path / 'boxed.urdf'}}}"
+    scenario = load_scenario(project_root() / "diagrams/exp1_dynamic.yaml", overrides=model)
+    with pytest.raises(ValueError, match="base_landing"):
+        MakeController(scenario)
+    MakeController(with_controller(scenario, "neo"))  # the baselines have no landing rows
+    off = dc.replace(scenario, controller=dc.replace(scenario.controller, base_landing=False))
+    MakeController(off)
