@@ -173,45 +173,65 @@ def static_room(base_barriers, num_spheres: int) -> tuple[float, float]:
     return back, ahead
 
 
-def landing_barriers(kin: Kinematics, p: np.ndarray, v: np.ndarray, a_z: np.ndarray,
-                     radius: np.ndarray, footprint: BaseFootprint, margin_m: float,
-                     escape_speed: float, horizon_s: float, v_max: float = 1.5,
-                     v_prev: float = 0.0,
+@dc.dataclass(frozen=True)
+class FallingBall:
+    """A ball on its way down to the deck plane (W frame)."""
+
+    obstacle: int
+    p: np.ndarray  # (3,) centre [m]
+    v: np.ndarray  # (3,) velocity [m/s]
+    radius: float  # [m]
+    tau_deck: float  # until its centre crosses the deck plane z_L [s]
+    tau_floor: float  # until it reaches the floor (z = r), at most the horizon [s]
+
+
+def falling_ball(obstacle: int, p: np.ndarray, v: np.ndarray, a_z: float, radius: float,
+                 footprint: BaseFootprint, margin_m: float,
+                 horizon_s: float) -> FallingBall | None:
+    """The ball (centre ``p``, velocity ``v``, vertical acceleration ``a_z``) if it is
+    above the deck plane and comes down to it within ``horizon_s``; else None (a position
+    or acceleration that is not finite, or a radius of 0, gives None too). The per-tick
+    test of every ball: a few floats."""
+    z, vz = float(p[2]), float(v[2])
+    z_L = footprint.top_m + radius + margin_m
+    if not (radius > 0.0 and z > z_L and math.isfinite(a_z)):
+        return None
+    tau1 = time_to_height(z, vz, a_z, z_L, horizon_s)
+    if tau1 is None:
+        return None
+    tau2 = time_to_height(z, vz, a_z, radius, horizon_s)
+    return FallingBall(obstacle, p, v, radius, tau1, horizon_s if tau2 is None else tau2)
+
+
+def landing_barriers(kin: Kinematics, balls: typing.Sequence[FallingBall],
+                     footprint: BaseFootprint, margin_m: float, escape_speed: float,
+                     v_max: float, v_prev: float = 0.0,
                      room: tuple[float, float] = (math.inf, math.inf),
-                     index: typing.Sequence[int] | None = None,
                      senses: np.ndarray | None = None) -> list[LandingBarrier]:
-    """One barrier per ball (rows of ``p``, ``v``: (N, 3) [m, m/s]; ``a_z`` (N,) [m/s^2];
-    ``radius`` (N,), 0 for what is not a ball) above the deck plane that comes down to it
-    within ``horizon_s``. ``v_max`` [m/s]: the base's top speed; ``v_prev`` [m/s]: its last
-    forward speed command;
-    ``room``: see :func:`escape_sense`; ``index``: the obstacle index of each row (default
-    the row's); ``senses`` (by obstacle index): each ball's way, read and written."""
+    """One barrier per falling ball. ``v_max`` [m/s]: the base's top speed; ``v_prev``
+    [m/s]: its last forward speed command; ``room``: see :func:`escape_sense`; ``senses``
+    (by obstacle index): each ball's way, last tick's in, this tick's out (0 for a ball
+    with no barrier now)."""
     out: list[LandingBarrier] = []
     heading = kin.heading[:2]
     perp = np.array([-heading[1], heading[0]])
     c = kin.p_axle[:2] + footprint.offset_m * heading
     o = footprint.offset_m
-    for k in range(len(p)):
-        r = float(radius[k])
-        if r <= 0.0:
-            continue
-        z, vz, az = float(p[k, 2]), float(v[k, 2]), float(a_z[k])
-        z_L = footprint.top_m + r + margin_m
-        tau1 = time_to_height(z, vz, az, z_L, horizon_s)
-        if tau1 is None:
-            continue
-        tau2 = time_to_height(z, vz, az, r, horizon_s)
-        tau2 = horizon_s if tau2 is None else tau2
-        rho = footprint.radius_m + r + margin_m
-        # The path below the deck plane, in the base frame: l(tau) = l1 + (tau - tau1) w.
-        d1 = p[k, :2] + v[k, :2] * tau1 - c
+    locked = np.zeros(0) if senses is None else senses.copy()
+    if senses is not None:
+        senses[:] = 0.0
+    for ball in balls:
+        tau1, tau2 = ball.tau_deck, ball.tau_floor
+        rho = footprint.radius_m + ball.radius + margin_m
+        # The path below the deck plane, in the base frame: l(tau) = l1 + (tau - tau1) v_l.
+        d1 = ball.p[:2] + ball.v[:2] * tau1 - c
         l1 = (float(d1 @ heading), float(d1 @ perp))
-        vl = (float(v[k, :2] @ heading), float(v[k, :2] @ perp))
-        obstacle = k if index is None else int(index[k])
-        locked = 0.0 if senses is None else float(senses[obstacle])
-        sense = escape_sense(l1[0], l1[1], rho, v_max * tau1, v_prev, room, locked)
+        vl = (float(ball.v[:2] @ heading), float(ball.v[:2] @ perp))
+        k = ball.obstacle
+        sense = escape_sense(l1[0], l1[1], rho, v_max * tau1, v_prev, room,
+                             float(locked[k]) if senses is not None else 0.0)
         if senses is not None:
-            senses[obstacle] = sense
+            senses[k] = sense
         best = None
         for tau in _path_points(l1, vl, tau1, tau2, rho, sense):
             lx, ly = l1[0] + (tau - tau1) * vl[0], l1[1] + (tau - tau1) * vl[1]
@@ -222,7 +242,7 @@ def landing_barriers(kin: Kinematics, p: np.ndarray, v: np.ndarray, a_z: np.ndar
         grad = np.zeros(NU)
         grad[0], grad[1] = g_v, g_w
         P = c + lx * heading + ly * perp
-        out.append(LandingBarrier(obstacle, h + escape_speed * tau, h, tau, grad, P))
+        out.append(LandingBarrier(k, h + escape_speed * tau, h, tau, grad, P))
     return out
 
 

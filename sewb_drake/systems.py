@@ -6,8 +6,6 @@ robot.py, generalized velocities of the plant (planar joint in W, then the arm).
 
 from __future__ import annotations
 
-import math
-
 import numpy as np
 from pydrake.common.value import AbstractValue
 from pydrake.geometry import QueryObject
@@ -21,7 +19,7 @@ from pydrake.systems.framework import (
 
 from sewb_drake.constraints import Memory, Tick, cutoff_distance, evaluate_barriers
 from sewb_drake.kinematics import KinematicsEvaluator, point_gradients
-from sewb_drake.landing import landing_barriers, static_room, time_to_height
+from sewb_drake.landing import falling_ball, landing_barriers, static_room
 from sewb_drake.mpc import MpcPolicy
 from sewb_drake.neo import NeoPolicy
 from sewb_drake.nominal import HolisticNominal
@@ -258,14 +256,10 @@ class SewbController(LeafSystem):
             raise ValueError(f"SewbController: predictor_horizon_s = {predictor_horizon_s!r}: "
                              "expected > 0 [s]")
         self._horizon = float(predictor_horizon_s)
-        self._v_prev = 0.0
         self._v_max = float(limits.u_max[0])
-        # The balls in free flight (kind "airborne") and the height their centre must be
-        # above to come down on the deck (z_L of landing.py) [m].
-        fp, r = self._footprint, world.sphere_radius
-        self._falling = [] if fp is None else [
-            (k, fp.top_m + float(r[k]) + config.safety_margin_m)
-            for k, kind in enumerate(world.sphere_kinds) if kind == "airborne"]
+        # The balls in free flight (kind "airborne"); none without the barrier.
+        self._airborne = [] if self._footprint is None else [
+            k for k, kind in enumerate(world.sphere_kinds) if kind == "airborne"]
         self._world = world
         self._kin = kinematics
         self._profiler = profiler
@@ -296,35 +290,26 @@ class SewbController(LeafSystem):
         self.DeclareVectorOutputPort("sewb.status", len(STATUS_FIELDS), self._calc_status,
                                      {self.xd_ticket()})
 
-    def _landing(self, kin, p: np.ndarray, pred: np.ndarray, bars,
-                 senses: np.ndarray) -> list:
+    def _landing(self, kin, p: np.ndarray, pred: np.ndarray, bars, senses: np.ndarray,
+                 v_prev: float) -> list:
         """The landing barriers of the balls that come down on the deck plane within the
         horizon (sewb_drake/landing.py); ``senses`` (memory) keeps each ball's way while it
-        has one. Most ticks have no such ball: the test is a few floats per ball."""
+        has one."""
         c, dt = self._config, self._horizon
-        v = self._v_obstacles
-        down, a_down = [], []
-        for k, z_L in self._falling:
-            z, vz = float(p[k, 2]), float(v[k, 2])
-            if not z > z_L:  # below the plane, or no position (NaN)
-                continue
-            a_z = 2.0 * (float(pred[k, 2]) - z - vz * dt) / (dt * dt)
-            if math.isfinite(a_z) and time_to_height(z, vz, a_z, z_L, c.landing_horizon_s):
-                down.append(k)
-                a_down.append(a_z)
-        if not down:
+        v, radius = self._v_obstacles, self._world.sphere_radius
+        balls = []
+        for k in self._airborne:
+            a_z = 2.0 * (float(pred[k, 2]) - float(p[k, 2]) - float(v[k, 2]) * dt) / (dt * dt)
+            ball = falling_ball(k, p[k], v[k], a_z, float(radius[k]), self._footprint,
+                                c.safety_margin_m, c.landing_horizon_s)
+            if ball is not None:
+                balls.append(ball)
+        if not balls:  # most ticks
             senses[:] = 0.0
             return []
-        out = landing_barriers(kin, p[down], v[down], np.array(a_down),
-                               self._world.sphere_radius[down], self._footprint,
-                               c.safety_margin_m, c.landing_escape_speed, c.landing_horizon_s,
-                               self._v_max, self._v_prev, static_room(bars.base, len(p)), down,
-                               senses)
-        kept = {b.obstacle for b in out}
-        for k in range(len(senses)):
-            if k not in kept:
-                senses[k] = 0.0
-        return out
+        return landing_barriers(kin, balls, self._footprint, c.safety_margin_m,
+                                c.landing_escape_speed, self._v_max, v_prev,
+                                static_room(bars.base, len(p)), senses)
 
     @property
     def policy(self) -> SewbPolicy:
@@ -337,8 +322,7 @@ class SewbController(LeafSystem):
         x = context.get_discrete_state(self._xd).get_value()
         status = x[NU + self._memory_size:].copy()
         memory = Memory.from_vector(x[NU:NU + self._memory_size], self._num_obstacles)
-        self._v_prev = float(x[0])  # the last command's forward speed [m/s]
-        u, tick_status = self._tick(context, memory, status, prof)
+        u, tick_status = self._tick(context, memory, status, prof, float(x[0]))
         out = discrete_state.get_mutable_vector(self._xd).get_mutable_value()
         out[:NU] = u
         out[NU:NU + self._memory_size] = memory.to_vector()
@@ -347,7 +331,8 @@ class SewbController(LeafSystem):
             prof.end()
 
     def _tick(self, context: Context, memory: Memory, status: np.ndarray,
-              prof: TickProfiler | None) -> tuple[np.ndarray, np.ndarray]:
+              prof: TickProfiler | None, v_prev: float) -> tuple[np.ndarray, np.ndarray]:
+        """One tick; ``v_prev`` is the last command's forward speed [m/s]."""
         lap = prof.lap if prof is not None else _no_lap
         state = self._state_in.Eval(context)
         q = state[:NQ]
@@ -369,8 +354,8 @@ class SewbController(LeafSystem):
         self._v_obstacles[:n] = v if all_finite(v) else np.nan_to_num(v)
         v_pairs = self._world.pair_velocities(pairs, self._v_obstacles, p, pred)
         bars = evaluate_barriers(kin, pairs, grad, v_pairs, self._config, self._m_arm, n)
-        if self._footprint is not None and self._baseline is None:
-            bars.landing = self._landing(kin, p, pred, bars, memory.landing_sense)
+        if self._airborne:
+            bars.landing = self._landing(kin, p, pred, bars, memory.landing_sense, v_prev)
         lap("gradients")
         if self._baseline is not None:
             u, ok = self._baseline(kin, self._target_in.Eval(context), pairs, grad, v_pairs)

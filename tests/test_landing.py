@@ -16,6 +16,7 @@ from sewb_drake.landing import (
     BaseFootprint,
     along_track_clearance,
     escape_sense,
+    falling_ball,
     landing_barriers,
     static_room,
     time_to_height,
@@ -27,6 +28,15 @@ from sewb_drake.world_model import WorldModel
 
 G = 9.81
 DECK = BaseFootprint(offset_m=0.1, radius_m=0.35, top_m=0.4)
+V_MAX = 1.5  # the base's top speed [m/s]
+
+
+def _barriers(kin, p, v, a_z, radius, footprint, margin, escape_speed, horizon):
+    """landing_barriers of the rows of p, v, a_z, radius that are falling balls."""
+    balls = [falling_ball(k, p[k], v[k], float(a_z[k]), float(radius[k]), footprint, margin,
+                          horizon) for k in range(len(p))]
+    return landing_barriers(kin, [b for b in balls if b is not None], footprint, margin,
+                            escape_speed, V_MAX)
 
 
 def _kin(x: float, y: float, phi: float) -> Kinematics:
@@ -61,7 +71,7 @@ def test_the_path_below_the_deck_plane_gives_its_nearest_point_and_clearance():
     r, margin, s = 0.1, 0.05, 1.0
     p = np.array([[1.0, 1.2, 0.9]])
     v = np.array([[0.0, 1.6, 1.0]])
-    (b,) = landing_barriers(kin, p, v, np.array([-G]), np.array([r]), DECK, margin, s, 2.0)
+    (b,) = _barriers(kin, p, v, np.array([-G]), np.array([r]), DECK, margin, s, 2.0)
     z_L = DECK.top_m + r + margin
     tau1 = (1.0 + math.sqrt(1.0 + 2 * G * (0.9 - z_L))) / G  # down to the deck plane
     tau2 = (1.0 + math.sqrt(1.0 + 2 * G * (0.9 - r))) / G  # down to the floor
@@ -78,7 +88,7 @@ def test_a_ball_landing_short_of_the_base_is_measured_at_its_end_nearest_the_bas
     kin = _kin(0.0, 0.0, 0.0)  # c = (0.1, 0)
     p = np.array([[2.0, 0.0, 1.0]])
     v = np.array([[-0.5, 0.0, 0.0]])  # dropped, drifting towards the base
-    (b,) = landing_barriers(kin, p, v, np.array([-G]), np.array([0.1]), DECK, 0.05, 1.0, 2.0)
+    (b,) = _barriers(kin, p, v, np.array([-G]), np.array([0.1]), DECK, 0.05, 1.0, 2.0)
     tau2 = math.sqrt(2 * (1.0 - 0.1) / G)
     np.testing.assert_allclose(b.p_P, [2.0 - 0.5 * tau2, 0.0])
     assert b.tau_P == pytest.approx(tau2) and b.h_L > 1.0
@@ -158,7 +168,7 @@ def test_balls_that_come_down_late_or_are_no_balls_add_no_barrier():
     v = np.zeros((3, 3))
     a_z = np.full(3, -G)
     radius = np.array([0.1, 0.0, 0.1])  # far up; a shaft; level with the base already
-    assert landing_barriers(kin, p, v, a_z, radius, DECK, 0.05, 1.0, 0.5) == []
+    assert _barriers(kin, p, v, a_z, radius, DECK, 0.05, 1.0, 0.5) == []
 
 
 @pytest.mark.parametrize("phi", [0.3, 2.0, -2.5])
@@ -169,7 +179,7 @@ def test_landing_gradient_matches_finite_differences_of_the_base_motion(phi):
     v = np.array([[-0.5, 0.3, 0.0]])
 
     def h(q3):
-        (b,) = landing_barriers(_kin(*q3), p, v, np.array([-G]), np.array([0.1]), DECK, 0.05,
+        (b,) = _barriers(_kin(*q3), p, v, np.array([-G]), np.array([0.1]), DECK, 0.05,
                                 1.0, 2.0)
         return b
 
@@ -194,7 +204,7 @@ def test_the_landing_row_asks_the_base_out_from_under_the_ball():
         kin = _kin(0.0, 0.0, 0.0)  # c = (0.1, 0)
         z_L = DECK.top_m + 0.1 + config.safety_margin_m
         p = np.array([[0.0, 0.0, z_L + 0.5 * G * tau ** 2]])  # at rest, tau above z_L
-        bars = landing_barriers(kin, p, np.zeros((1, 3)), np.array([-G]),
+        bars = _barriers(kin, p, np.zeros((1, 3)), np.array([-G]),
                                 np.array([0.1]), DECK, config.safety_margin_m,
                                 config.landing_escape_speed, config.landing_horizon_s)
         tick = Tick(kin, Barriers([], None, [], bars), np.zeros(NU),
