@@ -147,6 +147,10 @@ class ControllerConfig:
     gamma_sc: float = 0.1  # self-collision reach barrier gain (Eq. sc) [1/s]
     reach_max_m: float = 0.85  # p_max of the reach barrier [m]
     cutoff_m: float = 1.2  # distance beyond which pairs are culled from the query [m]
+    # Where the robot-obstacle distances come from: "scenegraph" (the model SceneGraph's
+    # signed-distance query) or "analytic" (sewb_drake/primitive_distances.py: the same
+    # pairs from the robot's capsules and base cylinder in one compiled loop, exact).
+    distance_backend: str = "scenegraph"
     solver: str = "daqp"  # "daqp", "clarabel" or "osqp"
 
 
@@ -341,6 +345,8 @@ def validate_scenario(s: Scenario) -> None:
         _check(_finite_pos(getattr(c, key)), f"controller.{key}", getattr(c, key), "> 0")
     _check(c.landing_escape_speed < s.robot.base_v_max, "controller.landing_escape_speed",
            c.landing_escape_speed, f"< robot.base_v_max = {s.robot.base_v_max} [m/s]")
+    _check(c.distance_backend in ("scenegraph", "analytic"), "controller.distance_backend",
+           c.distance_backend, "'scenegraph' or 'analytic'")
     _check(c.l_star in ("closed_form", "sampling"), "controller.l_star", c.l_star,
            "'closed_form' or 'sampling'")
     _check(c.l_star_samples >= 2, "controller.l_star_samples", c.l_star_samples, ">= 2")

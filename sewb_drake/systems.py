@@ -23,6 +23,7 @@ from sewb_drake.landing import falling_ball, landing_barriers, static_room
 from sewb_drake.mpc import MpcPolicy
 from sewb_drake.neo import NeoPolicy
 from sewb_drake.nominal import HolisticNominal
+from sewb_drake.primitive_distances import PrimitiveDistances
 from sewb_drake.profiling import TickProfiler
 from sewb_drake.qp import all_finite
 from sewb_drake.robot import NQ, NU, RobotLimits
@@ -262,6 +263,10 @@ class SewbController(LeafSystem):
             k for k, kind in enumerate(world.sphere_kinds) if kind == "airborne"]
         self._world = world
         self._kin = kinematics
+        # The analytic backend leaves model.query unevaluated: the model SceneGraph's poses
+        # are not updated in the tick.
+        self._primitives = (PrimitiveDistances(world)
+                            if config.distance_backend == "analytic" else None)
         self._profiler = profiler
         n_spheres = world.num_spheres
         self._num_obstacles = n_spheres + world.num_static
@@ -346,8 +351,12 @@ class SewbController(LeafSystem):
         n = self._world.num_spheres
         p = self._p_in.Eval(context).reshape(n, 3)
         pred = self._pred_in.Eval(context).reshape(n, 3)
-        query = self._query_in.Eval(context)
-        pairs = self._world.read_pairs(query, self._cutoff, p, pred)
+        if self._primitives is not None:
+            pairs = self._primitives.pairs(q, self._cutoff, _finite_rows(p),
+                                           _finite_rows(pred))
+        else:
+            query = self._query_in.Eval(context)
+            pairs = self._world.read_pairs(query, self._cutoff, p, pred)
         lap("distances")
         grad = point_gradients(kin, pairs.p_WC, pairs.nhat_W, pairs.joints)
         v = self._v_in.Eval(context).reshape(n, 3)

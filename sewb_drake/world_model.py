@@ -359,7 +359,7 @@ class WorldModel:
         d = np.array(distance)
         nhat_W = np.array(nhat)
         slot = other[:, 1] + (self.num_spheres + self.num_static) * other[:, 2]
-        R, t = self._slot_X(p_spheres, p_predicted)
+        R, t = self.obstacle_poses(p_spheres, p_predicted)
         # robot witness = obstacle witness + d nhat; on a sphere (radius r; posed slots 0
         # here) the obstacle witness is t + r nhat, on a static or a shaft R p_GCo + t.
         p_WC = t[slot] + (self._slot_radius[slot] + d)[:, None] * nhat_W
@@ -370,9 +370,11 @@ class WorldModel:
         return PairSet(robot[:, 0], other[:, 1], other[:, 2].astype(bool), d, robot[:, 1],
                        p_WC, nhat_W)
 
-    def _slot_X(self, p_spheres: np.ndarray, p_predicted: np.ndarray | None
-                ) -> tuple[np.ndarray, np.ndarray]:
-        """Rotations (K, 3, 3) and translations (K, 3) of the obstacle slots in W."""
+    def obstacle_poses(self, p_spheres: np.ndarray, p_predicted: np.ndarray | None
+                       ) -> tuple[np.ndarray, np.ndarray]:
+        """Rotations (K, 3, 3) and translations (K, 3) of the obstacle slots in W: spheres
+        (N), statics (S), predicted spheres (N; left as they were without ``p_predicted``).
+        The arrays are the world model's own, overwritten by the next call."""
         n, ns = self.num_spheres, self.num_static
         R, t = self._slot_R, self._slot_t
         t[:n] = p_spheres

@@ -1,0 +1,566 @@
+"""Signed distances between the robot's primitive shapes and the obstacles, compiled.
+
+The controller's other distance backend (``controller.distance_backend: analytic``): the
+same robot-obstacle pairs within the cut-off that SceneGraph's
+``ComputeSignedDistancePairwiseClosestPoints`` gives (:meth:`WorldModel.read_pairs`), as
+one compiled loop over the robot's geometries and the obstacle slots instead of a query
+and a Python read per pair (each read from pybind costs 3-4 us). It needs the shapes the
+robot model and the obstacles are made of; anything else is refused at construction.
+
+Shapes, each in its geometry frame G (z its axis):
+- robot: capsules (radius r, half length H along z) and, on the base, one cylinder
+  (radius R, half length H) whose axis stays vertical (the base moves in the plane);
+- obstacles: spheres, capsules (a pole's shaft), cylinders and boxes; the static ones
+  stand upright (cylinders) or are turned about z only (boxes).
+
+How each pair is measured:
+- capsule-sphere and capsule-capsule: closest points of segments, in closed form;
+- base cylinder-cylinder and base cylinder-box: both are prisms over the floor (a disk or
+  a rectangle times a height interval), so the signed distance combines a 2-D one and the
+  gap of the height intervals: sqrt(d_xy^2 + d_z^2) when both are positive, else the
+  larger; this is exact, in contact too;
+- a segment against a cylinder or a box (an arm capsule against a static obstacle, the
+  base against a shaft): the minimum over the segment of the obstacle's signed-distance
+  function, which is convex along a line, by golden-section search to 1e-10 of its
+  length. Exact when apart; in contact it is the deepest point of the segment (SceneGraph
+  reports the least translation that separates them: the two agree only while apart).
+
+Conventions as :class:`sewb_drake.world_model.PairSet`: ``nhat_W`` the unit normal from
+the obstacle to the robot (moving the robot's witness point along it increases the
+distance), ``p_WC`` the witness point on the robot, in W [m].
+"""
+
+from __future__ import annotations
+
+import math
+
+import numba
+import numpy as np
+from pydrake.geometry import Box as BoxShape
+from pydrake.geometry import Capsule as CapsuleShape
+from pydrake.geometry import Cylinder as CylinderShape
+from pydrake.geometry import Sphere as SphereShape
+
+from sewb_drake.robot import BASE_BODY, NQ
+from sewb_drake.world_model import PairSet, WorldModel, arm_joints_moving
+
+# Robot shapes
+R_CAPSULE, R_CYLINDER = 0, 1
+# Obstacle shapes
+O_SPHERE, O_CAPSULE, O_CYLINDER, O_BOX = 0, 1, 2, 3
+
+_GOLDEN = (math.sqrt(5.0) - 1.0) / 2.0
+_SEARCH_STEPS = 50  # golden-section steps: 0.618^50 = 4e-11 of the segment
+
+
+@numba.njit(cache=True, inline="always")
+def _sdf_box(p0, p1, p2, h0, h1, h2, grad):
+    """Signed distance from a point (box frame) to a box of half sizes h; its gradient
+    (unit, box frame) into ``grad``."""
+    q0, q1, q2 = abs(p0) - h0, abs(p1) - h1, abs(p2) - h2
+    o0, o1, o2 = max(q0, 0.0), max(q1, 0.0), max(q2, 0.0)
+    outside = math.sqrt(o0 * o0 + o1 * o1 + o2 * o2)
+    if outside > 0.0:
+        grad[0] = math.copysign(o0 / outside, p0)
+        grad[1] = math.copysign(o1 / outside, p1)
+        grad[2] = math.copysign(o2 / outside, p2)
+        return outside
+    grad[0] = grad[1] = grad[2] = 0.0
+    if q0 >= q1 and q0 >= q2:
+        grad[0] = math.copysign(1.0, p0)
+        return q0
+    if q1 >= q2:
+        grad[1] = math.copysign(1.0, p1)
+        return q1
+    grad[2] = math.copysign(1.0, p2)
+    return q2
+
+
+@numba.njit(cache=True, inline="always")
+def _sdf_cylinder(p0, p1, p2, radius, half, grad):
+    """Signed distance from a point (cylinder frame) to a cylinder along z; its gradient
+    (unit, cylinder frame) into ``grad``."""
+    rho = math.sqrt(p0 * p0 + p1 * p1)
+    if rho > 1e-12:
+        e0, e1 = p0 / rho, p1 / rho
+    else:
+        e0, e1 = 1.0, 0.0
+    dr, dz = rho - radius, abs(p2) - half
+    o_r, o_z = max(dr, 0.0), max(dz, 0.0)
+    outside = math.sqrt(o_r * o_r + o_z * o_z)
+    if outside > 0.0:
+        grad[0], grad[1] = e0 * o_r / outside, e1 * o_r / outside
+        grad[2] = math.copysign(o_z / outside, p2)
+        return outside
+    if dr >= dz:
+        grad[0], grad[1], grad[2] = e0, e1, 0.0
+        return dr
+    grad[0] = grad[1] = 0.0
+    grad[2] = math.copysign(1.0, p2)
+    return dz
+
+
+@numba.njit(cache=True, inline="always")
+def _sdf_posed(kind, R, t, size, x0, x1, x2, grad):
+    """Signed distance from a world point to a posed cylinder or box (``size``: radius,
+    half length or the three half sizes); its gradient in W into ``grad``."""
+    d0, d1, d2 = x0 - t[0], x1 - t[1], x2 - t[2]
+    p0 = R[0, 0] * d0 + R[1, 0] * d1 + R[2, 0] * d2  # R^T (x - t)
+    p1 = R[0, 1] * d0 + R[1, 1] * d1 + R[2, 1] * d2
+    p2 = R[0, 2] * d0 + R[1, 2] * d1 + R[2, 2] * d2
+    if kind == O_BOX:
+        f = _sdf_box(p0, p1, p2, size[0], size[1], size[2], grad)
+    else:
+        f = _sdf_cylinder(p0, p1, p2, size[0], size[1], grad)
+    g0, g1, g2 = grad[0], grad[1], grad[2]
+    grad[0] = R[0, 0] * g0 + R[0, 1] * g1 + R[0, 2] * g2
+    grad[1] = R[1, 0] * g0 + R[1, 1] * g1 + R[1, 2] * g2
+    grad[2] = R[2, 0] * g0 + R[2, 1] * g1 + R[2, 2] * g2
+    return f
+
+
+@numba.njit(cache=True)
+def _segment_vs_posed(a, b, kind, R, t, size, grad, point):
+    """min over s in [0, 1] of the posed shape's signed distance at a + s (b - a), by
+    golden section (convex along the segment); the minimizer into ``point``, the gradient
+    there into ``grad``."""
+    lo, hi = 0.0, 1.0
+    s1 = hi - _GOLDEN * (hi - lo)
+    s2 = lo + _GOLDEN * (hi - lo)
+    e0, e1, e2 = b[0] - a[0], b[1] - a[1], b[2] - a[2]
+    f1 = _sdf_posed(kind, R, t, size, a[0] + s1 * e0, a[1] + s1 * e1, a[2] + s1 * e2, grad)
+    f2 = _sdf_posed(kind, R, t, size, a[0] + s2 * e0, a[1] + s2 * e1, a[2] + s2 * e2, grad)
+    if e0 * e0 + e1 * e1 + e2 * e2 > 0.0:
+        for _ in range(_SEARCH_STEPS):
+            if f1 <= f2:
+                hi, s2, f2 = s2, s1, f1
+                s1 = hi - _GOLDEN * (hi - lo)
+                f1 = _sdf_posed(kind, R, t, size, a[0] + s1 * e0, a[1] + s1 * e1,
+                                a[2] + s1 * e2, grad)
+            else:
+                lo, s1, f1 = s1, s2, f2
+                s2 = lo + _GOLDEN * (hi - lo)
+                f2 = _sdf_posed(kind, R, t, size, a[0] + s2 * e0, a[1] + s2 * e1,
+                                a[2] + s2 * e2, grad)
+    best = 0.5 * (lo + hi)
+    fa = _sdf_posed(kind, R, t, size, a[0], a[1], a[2], grad)
+    fb = _sdf_posed(kind, R, t, size, b[0], b[1], b[2], grad)
+    fm = _sdf_posed(kind, R, t, size, a[0] + best * e0, a[1] + best * e1,
+                    a[2] + best * e2, grad)
+    if fa < fm and fa <= fb:  # an end (the search keeps to the interior)
+        best = 0.0
+    elif fb < fm:
+        best = 1.0
+    point[0], point[1], point[2] = a[0] + best * e0, a[1] + best * e1, a[2] + best * e2
+    return _sdf_posed(kind, R, t, size, point[0], point[1], point[2], grad)
+
+
+@numba.njit(cache=True, inline="always")
+def _closest_on_segment(a, b, x0, x1, x2, out):
+    """The point of segment [a, b] closest to x, into ``out``."""
+    e0, e1, e2 = b[0] - a[0], b[1] - a[1], b[2] - a[2]
+    ee = e0 * e0 + e1 * e1 + e2 * e2
+    s = 0.0
+    if ee > 0.0:
+        s = min(1.0, max(0.0, ((x0 - a[0]) * e0 + (x1 - a[1]) * e1 + (x2 - a[2]) * e2) / ee))
+    out[0], out[1], out[2] = a[0] + s * e0, a[1] + s * e1, a[2] + s * e2
+
+
+@numba.njit(cache=True, inline="always")
+def _dot(u, v):
+    return u[0] * v[0] + u[1] * v[1] + u[2] * v[2]
+
+
+@numba.njit(cache=True)
+def _segments_closest(a, b, c, d, pa, pc):
+    """Closest points of segments [a, b] and [c, d] (Ericson, Real-Time Collision
+    Detection, 5.1.9) into ``pa`` (on the first) and ``pc``."""
+    d1, d2, r = b - a, d - c, a - c
+    aa, ee, f = _dot(d1, d1), _dot(d2, d2), _dot(d2, r)
+    if aa <= 1e-18 and ee <= 1e-18:
+        s = t = 0.0
+    elif aa <= 1e-18:
+        s, t = 0.0, min(1.0, max(0.0, f / ee))
+    else:
+        cc = _dot(d1, r)
+        if ee <= 1e-18:
+            t, s = 0.0, min(1.0, max(0.0, -cc / aa))
+        else:
+            bb = _dot(d1, d2)
+            den = aa * ee - bb * bb
+            s = min(1.0, max(0.0, (bb * f - cc * ee) / den)) if den > 1e-18 else 0.0
+            t = (bb * s + f) / ee
+            if t < 0.0:
+                t, s = 0.0, min(1.0, max(0.0, -cc / aa))
+            elif t > 1.0:
+                t, s = 1.0, min(1.0, max(0.0, (bb - cc) / aa))
+    for i in range(3):
+        pa[i] = a[i] + s * d1[i]
+        pc[i] = c[i] + t * d2[i]
+
+
+@numba.njit(cache=True, inline="always")
+def _sdf_rect(p0, p1, h0, h1, grad):
+    """2-D signed distance to a rectangle of half sizes h (its frame); gradient into grad."""
+    q0, q1 = abs(p0) - h0, abs(p1) - h1
+    o0, o1 = max(q0, 0.0), max(q1, 0.0)
+    outside = math.sqrt(o0 * o0 + o1 * o1)
+    if outside > 0.0:
+        grad[0], grad[1] = math.copysign(o0 / outside, p0), math.copysign(o1 / outside, p1)
+        return outside
+    if q0 >= q1:
+        grad[0], grad[1] = math.copysign(1.0, p0), 0.0
+        return q0
+    grad[0], grad[1] = 0.0, math.copysign(1.0, p1)
+    return q1
+
+
+@numba.njit(cache=True)
+def _prisms(c, radius, half, kind, R, t, size, nhat, witness):
+    """The base's upright cylinder (centre c, radius, half length) against an upright
+    cylinder or a box turned about z: the 2-D distance and the height gap combined."""
+    d0, d1 = c[0] - t[0], c[1] - t[1]
+    if kind == O_BOX:
+        p0 = R[0, 0] * d0 + R[1, 0] * d1  # in the box's frame (a turn about z)
+        p1 = R[0, 1] * d0 + R[1, 1] * d1
+        f = _sdf_rect(p0, p1, size[0], size[1], witness)  # the 2-D gradient, for now
+        g0 = R[0, 0] * witness[0] + R[0, 1] * witness[1]
+        g1 = R[1, 0] * witness[0] + R[1, 1] * witness[1]
+        o_half = size[2]
+    else:
+        rho = math.sqrt(d0 * d0 + d1 * d1)
+        f = rho - size[0]
+        g0, g1 = (d0 / rho, d1 / rho) if rho > 1e-12 else (1.0, 0.0)
+        o_half = size[1]
+    dxy = f - radius
+    r_lo, r_hi = c[2] - half, c[2] + half
+    o_lo, o_hi = t[2] - o_half, t[2] + o_half
+    up, down = o_hi - r_lo, r_hi - o_lo  # how far the robot must rise / sink to clear it
+    if up <= 0.0:
+        dz, sz, z = -up, 1.0, r_lo
+    elif down <= 0.0:
+        dz, sz, z = -down, -1.0, r_hi
+    elif up < down:
+        dz, sz, z = -up, 1.0, r_lo
+    else:
+        dz, sz, z = -down, -1.0, r_hi
+    if dxy > 0.0 and dz > 0.0:
+        dist = math.sqrt(dxy * dxy + dz * dz)
+        nhat[0], nhat[1], nhat[2] = dxy * g0 / dist, dxy * g1 / dist, dz * sz / dist
+    elif dxy >= dz:
+        dist = dxy
+        nhat[0], nhat[1], nhat[2] = g0, g1, 0.0
+        z = 0.5 * (max(r_lo, o_lo) + min(r_hi, o_hi))  # the middle of the shared heights
+    else:
+        dist = dz
+        nhat[0], nhat[1], nhat[2] = 0.0, 0.0, sz
+    if dxy < 0.0 and not dxy >= dz:  # apart in height only: a point over both shapes,
+        inset = max(f, 0.0)  # the obstacle's closest to the disk's centre
+    else:
+        inset = radius  # the disk's rim towards the obstacle
+    witness[0], witness[1], witness[2] = c[0] - inset * g0, c[1] - inset * g1, z
+    return dist
+
+
+J_FIXED, J_REVOLUTE, J_PLANAR = 0, 1, 2
+
+
+@numba.njit(cache=True)
+def forward_kinematics(q, parent, joint, q_index, axis, X_PF, X_MC, X_WB):
+    """Body poses X_WB (B, 3, 4) of a tree in topological order: X_WC = X_WP X_PF X_FM(q)
+    X_MC, with X_FM a turn about ``axis`` (revolute), (x, y, turn about z) (planar) or the
+    identity (fixed; the weld's own X_FM folded into X_PF)."""
+    M = np.empty((3, 4))
+    A = np.empty((3, 4))
+    for b in range(parent.shape[0]):
+        # M = X_FM
+        M[:, :] = 0.0
+        M[0, 0] = M[1, 1] = M[2, 2] = 1.0
+        if joint[b] == J_REVOLUTE:
+            th = q[q_index[b]]
+            c, s = math.cos(th), math.sin(th)
+            x, y, z = axis[b, 0], axis[b, 1], axis[b, 2]
+            C = 1.0 - c
+            M[0, 0], M[0, 1], M[0, 2] = c + x * x * C, x * y * C - z * s, x * z * C + y * s
+            M[1, 0], M[1, 1], M[1, 2] = y * x * C + z * s, c + y * y * C, y * z * C - x * s
+            M[2, 0], M[2, 1], M[2, 2] = z * x * C - y * s, z * y * C + x * s, c + z * z * C
+        elif joint[b] == J_PLANAR:
+            i = q_index[b]
+            c, s = math.cos(q[i + 2]), math.sin(q[i + 2])
+            M[0, 0], M[0, 1], M[1, 0], M[1, 1] = c, -s, s, c
+            M[0, 3], M[1, 3] = q[i], q[i + 1]
+        _compose(X_PF[b], M, A)  # X_PM
+        if parent[b] >= 0:
+            _compose(X_WB[parent[b]], A, M)
+            _compose(M, X_MC[b], X_WB[b])
+        else:
+            _compose(A, X_MC[b], X_WB[b])
+
+
+@numba.njit(cache=True, inline="always")
+def _compose(X, Y, out):
+    """out = X Y for 3 x 4 rigid transforms [R | p]."""
+    for i in range(3):
+        for j in range(4):
+            v = X[i, 0] * Y[0, j] + X[i, 1] * Y[1, j] + X[i, 2] * Y[2, j]
+            out[i, j] = v + X[i, 3] if j == 3 else v
+
+
+@numba.njit(cache=True)
+def robot_obstacle_pairs(X_WB, geometry_body, X_BG, robot_kind, robot_radius, robot_half,
+                         robot_bound, slot_kind, slot_R, slot_t, slot_size, slot_bound,
+                         slot_on, cutoff, out_geometry, out_slot, out_distance, out_p, out_n):
+    """All (robot geometry, obstacle slot) pairs with signed distance <= ``cutoff``.
+
+    X_WB (B, 3, 4) robot body poses, ``geometry_body`` (G) each geometry's body, X_BG (G,
+    3, 4) its pose there; ``robot_kind`` R_CAPSULE / R_CYLINDER; the slots'
+    ``slot_kind`` O_*, poses (R, t), ``slot_size`` (radius; half length | box half sizes),
+    ``slot_on`` False for a slot not in the scene. ``*_bound`` bounding-sphere radii [m].
+    Writes the pairs into the ``out_*`` arrays (G * K rows); returns how many.
+    """
+    G, K = X_BG.shape[0], slot_t.shape[0]
+    X_WG = np.empty((G, 3, 4))
+    for g in range(G):
+        _compose(X_WB[geometry_body[g]], X_BG[g], X_WG[g])
+    a, b = np.empty(3), np.empty(3)  # the robot capsule's segment
+    e0, e1 = np.empty(3), np.empty(3)  # the obstacle's segment (a shaft; a sphere: a point)
+    pa, pc = np.empty(3), np.empty(3)
+    grad, point = np.empty(3), np.empty(3)
+    nhat, p = np.empty(3), np.empty(3)
+    size_c = np.zeros(3)
+    n = 0
+    for g in range(G):
+        R, c = X_WG[g, :, :3], X_WG[g, :, 3]
+        r, half = robot_radius[g], robot_half[g]
+        for i in range(3):
+            a[i], b[i] = c[i] - half * R[i, 2], c[i] + half * R[i, 2]
+        for k in range(K):
+            if not slot_on[k]:
+                continue
+            t = slot_t[k]
+            dc = math.sqrt((c[0] - t[0]) ** 2 + (c[1] - t[1]) ** 2 + (c[2] - t[2]) ** 2)
+            if dc - robot_bound[g] - slot_bound[k] > cutoff:
+                continue
+            kind = slot_kind[k]
+            size = slot_size[k]
+            s_half = size[1] if kind == O_CAPSULE else 0.0
+            for i in range(3):
+                e0[i] = t[i] - s_half * slot_R[k, i, 2]
+                e1[i] = t[i] + s_half * slot_R[k, i, 2]
+            if robot_kind[g] == R_CAPSULE:
+                if kind == O_SPHERE or kind == O_CAPSULE:
+                    _segments_closest(a, b, e0, e1, pa, pc)
+                    v0, v1, v2 = pa[0] - pc[0], pa[1] - pc[1], pa[2] - pc[2]
+                    norm = math.sqrt(v0 * v0 + v1 * v1 + v2 * v2)
+                    if norm > 1e-12:
+                        nhat[0], nhat[1], nhat[2] = v0 / norm, v1 / norm, v2 / norm
+                    else:  # the cores meet: any direction
+                        nhat[0], nhat[1], nhat[2] = 0.0, 0.0, 1.0
+                    dist = norm - r - size[0]
+                    for i in range(3):
+                        p[i] = pa[i] - r * nhat[i]
+                else:
+                    # sdf is 1-Lipschitz: along the segment it is at least its value at the
+                    # centre less the half length (one evaluation culls most far statics)
+                    if _sdf_posed(kind, slot_R[k], t, size, c[0], c[1], c[2],
+                                  grad) - half - r > cutoff:
+                        continue
+                    f = _segment_vs_posed(a, b, kind, slot_R[k], t, size, grad, point)
+                    dist = f - r
+                    for i in range(3):
+                        nhat[i] = grad[i]
+                        p[i] = point[i] - r * grad[i]
+            else:  # the base's upright cylinder
+                if kind == O_SPHERE or kind == O_CAPSULE:
+                    size_c[0], size_c[1] = r, half
+                    if _sdf_posed(O_CYLINDER, R, c, size_c, t[0], t[1], t[2],
+                                  grad) - s_half - size[0] > cutoff:
+                        continue
+                    f = _segment_vs_posed(e0, e1, O_CYLINDER, R, c, size_c, grad, point)
+                    dist = f - size[0]
+                    for i in range(3):
+                        nhat[i] = -grad[i]
+                        p[i] = point[i] - f * grad[i]
+                else:
+                    dist = _prisms(c, r, half, kind, slot_R[k], t, size, nhat, p)
+            if dist <= cutoff:
+                out_geometry[n], out_slot[n], out_distance[n] = g, k, dist
+                out_p[n] = p
+                out_n[n] = nhat
+                n += 1
+    return n
+
+
+class PrimitiveDistances:
+    """The robot-obstacle pairs of a :class:`WorldModel` within a cut-off, compiled.
+
+    Reads the shapes and frames once from the world model's SceneGraph; per tick it takes
+    the robot's body poses (from a :class:`KinematicsEvaluator` at the tick's q) and the
+    obstacle positions, and gives the :class:`PairSet` that
+    :meth:`WorldModel.read_pairs` gives from a SceneGraph query (up to the order of the
+    pairs). Raises ValueError naming ``controller.distance_backend`` for a shape it does
+    not measure.
+    """
+
+    def __init__(self, world: WorldModel):
+        inspector = world.scene_graph.model_inspector()
+        self._world = world
+        self._kinematic_tree(world)
+        kinds, radius, half, bound, body, X_BG, part, joints = [], [], [], [], [], [], [], []
+        base = world.plant.GetBodyByName(BASE_BODY)
+        for gid in world.robot_geometry_ids:
+            role = world.geometry_role(gid)
+            shape = inspector.GetShape(gid)
+            X = role.X_BG.GetAsMatrix34()
+            name = inspector.GetName(gid)
+            robot_body = world.robot_bodies[role.body_index]
+            if isinstance(shape, CapsuleShape):
+                kinds.append(R_CAPSULE)
+                r, h = shape.radius(), shape.length() / 2
+                bound.append(h + r)
+            elif (isinstance(shape, CylinderShape) and robot_body.index() == base.index()
+                  and abs(X[2, 2] - 1.0) < 1e-9):
+                kinds.append(R_CYLINDER)
+                r, h = shape.radius(), shape.length() / 2
+                bound.append(math.hypot(r, h))
+            else:
+                raise ValueError(
+                    f"controller.distance_backend = 'analytic': the robot's collision "
+                    f"geometry {name!r} is a {type(shape).__name__}: expected a capsule, or "
+                    "an upright cylinder on the base (use distance_backend: scenegraph)")
+            radius.append(r)
+            half.append(h)
+            body.append(self._tree_row[int(robot_body.index())])
+            X_BG.append(X)
+            part.append(role.part)
+            joints.append(arm_joints_moving(robot_body.name()))
+        self._robot_kind = np.array(kinds, np.int64)
+        self._robot_radius = np.array(radius)
+        self._robot_half = np.array(half)
+        self._robot_bound = np.array(bound)
+        self._geometry_body = np.array(body, np.int64)
+        self._X_BG = np.array(X_BG).reshape(-1, 3, 4)
+        self._part = np.array(part, np.int64)
+        self._joints = np.array(joints, np.int64)
+        self._slots(world, inspector)
+        G, K = len(kinds), len(self._slot_kind)
+        self._out_geometry = np.zeros(G * K, np.int64)
+        self._out_slot = np.zeros(G * K, np.int64)
+        self._out_distance = np.zeros(G * K)
+        self._out_p = np.zeros((G * K, 3))
+        self._out_n = np.zeros((G * K, 3))
+        self._slot_on = np.zeros(K, bool)
+        # Compiled (or loaded from numba's cache) here, not in the first control tick.
+        parked = np.tile([0.0, 0.0, -1000.0], (world.num_spheres, 1))
+        self.pairs(np.zeros(NQ), 0.0, parked, parked)
+
+    def _kinematic_tree(self, world: WorldModel) -> None:
+        """The robot's joints as :func:`forward_kinematics` tables, parents first; checked
+        against the plant's own kinematics at a few positions."""
+        plant = world.plant
+        pending = [plant.get_joint(j) for j in plant.GetJointIndices(world.robot_instance)]
+        world_body = int(plant.world_body().index())
+        self._tree_row: dict[int, int] = {}
+        rows = []
+        while pending:
+            joint = next((j for j in pending if int(j.parent_body().index()) == world_body
+                          or int(j.parent_body().index()) in self._tree_row), None)
+            if joint is None:  # pragma: no cover - a plant's joints form a tree
+                raise ValueError("controller.distance_backend = 'analytic': the robot's "
+                                 "joints do not form a tree from the world")
+            pending.remove(joint)
+            X_PF = joint.frame_on_parent().GetFixedPoseInBodyFrame()
+            axis = np.zeros(3)
+            kind = joint.type_name()
+            if kind == "weld":
+                X_PF, jtype = X_PF.multiply(joint.X_FM()), J_FIXED
+            elif kind == "revolute":
+                jtype, axis = J_REVOLUTE, joint.revolute_axis()
+            elif kind == "planar":
+                jtype = J_PLANAR
+            else:
+                raise ValueError(f"controller.distance_backend = 'analytic': joint "
+                                 f"{joint.name()!r} is {kind}: expected weld, revolute or "
+                                 "planar (use distance_backend: scenegraph)")
+            parent = int(joint.parent_body().index())
+            X_MC = joint.frame_on_child().GetFixedPoseInBodyFrame().inverse()
+            self._tree_row[int(joint.child_body().index())] = len(rows)
+            rows.append((self._tree_row.get(parent, -1), jtype, joint.position_start(), axis,
+                         X_PF.GetAsMatrix34(), X_MC.GetAsMatrix34(), joint.child_body()))
+        self._parent = np.array([r[0] for r in rows], np.int64)
+        self._joint = np.array([r[1] for r in rows], np.int64)
+        self._q_index = np.array([r[2] for r in rows], np.int64)
+        self._axis = np.array([r[3] for r in rows]).reshape(-1, 3)
+        self._X_PF = np.array([r[4] for r in rows]).reshape(-1, 3, 4)
+        self._X_MC = np.array([r[5] for r in rows]).reshape(-1, 3, 4)
+        self._X_WB = np.zeros((len(rows), 3, 4))
+        context = plant.CreateDefaultContext()
+        rng = np.random.default_rng(0)
+        for _ in range(3):  # the tables against the plant
+            q = rng.uniform(-2.0, 2.0, NQ)
+            plant.SetPositions(context, world.robot_instance, q)
+            self.body_poses(q)
+            for (*_, body), X in zip(rows, self._X_WB, strict=True):
+                X_ref = plant.EvalBodyPoseInWorld(context, body).GetAsMatrix34()
+                if not np.allclose(X, X_ref, atol=1e-9):  # pragma: no cover
+                    raise ValueError(f"controller.distance_backend = 'analytic': the pose "
+                                     f"of {body.name()!r} differs from the plant's")
+
+    def body_poses(self, q: np.ndarray) -> np.ndarray:
+        """X_WB (3 x 4) of the robot's bodies at positions q (10), in the tree's order."""
+        forward_kinematics(q, self._parent, self._joint, self._q_index, self._axis,
+                           self._X_PF, self._X_MC, self._X_WB)
+        return self._X_WB
+
+    def _slots(self, world: WorldModel, inspector) -> None:
+        """The obstacle slots, as WorldModel orders them: spheres (N), statics (S), the
+        predicted spheres (N, when the world has them)."""
+        n, ns = world.num_spheres, world.num_static
+        ids = {role.index if not role.predicted else n + ns + role.index: gid
+               for gid in world.obstacle_geometry_ids
+               for role in [world.geometry_role(gid)]}
+        K = 2 * n + ns if world.with_predicted else n + ns
+        kind, size, bound = np.zeros(K, np.int64), np.zeros((K, 3)), np.zeros(K)
+        for k in range(K):
+            shape = inspector.GetShape(ids[k])
+            if isinstance(shape, SphereShape):
+                kind[k], size[k, 0], bound[k] = O_SPHERE, shape.radius(), shape.radius()
+            elif isinstance(shape, CapsuleShape):
+                kind[k] = O_CAPSULE
+                size[k, :2] = shape.radius(), shape.length() / 2
+                bound[k] = shape.radius() + shape.length() / 2
+            elif isinstance(shape, CylinderShape):
+                kind[k] = O_CYLINDER
+                size[k, :2] = shape.radius(), shape.length() / 2
+                bound[k] = math.hypot(shape.radius(), shape.length() / 2)
+            elif isinstance(shape, BoxShape):
+                kind[k] = O_BOX
+                size[k] = shape.width() / 2, shape.depth() / 2, shape.height() / 2
+                bound[k] = float(np.linalg.norm(size[k]))
+            else:  # pragma: no cover - the world model adds only these
+                raise ValueError(f"controller.distance_backend = 'analytic': obstacle "
+                                 f"{inspector.GetName(ids[k])!r}: no {type(shape).__name__}")
+        self._slot_kind, self._slot_size, self._slot_bound = kind, size, bound
+        index = np.arange(K)
+        self._slot_obstacle = np.where(index >= n + ns, index - (n + ns), index)
+        self._slot_predicted = index >= n + ns
+
+    def pairs(self, q: np.ndarray, cutoff: float, p_spheres: np.ndarray,
+              p_predicted: np.ndarray | None = None) -> PairSet:
+        """The pairs within ``cutoff`` [m]: the robot at positions q (10), the spheres at
+        ``p_spheres`` (N x 3, W; parked ones far below) and at ``p_predicted``."""
+        X_WB = self.body_poses(q)
+        R, t = self._world.obstacle_poses(p_spheres, p_predicted)
+        on = self._slot_on
+        np.greater(t[:len(on), 2], -50.0, out=on)  # parked far below: not in the scene
+        if p_predicted is None:
+            on[self._world.num_spheres + self._world.num_static:] = False
+        n = robot_obstacle_pairs(X_WB, self._geometry_body, self._X_BG, self._robot_kind,
+                                 self._robot_radius, self._robot_half, self._robot_bound,
+                                 self._slot_kind, R[:len(on)], t[:len(on)], self._slot_size,
+                                 self._slot_bound, on, cutoff, self._out_geometry,
+                                 self._out_slot, self._out_distance, self._out_p, self._out_n)
+        g, k = self._out_geometry[:n], self._out_slot[:n]
+        return PairSet(self._part[g], self._slot_obstacle[k], self._slot_predicted[k],
+                       self._out_distance[:n].copy(), self._joints[g], self._out_p[:n].copy(),
+                       self._out_n[:n].copy())

@@ -1,0 +1,232 @@
+"""The analytic distance backend (sewb_drake/primitive_distances.py): the same pairs as
+SceneGraph's query, distances certified by their witness points and normals, the
+kinematic tree against the plant, refused shapes, and a closed loop that runs as with
+SceneGraph."""
+
+import dataclasses as dc
+import math
+from collections import defaultdict
+
+import numpy as np
+import pytest
+from test_world_model import CRATE, PILLAR, Scene
+
+from sewb_drake.controller import MakeController
+from sewb_drake.errors import ScenarioError
+from sewb_drake.monitor import RunMonitor
+from sewb_drake.obstacles import Box, Cylinder, ShaftEnd, SphereObstacle
+from sewb_drake.primitive_distances import PrimitiveDistances
+from sewb_drake.robot import project_root
+from sewb_drake.run import simulate
+from sewb_drake.scenario import load_scenario
+
+LOW = Box(name="low", center=[1.0, 0.8, 0.15], size=[0.6, 0.3, 0.3], yaw=0.4)
+SHELF = Box(name="shelf", center=[0.9, -0.7, 0.9], size=[0.5, 0.4, 0.1], yaw=-0.3)
+POST = Cylinder(name="post", center_xy=[-0.8, 0.7], radius=0.15, height=1.5)
+SPHERES = [SphereObstacle("ball", 0.1), SphereObstacle("tip", 0.04, kind="pole"),
+           SphereObstacle("shaft", 0.015, ShaftEnd(pole="tip", length_m=1.0), kind="shaft"),
+           SphereObstacle("rolling", 0.2, kind="ground")]
+ARM_LOW = np.array([-2.8, -1.7, -2.8, -3.0, -2.8, 0.0, -2.8])  # [rad]
+ARM_HIGH = np.array([2.8, 1.7, 2.8, -0.1, 2.8, 3.7, 2.8])
+CUTOFF = 0.6  # [m]
+
+
+@pytest.fixture(scope="module")
+def scene():
+    """Every shape pair the backend measures: arm capsules and the base cylinder against
+    spheres, a shaft (capsule), upright cylinders and turned boxes (one off the floor)."""
+    s = Scene(with_predicted=True, spheres=SPHERES, statics=(PILLAR, CRATE, LOW, SHELF, POST))
+    s.primitives = PrimitiveDistances(s.world)
+    return s
+
+
+def _draw(rng):
+    """A robot pose near the statics and obstacles around it (some in contact)."""
+    q = np.zeros(10)
+    q[:3] = rng.uniform([-0.5, -0.5, -math.pi], [0.5, 0.5, math.pi])
+    q[3:] = rng.uniform(ARM_LOW, ARM_HIGH)
+    at = np.array([q[0], q[1], 0.0])
+    p = np.zeros((2, 4, 3))  # estimated, predicted
+    for s in p:
+        s[0] = at + rng.uniform([-0.8, -0.8, 0.0], [0.8, 0.8, 1.4])
+        s[1] = at + rng.uniform([-0.8, -0.8, 0.0], [0.8, 0.8, 1.2])
+        d = rng.normal(size=3)
+        s[2] = s[1] + d / np.linalg.norm(d) * rng.uniform(0.3, 1.0)  # the shaft's marker
+        s[3] = at + rng.uniform([-1.0, -1.0, 0.2], [1.0, 1.0, 0.2])
+    return q, p[0], p[1]
+
+
+def _groups(pairs):
+    out = defaultdict(list)
+    for i in range(len(pairs)):
+        key = (int(pairs.part[i]), int(pairs.obstacle[i]), bool(pairs.predicted[i]),
+               int(pairs.joints[i]))
+        out[key].append(float(pairs.distance[i]))
+    return {k: sorted(v) for k, v in out.items()}
+
+
+def _exact_in_scenegraph(obstacle):
+    """Pairs SceneGraph measures in closed form too: with a sphere (tip, ball, rolling)."""
+    return obstacle in (0, 1, 3)
+
+
+@pytest.mark.parametrize("seed", range(40))
+def test_the_pairs_are_scenegraphs(scene, seed):
+    """Same pairs within the cut-off; the same distances where SceneGraph's are exact (a
+    sphere), and elsewhere never more than SceneGraph's (its GJK converges from above) and
+    within its tolerance."""
+    q, p, pred = _draw(np.random.default_rng(seed))
+    ref = _groups(scene.world.read_pairs(scene.query(q, p, pred), CUTOFF, p, pred))
+    got = _groups(scene.primitives.pairs(q, CUTOFF, p, pred))
+    for key in set(ref) | set(got):
+        a, b = ref.get(key, []), got.get(key, [])
+        if len(a) != len(b):  # only a pair at the cut-off itself may be in one and not the other
+            assert all(abs(d - CUTOFF) < 5e-3 for d in set(a) ^ set(b)), (key, a, b)
+            continue
+        for d_ref, d in zip(a, b, strict=True):
+            if _exact_in_scenegraph(key[1]):
+                assert d == pytest.approx(d_ref, abs=1e-7), key
+            elif d_ref > 0:
+                assert d <= d_ref + 1e-7 and d == pytest.approx(d_ref, abs=5e-3), key
+
+
+# ------------------------------------------------------- an independent certificate
+def _support(shape, X, n):
+    """max over the shape of n . x (shape in its pose X = (R, p))."""
+    R, c = X
+    kind, size = shape
+    if kind == "sphere":
+        return n @ c + size[0]
+    if kind == "capsule":
+        u = R[:, 2]
+        return n @ c + size[1] * abs(n @ u) + size[0]
+    if kind == "cylinder":
+        u = R[:, 2]
+        radial = n - (n @ u) * u
+        return n @ c + size[1] * abs(n @ u) + size[0] * np.linalg.norm(radial)
+    return n @ c + sum(size[i] * abs(n @ R[:, i]) for i in range(3))  # box
+
+
+def _sdf(shape, X, x):
+    """Signed distance from the point x to the shape (exact; brute force kept simple)."""
+    R, c = X
+    kind, size = shape
+    p = R.T @ (x - c)
+    if kind == "sphere":
+        return np.linalg.norm(p) - size[0]
+    if kind == "capsule":
+        z = np.clip(p[2], -size[1], size[1])
+        return np.linalg.norm(p - [0, 0, z]) - size[0]
+    if kind == "cylinder":
+        d = np.array([np.hypot(p[0], p[1]) - size[0], abs(p[2]) - size[1]])
+    else:
+        d = np.abs(p) - size
+    return np.linalg.norm(np.maximum(d, 0)) + min(d.max(), 0)
+
+
+def _shape(inspector, gid):
+    s = inspector.GetShape(gid)
+    name = type(s).__name__.lower()
+    if name == "box":
+        return name, np.array([s.width(), s.depth(), s.height()]) / 2
+    if name == "sphere":
+        return name, np.array([s.radius(), 0.0])
+    return name, np.array([s.radius(), s.length() / 2])
+
+
+@pytest.mark.parametrize("seed", range(40, 60))
+def test_each_distance_is_certified_by_its_witnesses_and_normal(scene, seed):
+    """Apart, a pair's distance d is exact if the robot's witness p lies on one of its
+    geometries, the obstacle's witness p - d nhat on the obstacle, and nhat separates the
+    two (support of the obstacle along nhat and of the robot along -nhat at the witnesses):
+    no other pair of points can be closer."""
+    q, p, pred = _draw(np.random.default_rng(seed))
+    query = scene.query(q, p, pred)
+    inspector = scene.world.scene_graph.model_inspector()
+
+    def pose(gid):
+        X = query.GetPoseInWorld(gid)
+        return X.rotation().matrix(), X.translation()
+
+    obstacles = {(r.index, r.predicted): gid for gid in scene.world.obstacle_geometry_ids
+                 for r in [scene.world.geometry_role(gid)]}
+    robot = [(gid, scene.world.geometry_role(gid)) for gid in scene.world.robot_geometry_ids]
+    pairs = scene.primitives.pairs(q, CUTOFF, p, pred)
+    checked = 0
+    for i in range(len(pairs)):
+        d, n, x = pairs.distance[i], pairs.nhat_W[i], pairs.p_WC[i]
+        if d < 1e-4:
+            continue
+        assert np.linalg.norm(n) == pytest.approx(1.0)
+        gid_o = obstacles[(int(pairs.obstacle[i]), bool(pairs.predicted[i]))]
+        shape_o, X_o = _shape(inspector, gid_o), pose(gid_o)
+        y = x - d * n
+        assert abs(_sdf(shape_o, X_o, y)) < 1e-7
+        assert _support(shape_o, X_o, n) <= n @ y + 1e-7
+        mine = [gid for gid, role in robot if role.part == pairs.part[i]
+                and abs(_sdf(_shape(inspector, gid), pose(gid), x)) < 1e-7
+                and _support(_shape(inspector, gid), pose(gid), -n) <= -n @ x + 1e-7]
+        assert mine, f"pair {i}: the robot's witness is on no geometry it separates"
+        checked += 1
+    assert checked > 0
+
+
+def test_the_kinematic_tree_is_the_plants(scene):
+    plant = scene.world.plant
+    context = plant.CreateDefaultContext()
+    rng = np.random.default_rng(7)
+    for _ in range(10):
+        q = np.concatenate([rng.uniform(-3, 3, 3), rng.uniform(ARM_LOW, ARM_HIGH)])
+        plant.SetPositions(context, scene.world.robot_instance, q)
+        X_WB = scene.primitives.body_poses(q)
+        for body in scene.world.robot_bodies:
+            X = plant.EvalBodyPoseInWorld(context, body).GetAsMatrix34()
+            assert any(np.allclose(X, Y, atol=1e-12) for Y in X_WB), body.name()
+
+
+def test_obstacles_out_of_the_scene_give_no_pairs(scene):
+    q, p, pred = _draw(np.random.default_rng(3))
+    p[:] = pred[:] = [0.0, 0.0, -1000.0]  # parked, as untracked ones are
+    pairs = scene.primitives.pairs(q, CUTOFF, p, pred)
+    assert set(pairs.obstacle.tolist()) <= set(range(4, 9))  # the statics only
+    assert not pairs.predicted.any()
+    without = scene.primitives.pairs(q, CUTOFF, p)
+    assert not without.predicted.any()
+
+
+def test_a_robot_shape_it_cannot_measure_is_refused_naming_the_field(tmp_path):
+    urdf = (project_root() / "models/mobile_panda.urdf").read_text()
+    boxed = urdf.replace('<geometry><capsule radius="0.045" length="0.15"/></geometry>',
+                         '<geometry><box size="0.09 0.09 0.2"/></geometry>')
+    assert boxed != urdf
+    (tmp_path / "boxed_hand.urdf").write_text(boxed)
+    model = f"robot: {{model: {tmp_path / 'boxed_hand.urdf'}}}"
+    scenario = load_scenario(project_root() / "diagrams/exp1_dynamic.yaml", overrides=model)
+    MakeController(scenario)  # SceneGraph measures any shape
+    analytic = dc.replace(scenario, controller=dc.replace(scenario.controller,
+                                                          distance_backend="analytic"))
+    with pytest.raises(ValueError, match=r"distance_backend.*panda_hand.*Box"):
+        MakeController(analytic)
+
+
+def test_a_bad_backend_name_fails_naming_the_field():
+    with pytest.raises(ScenarioError, match="controller.distance_backend"):
+        load_scenario(project_root() / "diagrams/exp1_dynamic.yaml",
+                      overrides="controller: {distance_backend: fcl}")
+
+
+def test_the_closed_loop_runs_as_with_scenegraph():
+    """Exp 1's first seconds (the base driving past the pillar, the arm reaching): the
+    same commands to well below a millimetre of motion, both backends."""
+    rows = {}
+    for backend in ("scenegraph", "analytic"):
+        scenario = load_scenario(project_root() / "diagrams/exp1_dynamic.yaml",
+                                 overrides=f"controller: {{distance_backend: {backend}}}")
+        assembled, _ = simulate(scenario, duration_s=3.0)
+        rows[backend] = np.array(assembled.monitor.record.rows)
+    cols = RunMonitor.columns(len(scenario.obstacles))
+    q = [cols.index(f"q{i}") for i in range(10)]
+    a, b = rows["scenegraph"][:, q], rows["analytic"][:, q]
+    assert a.shape == b.shape and len(a) > 10
+    assert np.abs(a[-1, :2] - a[0, :2]).max() > 0.5  # it went somewhere
+    assert np.abs(a - b).max() < 1e-4
