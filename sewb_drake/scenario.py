@@ -147,10 +147,11 @@ class ControllerConfig:
     gamma_sc: float = 0.1  # self-collision reach barrier gain (Eq. sc) [1/s]
     reach_max_m: float = 0.85  # p_max of the reach barrier [m]
     cutoff_m: float = 1.2  # distance beyond which pairs are culled from the query [m]
-    # Where the robot-obstacle distances come from: "scenegraph" (the model SceneGraph's
-    # signed-distance query) or "analytic" (sewb_drake/primitive_distances.py: the same
-    # pairs from the robot's capsules and base cylinder in one compiled loop, exact).
-    distance_backend: str = "scenegraph"
+    # Where the robot-obstacle distances come from: "analytic" (sewb_drake/
+    # primitive_distances.py: the pairs from the robot's capsules and base cylinder in one
+    # compiled loop, exact; primitive shapes only) or "scenegraph" (the model SceneGraph's
+    # signed-distance query: any shape, slower).
+    distance_backend: str = "analytic"
     solver: str = "daqp"  # "daqp", "clarabel" or "osqp"
 
 

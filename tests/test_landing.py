@@ -262,7 +262,9 @@ def test_a_base_that_is_no_upright_cylinder_is_refused_with_the_switch_named(tmp
                          '<geometry><box size="0.7 0.6 0.4"/></geometry>')
     assert boxed != urdf
     (tmp_path / "boxed.urdf").write_text(boxed)
-    model = f"robot: {{model: {tmp_path / 'boxed.urdf'}}}"
+    # SceneGraph's distances: the analytic backend wants the base an upright cylinder too
+    model = (f"robot: {{model: {tmp_path / 'boxed.urdf'}}}\n"
+             "controller: {distance_backend: scenegraph}")
     scenario = load_scenario(project_root() / "diagrams/exp1_dynamic.yaml", overrides=model)
     with pytest.raises(ValueError, match="base_landing"):
         MakeController(scenario)

@@ -202,11 +202,10 @@ def test_a_robot_shape_it_cannot_measure_is_refused_naming_the_field(tmp_path):
     (tmp_path / "boxed_hand.urdf").write_text(boxed)
     model = f"robot: {{model: {tmp_path / 'boxed_hand.urdf'}}}"
     scenario = load_scenario(project_root() / "diagrams/exp1_dynamic.yaml", overrides=model)
-    MakeController(scenario)  # SceneGraph measures any shape
-    analytic = dc.replace(scenario, controller=dc.replace(scenario.controller,
-                                                          distance_backend="analytic"))
     with pytest.raises(ValueError, match=r"distance_backend.*panda_hand.*Box"):
-        MakeController(analytic)
+        MakeController(scenario)  # the default backend
+    MakeController(dc.replace(scenario, controller=dc.replace(
+        scenario.controller, distance_backend="scenegraph")))  # SceneGraph measures any shape
 
 
 def test_a_bad_backend_name_fails_naming_the_field():
