@@ -394,9 +394,10 @@ def robot_obstacle_pairs(X_WB, geometry_body, X_BG, robot_kind, robot_radius, ro
 class PrimitiveDistances:
     """The robot-obstacle pairs of a :class:`WorldModel` within a cut-off, compiled.
 
-    Reads the shapes and frames once from the world model's SceneGraph; per tick it takes
-    the robot's body poses (from a :class:`KinematicsEvaluator` at the tick's q) and the
-    obstacle positions, and gives the :class:`PairSet` that
+    Reads the shapes and frames once from the world model's SceneGraph and the joints
+    from its plant; per tick it takes the robot's positions q and the obstacle positions,
+    poses the robot's bodies with its own forward kinematics, and gives the
+    :class:`PairSet` that
     :meth:`WorldModel.read_pairs` gives from a SceneGraph query (up to the order of the
     pairs). Raises ValueError naming ``controller.distance_backend`` for a shape it does
     not measure.
