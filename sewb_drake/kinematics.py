@@ -17,6 +17,7 @@ from __future__ import annotations
 import dataclasses as dc
 import math
 
+import numba
 import numpy as np
 from pydrake.multibody.plant import MultibodyPlant
 from pydrake.multibody.tree import Frame, JacobianWrtVariable, ModelInstanceIndex
@@ -85,26 +86,36 @@ class KinematicsEvaluator:
         return self._last
 
 
-# _MOVES[k, j] = 1 when arm joint j moves a point that k joints move (the first k)
-_MOVES = (np.arange(7)[None, :] < np.arange(8)[:, None]).astype(float)
-
-
 def point_gradients(kin: Kinematics, p_W: np.ndarray, nhat_W: np.ndarray,
                     joints: np.ndarray) -> np.ndarray:
     """Rows nhat^T dp/du (P x 9) for robot points p_W (P x 3) moved by ``joints`` arm joints.
 
     The derivative of a signed distance with witness point p and normal nhat (from the
-    obstacle to the robot) along u.
+    obstacle to the robot) along u: v moves p along the heading, omega about the axle
+    (z x (p - p_axle)), arm joint j < joints by J_v,j + w_j x (p - p_WE). One compiled loop
+    over the pairs (a dozen numpy calls cost more than the arithmetic).
     """
-    P = len(p_W)
-    out = np.empty((P, NU))
-    out[:, 0] = nhat_W @ kin.heading
-    r = p_W - kin.p_axle
-    out[:, 1] = nhat_W[:, 1] * r[:, 0] - nhat_W[:, 0] * r[:, 1]
-    d = p_W - kin.p_WE
-    out[:, 2:] = nhat_W @ kin.arm_linear + cross3(d, nhat_W) @ kin.arm_axes
-    out[:, 2:] *= _MOVES[joints]
+    out = np.empty((len(p_W), NU))
+    _gradient_rows(kin.J_u, kin.p_axle, kin.heading, kin.p_WE, p_W, nhat_W,
+                   np.asarray(joints, np.int64), out)
     return out
+
+
+@numba.njit(cache=True)
+def _gradient_rows(J_u, p_axle, heading, p_WE, p_W, nhat_W, joints, out):
+    for i in range(p_W.shape[0]):
+        n0, n1, n2 = nhat_W[i, 0], nhat_W[i, 1], nhat_W[i, 2]
+        out[i, 0] = n0 * heading[0] + n1 * heading[1] + n2 * heading[2]
+        out[i, 1] = n1 * (p_W[i, 0] - p_axle[0]) - n0 * (p_W[i, 1] - p_axle[1])
+        d0, d1, d2 = p_W[i, 0] - p_WE[0], p_W[i, 1] - p_WE[1], p_W[i, 2] - p_WE[2]
+        c0, c1, c2 = d1 * n2 - d2 * n1, d2 * n0 - d0 * n2, d0 * n1 - d1 * n0  # d x nhat
+        for j in range(7):
+            col = 2 + j
+            if j < joints[i]:  # w_j . (d x nhat) = nhat . (w_j x d)
+                out[i, col] = (n0 * J_u[3, col] + n1 * J_u[4, col] + n2 * J_u[5, col]
+                               + c0 * J_u[0, col] + c1 * J_u[1, col] + c2 * J_u[2, col])
+            else:
+                out[i, col] = 0.0
 
 
 def point_jacobian(kin: Kinematics, p_W: np.ndarray, joints: int) -> np.ndarray:
