@@ -229,7 +229,9 @@ class SewbController(LeafSystem):
     held between ticks (zero-order hold of the discrete state). With ``config.method``
     "neo" or "mpc" the same system runs that baseline's QP instead (it reads
     ``task.target``; the nominal's output is then not evaluated). ``model.query`` is the
-    QueryObject of the controller's own SceneGraph. ``sewb.status`` is laid out as
+    QueryObject of the controller's own SceneGraph, read only with
+    ``distance_backend: scenegraph`` (the default measures the distances itself,
+    sewb_drake/primitive_distances.py). ``sewb.status`` is laid out as
     :data:`STATUS_FIELDS`.
     """
 
