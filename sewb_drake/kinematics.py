@@ -67,6 +67,9 @@ class KinematicsEvaluator:
         self._N = input_map(0.0)
         self._origin = np.zeros(3)
         self._last: Kinematics | None = None
+        # point_gradients' loop compiled (or loaded from numba's cache) here, not in a tick
+        point_gradients(Kinematics.make(np.zeros(NQ), np.zeros(3), np.zeros((6, NU))),
+                        np.zeros((0, 3)), np.zeros((0, 3)), np.zeros(0, np.int64))
 
     def ee_position(self, q: np.ndarray) -> np.ndarray:
         """p_WE (3) [m] for robot positions q (10)."""

@@ -31,6 +31,7 @@ import time
 import typing
 from dataclasses import dataclass
 
+import numba
 import numpy as np
 from filterpy.common import Q_continuous_white_noise
 from filterpy.kalman import KalmanFilter
@@ -403,16 +404,10 @@ class ObstaclePredictor(LeafSystem):
         self.DeclareVectorOutputPort(
             "predictor.status", _NUM_COUNTERS, self._calc_status, {self.xd_ticket()}
         )
+        # Compiled (or loaded from numba's cache) here, not in the first control tick.
+        _extrapolate(np.zeros(self._state_size), 0.0, n, self._t_update_index, self._stale,
+                     self._horizon, np.zeros(10 * n))
 
-        # Scratch buffers for the output calculations (no per-call allocation).
-        self._invalid_position = np.tile(np.asarray(INVALID_POSITION, dtype=float), (n, 1, 1))
-        self._zeros = np.zeros((n, 1, 3))
-        self._coef_p = np.array([[1.0, 0.0, 0.0]])  # [1, tau, tau^2 / 2]
-        self._coef_v = np.array([[0.0, 1.0, 0.0]])  # [0, 1, tau]
-        self._tmp_n = np.empty(n)
-        self._invalid = np.empty((n, 1, 1), dtype=bool)
-        self._invalid_flat = self._invalid.reshape(n)
-        self._flag_n = np.empty(n, dtype=bool)
 
     # ----------------------------------------------------------------- accessors
     @property
@@ -497,41 +492,11 @@ class ObstaclePredictor(LeafSystem):
         xd[self._t_update_index] = t
 
     # ------------------------------------------------------------------- outputs
-    def _kinematics_tau_invalid(self, context: Context):
-        """Returns the (N, 3, 3) view [p, v, a] x axis of the state, the extrapolation time
-        since the last update and the (N, 1, 1) invalid mask (cached buffer)."""
-        xd = context.get_discrete_state(self._state_index).get_value()
-        t = context.get_time()
-        tau = max(0.0, t - xd[self._t_update_index])
-        n = self._n
-        blocks = xd[: self._counters_index].reshape(n, TRACK_STATE_SIZE)
-        # invalid = not initialized or t - t_last_accept > stale. (The update clears
-        # "initialized" when a track is dropped, so dropped tracks are invalid too.)
-        invalid = self._invalid_flat
-        np.subtract(t, blocks[:, _T_LAST_ACCEPT], out=self._tmp_n)
-        np.greater(self._tmp_n, self._stale, out=invalid)
-        np.less(blocks[:, _INITIALIZED], 0.5, out=self._flag_n)
-        np.logical_or(invalid, self._flag_n, out=invalid)
-        return blocks[:, 0:9].reshape(n, 3, 3), tau, self._invalid
-
     def _calc_estimate(self, context: Context, value: AbstractValue) -> None:
         """Position, velocity, prediction and validity at the context time, in one pass."""
-        n = self._n
-        out = value.get_mutable_value()
-        pva, tau, invalid = self._kinematics_tau_invalid(context)
-        for rows, extra in ((slice(0, 3 * n), 0.0), (slice(6 * n, 9 * n), self._horizon)):
-            c = self._coef_p  # [1, tau, tau^2 / 2]
-            c[0, 1] = tau + extra
-            c[0, 2] = 0.5 * (tau + extra) ** 2
-            y = out[rows].reshape(n, 1, 3)
-            np.matmul(c, pva, out=y)
-            np.copyto(y, self._invalid_position, where=invalid)
-        c = self._coef_v  # [0, 1, tau]
-        c[0, 2] = tau
-        y = out[3 * n : 6 * n].reshape(n, 1, 3)
-        np.matmul(c, pva, out=y)
-        np.copyto(y, self._zeros, where=invalid)
-        np.logical_not(self._invalid_flat, out=out[9 * n :])
+        xd = context.get_discrete_state(self._state_index).get_value()
+        _extrapolate(xd, context.get_time(), self._n, self._t_update_index, self._stale,
+                     self._horizon, value.get_mutable_value())
 
     def _slice_output(self, start: int, size: int):
         def calc(context: Context, output: BasicVector) -> None:
@@ -543,3 +508,33 @@ class ObstaclePredictor(LeafSystem):
         xd = context.get_discrete_state(self._state_index).get_value()
         c = self._counters_index
         output.get_mutable_value()[:] = xd[c : c + _NUM_COUNTERS]
+
+
+_INVALID = np.asarray(INVALID_POSITION)
+
+
+@numba.njit(cache=True)
+def _extrapolate(xd, t, n, t_update_index, stale, horizon, out):
+    """The closed-form CA extrapolation of every track from its last update to time t
+    [s], into ``out`` (10 N): positions p + v tau + a tau^2 / 2 (3 N), velocities v + a tau
+    (3 N), predictions at tau + horizon (3 N), valid (N). A track is invalid when not
+    initialized or stale (last accepted measurement more than ``stale`` [s] before t;
+    the update clears "initialized" when a track is dropped): its position and
+    prediction are INVALID_POSITION, its velocity zero."""
+    tau = max(0.0, t - xd[t_update_index])
+    ahead = tau + horizon
+    c_now, c_ahead = 0.5 * tau * tau, 0.5 * ahead * ahead
+    for i in range(n):
+        b = TRACK_STATE_SIZE * i
+        invalid = t - xd[b + _T_LAST_ACCEPT] > stale or xd[b + _INITIALIZED] < 0.5
+        out[9 * n + i] = 0.0 if invalid else 1.0
+        for k in range(3):
+            p, v, a = xd[b + k], xd[b + 3 + k], xd[b + 6 + k]
+            j = 3 * i + k
+            if invalid:
+                out[j] = out[6 * n + j] = _INVALID[k]
+                out[3 * n + j] = 0.0
+            else:
+                out[j] = p + tau * v + c_now * a
+                out[3 * n + j] = v + tau * a
+                out[6 * n + j] = p + ahead * v + c_ahead * a
