@@ -17,6 +17,7 @@ from __future__ import annotations
 
 import math
 
+import numba
 import numpy as np
 
 from sewb_drake.robot import NU
@@ -31,11 +32,22 @@ def softmin(G: np.ndarray, z: float, m: int) -> tuple[float, np.ndarray]:
         return math.inf, np.zeros(0)
     if m < len(G):
         raise ValueError(f"softmin: m = {m} < {len(G)} terms; expected m >= the number of terms")
-    g_min = float(G.min())
-    e = np.exp(-(G - g_min) / z)
-    s = float(e.sum())
-    value = g_min - z * math.log(s / m)
-    return value, e / s
+    weights = np.empty(len(G))
+    return _softmin(np.asarray(G, float), float(z), int(m), weights), weights
+
+
+@numba.njit(cache=True)
+def _softmin(G, z, m, weights):
+    """-z ln((1/m) sum_i exp(-G_i / z)), shifted by min G for range; weights into
+    ``weights``."""
+    g_min = G.min()
+    total = 0.0
+    for i in range(G.shape[0]):
+        weights[i] = math.exp(-(G[i] - g_min) / z)
+        total += weights[i]
+    for i in range(G.shape[0]):
+        weights[i] /= total
+    return g_min - z * math.log(total / m)
 
 
 def softmin_margin(z: float, m: int) -> float:
@@ -47,13 +59,33 @@ def arm_barrier(distance: np.ndarray, grad_distance: np.ndarray, z: float, m: in
                 delta_s: float) -> tuple[float, np.ndarray, np.ndarray]:
     """h_m and its gradient (9,) from pair distances (k,) and their gradients (k, 9).
 
-    Also returns dh_m/dd_i (k,), for the time-varying term.
+    h_m = softmin_z(G) - delta_s with G_i = d_i |d_i| / 2 (dG_i/dd_i = |d_i|). Also
+    returns dh_m/dd_i (k,), for the time-varying term.
     """
-    G = 0.5 * distance * np.abs(distance)
-    value, weights = softmin(G, z, m)
-    dG_dd = np.abs(distance)
-    dh_dd = weights * dG_dd
-    return value - delta_s, dh_dd @ grad_distance, dh_dd
+    if m < len(distance):
+        raise ValueError(f"arm_barrier: m = {m} < {len(distance)} pairs; expected m >= the "
+                         "number of pairs")
+    grad, dh_dd = np.empty(NU), np.empty(len(distance))
+    h = _arm_barrier(np.asarray(distance, float), np.asarray(grad_distance, float), float(z),
+                     int(m), float(delta_s), grad, dh_dd)
+    return h, grad, dh_dd
+
+
+@numba.njit(cache=True)
+def _arm_barrier(distance, grad_distance, z, m, delta_s, grad, dh_dd):
+    k = distance.shape[0]
+    G = np.empty(k)
+    for i in range(k):
+        G[i] = 0.5 * distance[i] * abs(distance[i])
+    value = _softmin(G, z, m, dh_dd)  # the weights dsoftmin/dG_i
+    for i in range(k):
+        dh_dd[i] *= abs(distance[i])
+    for j in range(grad_distance.shape[1]):
+        total = 0.0
+        for i in range(k):
+            total += dh_dd[i] * grad_distance[i, j]
+        grad[j] = total
+    return value - delta_s
 
 
 def joint_limit_barrier(q: np.ndarray, lower: np.ndarray, upper: np.ndarray
