@@ -404,9 +404,12 @@ class ObstaclePredictor(LeafSystem):
         self.DeclareVectorOutputPort(
             "predictor.status", _NUM_COUNTERS, self._calc_status, {self.xd_ticket()}
         )
-        # Compiled (or loaded from numba's cache) here, not in the first control tick.
-        _extrapolate(np.zeros(self._state_size), 0.0, n, self._t_update_index, self._stale,
-                     self._horizon, np.zeros(10 * n))
+        # Compiled (or loaded from numba's cache) here, not in the first control tick; for
+        # a read-only state, as an output's calc sees it.
+        xd = np.zeros(self._state_size)
+        xd.flags.writeable = False
+        _extrapolate(xd, 0.0, n, self._t_update_index, self._stale, self._horizon,
+                     np.zeros(10 * n))
 
 
     # ----------------------------------------------------------------- accessors

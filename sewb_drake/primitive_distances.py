@@ -307,19 +307,20 @@ def _compose(X, Y, out):
 
 
 @numba.njit(cache=True)
-def robot_obstacle_pairs(X_WB, geometry_body, X_BG, robot_kind, robot_radius, robot_half,
-                         robot_bound, slot_kind, slot_R, slot_t, slot_size, slot_bound,
-                         slot_on, cutoff, out_geometry, out_slot, out_distance, out_p, out_n):
+def robot_obstacle_pairs(X_WB, geometry_body, X_BG, X_WG, robot_kind, robot_radius,
+                         robot_half, robot_bound, slot_kind, slot_R, slot_t, slot_size,
+                         slot_bound, slot_on, cutoff, out_geometry, out_slot, out_distance,
+                         out_p, out_n):
     """All (robot geometry, obstacle slot) pairs with signed distance <= ``cutoff``.
 
-    X_WB (B, 3, 4) robot body poses, ``geometry_body`` (G) each geometry's body, X_BG (G,
-    3, 4) its pose there; ``robot_kind`` R_CAPSULE / R_CYLINDER; the slots'
-    ``slot_kind`` O_*, poses (R, t), ``slot_size`` (radius; half length | box half sizes),
-    ``slot_on`` False for a slot not in the scene. ``*_bound`` bounding-sphere radii [m].
-    Writes the pairs into the ``out_*`` arrays (G * K rows); returns how many.
+    X_WB (B, 3, 4) robot body poses, ``geometry_body`` (G) each geometry's body, X_BG
+    (G, 3, 4) its pose there, X_WG (G, 3, 4) a buffer for the poses in W; ``robot_kind``
+    R_CAPSULE / R_CYLINDER; the slots' ``slot_kind`` O_*, poses (R, t), ``slot_size``
+    (radius; half length | box half sizes), ``slot_on`` False for a slot not in the
+    scene; ``*_bound`` bounding-sphere radii [m]. Writes the pairs into the ``out_*``
+    arrays (G * K rows); returns how many.
     """
     G, K = X_BG.shape[0], slot_t.shape[0]
-    X_WG = np.empty((G, 3, 4))
     for g in range(G):
         _compose(X_WB[geometry_body[g]], X_BG[g], X_WG[g])
     a, b = np.empty(3), np.empty(3)  # the robot capsule's segment
@@ -451,6 +452,7 @@ class PrimitiveDistances:
         self._out_p = np.zeros((G * K, 3))
         self._out_n = np.zeros((G * K, 3))
         self._slot_on = np.zeros(K, bool)
+        self._X_WG = np.zeros((G, 3, 4))  # the robot geometries' poses, written per tick
         # Compiled (or loaded from numba's cache) here, not in the first control tick.
         parked = np.tile([0.0, 0.0, -1000.0], (world.num_spheres, 1))
         self.pairs(np.zeros(NQ), 0.0, parked, parked)
@@ -556,11 +558,12 @@ class PrimitiveDistances:
         np.greater(t[:len(on), 2], -50.0, out=on)  # parked far below: not in the scene
         if p_predicted is None:
             on[self._world.num_spheres + self._world.num_static:] = False
-        n = robot_obstacle_pairs(X_WB, self._geometry_body, self._X_BG, self._robot_kind,
-                                 self._robot_radius, self._robot_half, self._robot_bound,
-                                 self._slot_kind, R[:len(on)], t[:len(on)], self._slot_size,
-                                 self._slot_bound, on, cutoff, self._out_geometry,
-                                 self._out_slot, self._out_distance, self._out_p, self._out_n)
+        n = robot_obstacle_pairs(X_WB, self._geometry_body, self._X_BG, self._X_WG,
+                                 self._robot_kind, self._robot_radius, self._robot_half,
+                                 self._robot_bound, self._slot_kind, R[:len(on)],
+                                 t[:len(on)], self._slot_size, self._slot_bound, on, cutoff,
+                                 self._out_geometry, self._out_slot, self._out_distance,
+                                 self._out_p, self._out_n)
         g, k = self._out_geometry[:n], self._out_slot[:n]
         return PairSet(self._part[g], self._slot_obstacle[k], self._slot_predicted[k],
                        self._out_distance[:n].copy(), self._joints[g], self._out_p[:n].copy(),
