@@ -26,9 +26,11 @@ from __future__ import annotations
 import dataclasses as dc
 import math
 
+import numba
 import numpy as np
 
 from sewb_drake import aci, barriers
+from sewb_drake.barriers import _arm_barrier
 from sewb_drake.kinematics import Kinematics
 from sewb_drake.landing import LandingBarrier
 from sewb_drake.robot import NU, RobotLimits
@@ -134,54 +136,119 @@ def evaluate_barriers(kin: Kinematics, pairs: PairSet, grad: np.ndarray,
     velocity at each pair's witness point (zero for static ones; along a pole's shaft
     it varies, see ``WorldModel.pair_velocities``); ``m_arm`` the number of arm-obstacle
     pairs in the scene (the m of the softmin, fixed so h_m does not jump with culling);
-    obstacles ``>= num_spheres`` are static.
+    obstacles ``>= num_spheres`` are static. The pairs are sorted into barriers in one
+    compiled loop (:func:`_sort_pairs`); per obstacle the base's barrier is its closest
+    base pair now, with the gradient of its closest base pair at the predicted position.
     """
-    base: list[BaseBarrier] = []
     if len(pairs) == 0:
-        return Barriers(base, None)
-    margin = config.safety_margin_m
-    distance = pairs.distance - margin
-    part, obstacle, predicted = pairs.part.tolist(), pairs.obstacle.tolist(), \
-        pairs.predicted.tolist()
-    base_now, base_future, arm_now, arm_future = {}, {}, [], []
-    closest_now: dict[int, int] = {}
-    closest_future: dict[int, int] = {}
-    d_list = pairs.distance.tolist()
-    for i, (p, k, f) in enumerate(zip(part, obstacle, predicted, strict=True)):
-        best = closest_future if f else closest_now
-        if k not in best or d_list[i] < d_list[best[k]]:
-            best[k] = i
-        if p == BASE:
-            (base_future if f else base_now)[k] = i
-        else:
-            if not f:
-                arm_now.append(i)
-            if f or k >= num_spheres:  # statics are where they are now
-                arm_future.append(i)
-    p_WO = pairs.p_WC - pairs.distance[:, None] * pairs.nhat_W  # obstacle witness points
-
-    def barrier(k: int, i: int, future: dict[int, int]) -> BaseBarrier:
-        # A static obstacle is where it is now; a sphere whose prediction left the cut-off
-        # adds nothing.
-        j = future.get(k)
-        g_pred = grad[j] if j is not None else (grad[i] if k >= num_spheres else _ZERO_U)
-        return BaseBarrier(k, d_list[i] - margin, grad[i], g_pred, pairs.nhat_W[i], p_WO[i],
-                           v_pairs[i])
-
-    base = [barrier(k, i, base_future) for k, i in base_now.items()]
-    closest = [barrier(k, i, closest_future) for k, i in closest_now.items()]
-    if not arm_now:
-        return Barriers(base, None, closest)
+        return Barriers([], None)
     delta_s = (barriers.softmin_margin(config.softmin_z, m_arm) if config.softmin_delta is None
                else config.softmin_delta)
-    h, g, dh_dd = barriers.arm_barrier(distance[arm_now], grad[arm_now], config.softmin_z,
-                                       m_arm, delta_s)
-    g_pred = (barriers.arm_barrier(distance[arm_future], grad[arm_future], config.softmin_z,
-                                   m_arm, delta_s)[1] if arm_future else _ZERO_U)
-    # dd/dt = -nhat . v_obs (statics have v = 0)
-    dd_dt = -(pairs.nhat_W[arm_now] * v_pairs[arm_now]).sum(axis=1)
-    arm = ArmBarrier(h, g, g_pred, float(dh_dd @ dd_dt), min(d_list[i] for i in arm_now))
-    return Barriers(base, arm, closest)
+    num_obstacles = int(pairs.obstacle.max()) + 1
+    index = np.empty((6, num_obstacles), np.int64)
+    p_WO = np.empty((len(pairs), 3))
+    arm = np.empty(3 + 2 * NU)
+    c = np.ascontiguousarray  # one specialization of the loop, whichever backend
+    counts = _sort_pairs(c(pairs.part, np.int64), c(pairs.obstacle, np.int64),
+                         c(pairs.predicted, np.bool_), c(pairs.distance), c(grad),
+                         c(pairs.p_WC), c(pairs.nhat_W), c(v_pairs), num_spheres,
+                         config.safety_margin_m, config.softmin_z, m_arm, delta_s, index,
+                         p_WO, arm)
+    margin = config.safety_margin_m
+    d = pairs.distance
+
+    def barrier(k: int, i: int, j: int) -> BaseBarrier:
+        # A static obstacle is where it is now; a sphere whose prediction left the cut-off
+        # adds nothing (j < 0).
+        g_pred = grad[j] if j >= 0 else (grad[i] if k >= num_spheres else _ZERO_U)
+        return BaseBarrier(k, float(d[i]) - margin, grad[i], g_pred, pairs.nhat_W[i],
+                           p_WO[i], v_pairs[i])
+
+    base_order, any_order, now, future, closest_now, closest_future = index.tolist()
+    base = [barrier(k, now[k], future[k]) for k in base_order[:counts[0]]]
+    closest = [barrier(k, closest_now[k], closest_future[k]) for k in any_order[:counts[1]]]
+    if not counts[2]:
+        return Barriers(base, None, closest)
+    return Barriers(base, ArmBarrier(float(arm[0]), arm[3:3 + NU], arm[3 + NU:],
+                                     float(arm[1]), float(arm[2])), closest)
+
+
+@numba.njit(cache=True)
+def _sort_pairs(part, obstacle, predicted, distance, grad, p_WC, nhat_W, v_pairs,
+                num_spheres, margin, z, m_arm, delta_s, index, p_WO, arm):
+    """The barriers' pairs, in one loop. Per obstacle k, ``index`` rows 2-5: its closest
+    base pair now and at the predicted position, its closest pair of any part now and
+    predicted (-1: none). Row 0 lists the obstacles with a base pair now, in the order
+    their first one comes; row 1 those with any pair now, likewise. ``p_WO`` gets the
+    obstacle's witness points; ``arm`` (3 + 2 * 9) h_m, dh_m/dt, the smallest arm
+    distance, grad h_m, and grad h_m at the predicted positions (statics where they are).
+    Returns (obstacles in row 0, in row 1, arm pairs now)."""
+    P, nu = distance.shape[0], grad.shape[1]
+    index[2:, :] = -1
+    n_base = n_any = n_now = n_future = 0
+    arm_now = np.empty(P, np.int64)
+    arm_future = np.empty(P, np.int64)
+    for i in range(P):
+        k = obstacle[i]
+        for c in range(3):
+            p_WO[i, c] = p_WC[i, c] - distance[i] * nhat_W[i, c]
+        row = 5 if predicted[i] else 4  # the closest pair of any part
+        if row == 4 and index[4, k] < 0:
+            index[1, n_any] = k
+            n_any += 1
+        if index[row, k] < 0 or distance[i] < distance[index[row, k]]:
+            index[row, k] = i
+        if part[i] == BASE:
+            row = 3 if predicted[i] else 2
+            if row == 2 and index[2, k] < 0:
+                index[0, n_base] = k
+                n_base += 1
+            if index[row, k] < 0 or distance[i] < distance[index[row, k]]:
+                index[row, k] = i
+        else:
+            if not predicted[i]:
+                arm_now[n_now] = i
+                n_now += 1
+            if predicted[i] or k >= num_spheres:  # statics are where they are now
+                arm_future[n_future] = i
+                n_future += 1
+    if n_now == 0:
+        return n_base, n_any, 0
+    d = np.empty(n_now)
+    g = np.empty((n_now, nu))
+    dh_dd = np.empty(n_now)
+    d_min = distance[arm_now[0]]
+    for j in range(n_now):
+        i = arm_now[j]
+        d[j] = distance[i] - margin
+        d_min = min(d_min, distance[i])
+        g[j] = grad[i]
+    arm[0] = _arm_barrier(d, g, z, m_arm, delta_s, arm[3:3 + nu], dh_dd)
+    dh_dt = 0.0
+    for j in range(n_now):  # dd/dt = -nhat . v_obs (statics have v = 0)
+        i = arm_now[j]
+        dh_dt -= dh_dd[j] * (nhat_W[i, 0] * v_pairs[i, 0] + nhat_W[i, 1] * v_pairs[i, 1]
+                             + nhat_W[i, 2] * v_pairs[i, 2])
+    arm[1], arm[2] = dh_dt, d_min
+    if n_future == 0:
+        arm[3 + nu:] = 0.0
+    else:
+        d = np.empty(n_future)
+        g = np.empty((n_future, nu))
+        for j in range(n_future):
+            i = arm_future[j]
+            d[j] = distance[i] - margin
+            g[j] = grad[i]
+        _arm_barrier(d, g, z, m_arm, delta_s, arm[3 + nu:], np.empty(n_future))
+    return n_base, n_any, n_now
+
+
+def compile_barriers(config: ControllerConfig) -> None:
+    """Compiles (or loads from numba's cache) :func:`evaluate_barriers`' loop, so that the
+    first control tick does not."""
+    pairs = PairSet(np.array([BASE, 1]), np.zeros(2, np.int64), np.zeros(2, bool),
+                    np.ones(2), np.zeros(2, np.int64), np.zeros((2, 3)), np.zeros((2, 3)))
+    evaluate_barriers(None, pairs, np.zeros((2, NU)), np.zeros((2, 3)), config, 2, 1)
 
 
 def _arm_mask(inputs: str, g: np.ndarray) -> np.ndarray:

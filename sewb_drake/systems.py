@@ -17,8 +17,13 @@ from pydrake.systems.framework import (
     ValueProducer,
 )
 
-from sewb_drake.barriers import arm_barrier
-from sewb_drake.constraints import Memory, Tick, cutoff_distance, evaluate_barriers
+from sewb_drake.constraints import (
+    Memory,
+    Tick,
+    compile_barriers,
+    cutoff_distance,
+    evaluate_barriers,
+)
 from sewb_drake.kinematics import KinematicsEvaluator, point_gradients
 from sewb_drake.landing import falling_ball, landing_barriers, static_room
 from sewb_drake.mpc import MpcPolicy
@@ -270,8 +275,7 @@ class SewbController(LeafSystem):
         # are not updated in the tick.
         self._primitives = (PrimitiveDistances(world)
                             if config.distance_backend == "analytic" else None)
-        # the arm barrier's compiled loop, compiled (or loaded from numba's cache) here
-        arm_barrier(np.zeros(1), np.zeros((1, NU)), config.softmin_z, 1, 0.0)
+        compile_barriers(config)  # the barriers' compiled loop, here and not in a tick
         self._profiler = profiler
         n_spheres = world.num_spheres
         self._num_obstacles = n_spheres + world.num_static
