@@ -76,7 +76,12 @@ class QpProblem:
 
 
 class DaqpSolver:
-    """DAQP on the problem's own arrays (dense, dual active set)."""
+    """DAQP on the problem's own arrays (dense, dual active set).
+
+    One DAQP workspace (``daqp.Model``) per solver, set up by the first solve and updated
+    in place by the next ones: no allocation per solve. Each solve starts from the rows'
+    own senses (no warm start), so its answer does not depend on the previous problem.
+    """
 
     name = "daqp"
 
@@ -86,6 +91,8 @@ class DaqpSolver:
         self._gap = np.empty(n + m)
         self._sense = np.zeros(n + m, dtype=np.int32)
         self._n = n
+        self._model = daqp.Model()
+        self._set_up = False
         self.last_status = ""
 
     def solve(self, p: QpProblem) -> np.ndarray:
@@ -95,9 +102,17 @@ class DaqpSolver:
         np.subtract(bu, bl, out=gap)
         if gap.min() < 0.0:
             raise NoSolutionFound(self.name, "crossed bounds")
-        self._sense[:n] = 0
         np.multiply(gap[n:] <= 0.0, 5, out=self._sense[n:], casting="unsafe")  # equality rows
-        x, _, exitflag, _ = daqp.solve(p.H, p.f, p.A, bu, bl, self._sense)
+        if self._set_up:
+            flag = self._model.update(H=p.H, f=p.f, A=p.A, bupper=bu, blower=bl,
+                                      sense=self._sense)
+        else:
+            flag, _ = self._model.setup(p.H, p.f, p.A, bu, bl, self._sense)
+            self._set_up = flag >= 0
+        if flag < 0:
+            self.last_status = f"setup {flag}"
+            raise NoSolutionFound(self.name, self.last_status)
+        x, _, exitflag, _ = self._model.solve()
         self.last_status = str(exitflag)
         if exitflag < 1 or not all_finite(x):
             raise NoSolutionFound(self.name, str(exitflag))
