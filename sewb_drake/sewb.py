@@ -31,6 +31,7 @@ from __future__ import annotations
 import dataclasses as dc
 import enum
 
+import numba
 import numpy as np
 
 from sewb_drake.constraints import (
@@ -91,7 +92,18 @@ class SewbPolicy:
         self._solver = make_solver(config.solver, nx, self.problem.num_rows)
         self._soft = SoftBrakeSolver(nx, self.problem.num_rows)
         self._urgency = np.ones(self.problem.num_rows)  # row weights of the soft brake
-        self._row_family: list[str] = []
+        self._num_used = 0  # rows used by the last build_qp, from row 0
+        self._family_names: list[str] = []  # family index -> name, as the rows come
+        self._family_index: dict[str, int] = {}
+        self._row_family = np.zeros(self.problem.num_rows, np.int64)  # family index per row
+        self._margin = np.zeros(self.problem.num_rows)
+        self._x = np.zeros(nx)
+        self._counts = np.zeros(0, np.int64)
+        # the compiled checks, compiled (or loaded from numba's cache) here, not in a tick
+        _violation(self.problem.A, self.problem.lower, self.problem.lb, self.problem.ub,
+                   self._x, 0, self._margin, self._x.copy())
+        _count_active(self._margin[:0], self._row_family, self.problem.lb, self.problem.ub,
+                      self._x, self._counts)
         self.last_failure: tuple[NoSolutionFound, QpProblem] | None = None  # for diagnosis
 
     def rows(self, tick: Tick) -> list[Rows]:
@@ -105,7 +117,6 @@ class SewbPolicy:
         p.f[:NU] = -2.0 * u_ref
         p.clear_rows()
         p.ub[NU:] = 0.0
-        self._row_family = []
         k, s = 0, NU
         for block in blocks:
             r = len(block.h)
@@ -118,9 +129,18 @@ class SewbPolicy:
                     p.A[k + i, s] = 1.0
                     p.ub[s] = INF
                     s += 1
-            self._row_family += [block.family] * r
+            self._row_family[k:k + r] = self._index_of(block.family)
             k += r
+        self._num_used = k
         return p
+
+    def _index_of(self, family: str) -> int:
+        index = self._family_index.get(family)
+        if index is None:
+            index = self._family_index[family] = len(self._family_names)
+            self._family_names.append(family)
+            self._counts = np.zeros(len(self._family_names), np.int64)
+        return index
 
     def _row_urgency(self, blocks: list[Rows], skip: tuple[str, ...]) -> np.ndarray | None:
         """The soft brake's row weights, in build_qp's row order (None: unweighted)."""
@@ -140,13 +160,12 @@ class SewbPolicy:
     def _solve_checked(self, p: QpProblem) -> tuple[np.ndarray, np.ndarray]:
         """The solution x = (u, s) and the margin of the used rows (all rows G x >= h)."""
         x = self._solver.solve(p)
-        n = len(self._row_family)
-        margin = p.A[:n] @ x - p.lower[:n]
-        clipped = np.clip(x, p.lb, p.ub)  # rounding only when the check below passes
-        worst = max(-float(margin.min(initial=0.0)), float(np.abs(x - clipped).max()))
-        if worst > FEASIBILITY_TOL * (1 + float(np.abs(p.lower[:n]).max(initial=0.0))):
+        clipped = self._x  # rounding only when the check below passes
+        worst, scale = _violation(p.A, p.lower, p.lb, p.ub, x, self._num_used, self._margin,
+                                  clipped)
+        if worst > FEASIBILITY_TOL * (1.0 + scale):
             raise NoSolutionFound(self._solver.name, f"violation {worst:.2e}")
-        return clipped, margin
+        return clipped.copy(), self._margin[:self._num_used]
 
     def __call__(self, tick: Tick) -> Outcome:
         blocks = self.rows(tick)
@@ -164,26 +183,56 @@ class SewbPolicy:
                                                          for f in dc.fields(p)}))
                 continue
             return Outcome(x[:NU], fallback, self._solver.last_status,
-                           self._active(p, x, margin), len(self._row_family),
-                           float(x[NU:].sum()))
+                           self._active(p, x, margin), self._num_used, float(x[NU:].sum()))
         skip = ARM_DIRECTIONAL + BASE_DIRECTIONAL
         p = self.build_qp(tick, blocks, skip)
         try:
             x = self._soft.solve(p, self._row_urgency(blocks, skip))
             return Outcome(x[:NU], Fallback.SOFT_BRAKE, self._soft.last_status, {},
-                           len(self._row_family))
+                           self._num_used)
         except NoSolutionFound as e:
             status = e.status
-        return Outcome(np.zeros(NU), Fallback.STOP, status, {}, len(self._row_family))
+        return Outcome(np.zeros(NU), Fallback.STOP, status, {}, self._num_used)
 
     def _active(self, p: QpProblem, x: np.ndarray, margin: np.ndarray) -> dict[str, int]:
         """Rows at their bound per family (a soft ACI row counts while it is relaxed too)."""
-        active: dict[str, int] = {}
-        for i in np.flatnonzero(margin <= 1e-6).tolist():
-            family = self._row_family[i]
-            active[family] = active.get(family, 0) + 1
-        u = x[:NU]
-        bounds = int(np.sum((u <= p.lb[:NU] + 1e-7) | (u >= p.ub[:NU] - 1e-7)))
+        counts = self._counts
+        bounds = _count_active(margin, self._row_family, p.lb, p.ub, x, counts)
+        active = {self._family_names[i]: c for i, c in enumerate(counts.tolist()) if c}
         if bounds:
             active["velocity_bounds"] = bounds
         return active
+
+
+@numba.njit(cache=True)
+def _violation(A, lower, lb, ub, x, n, margin, clipped):
+    """(the largest violation by x of a used row (the first n, G x >= h) or a bound, the
+    largest |h| of the used rows); the rows' margins and x clipped to the bounds into
+    ``margin`` and ``clipped``."""
+    worst = scale = 0.0
+    for i in range(n):
+        total = 0.0
+        for j in range(x.shape[0]):
+            total += A[i, j] * x[j]
+        margin[i] = total - lower[i]
+        worst = max(worst, -margin[i])
+        scale = max(scale, abs(lower[i]))
+    for j in range(x.shape[0]):
+        clipped[j] = min(max(x[j], lb[j]), ub[j])
+        worst = max(worst, abs(x[j] - clipped[j]))
+    return worst, scale
+
+
+@numba.njit(cache=True)
+def _count_active(margin, family, lb, ub, x, counts):
+    """Per family the rows at their bound (margin <= 1e-6) into ``counts``; returns how
+    many of the 9 inputs are at a velocity bound."""
+    counts[:] = 0
+    for i in range(margin.shape[0]):
+        if margin[i] <= 1e-6:
+            counts[family[i]] += 1
+    bounds = 0
+    for j in range(NU):
+        if x[j] <= lb[j] + 1e-7 or x[j] >= ub[j] - 1e-7:
+            bounds += 1
+    return bounds
