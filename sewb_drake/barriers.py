@@ -88,6 +88,7 @@ def _arm_barrier(distance, grad_distance, z, m, delta_s, grad, dh_dd):
     return value - delta_s
 
 
+@numba.njit(cache=True)
 def joint_limit_barrier(q: np.ndarray, lower: np.ndarray, upper: np.ndarray
                         ) -> tuple[np.ndarray, np.ndarray]:
     """b_jl (7,) and db/dq_i (7,) per arm joint."""
@@ -97,16 +98,18 @@ def joint_limit_barrier(q: np.ndarray, lower: np.ndarray, upper: np.ndarray
     return b, db
 
 
+@numba.njit(cache=True)
 def reach_barrier(p_WE: np.ndarray, J_E: np.ndarray, p_WB: np.ndarray, J_B: np.ndarray,
                   p_max: float) -> tuple[float, np.ndarray]:
     """b_sc and its gradient (9,): EE position p_WE with Jacobian J_E (3 x 9), base p_WB, J_B."""
-    r = p_WE - p_WB
-    r[2] = 0.0
-    b = p_max**2 - float(r @ r)
-    grad = -2.0 * r @ (J_E - J_B)
-    return b, grad
+    r0, r1 = p_WE[0] - p_WB[0], p_WE[1] - p_WB[1]  # the z row is dropped: P = diag(1, 1, 0)
+    grad = np.empty(J_E.shape[1])
+    for j in range(J_E.shape[1]):
+        grad[j] = -2.0 * (r0 * (J_E[0, j] - J_B[0, j]) + r1 * (J_E[1, j] - J_B[1, j]))
+    return p_max**2 - (r0 * r0 + r1 * r1), grad
 
 
+@numba.njit(cache=True)
 def base_point_jacobian(phi: float) -> np.ndarray:
     """d p_axle / du (3 x 9): the base centre moves with v along its heading."""
     J = np.zeros((3, NU))

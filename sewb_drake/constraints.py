@@ -263,20 +263,25 @@ class BaseCbf:
     config: ControllerConfig
 
     def compute_qp_inequalities(self, tick: Tick) -> Rows:
+        if not tick.barriers.base:
+            return _NO_BASE_CBF
         rows, rhs, urgency = [], [], []
+        alpha, time_varying = self.config.cbf_alpha, self.config.time_varying
         for b in tick.barriers.base:
-            if np.linalg.norm(b.grad) < _GRAD_EPS:
+            if float(b.grad @ b.grad) < _GRAD_EPS**2:
                 continue
-            h = -self.config.cbf_alpha * b.h
-            if self.config.time_varying:
+            h = -alpha * b.h
+            if time_varying:
                 h += float(b.nhat_W @ b.v_obstacle)
             rows.append(b.grad)
             rhs.append(h)
             urgency.append(1.0 / max(b.h, URGENCY_FLOOR_M))
-        return Rows(np.array(rows).reshape(-1, NU), np.array(rhs), "base_cbf",
-                    np.array(urgency))
+        if not rows:
+            return _NO_BASE_CBF
+        return Rows(np.array(rows), np.array(rhs), "base_cbf", np.array(urgency))
 
 
+_NO_BASE_CBF = Rows.empty("base_cbf")  # shared, never written to (no rows)
 _NO_LANDING = Rows.empty("base_landing")  # shared, never written to
 
 
@@ -373,17 +378,20 @@ class ArmCbf:
     def compute_qp_inequalities(self, tick: Tick) -> Rows:
         arm = tick.barriers.arm
         if arm is None:
-            return Rows.empty("arm_cbf")
+            return _NO_ARM_CBF
         g = _arm_mask(self.config.arm_cbf_inputs, arm.grad)
-        if np.linalg.norm(g) < _GRAD_EPS:
-            return Rows.empty("arm_cbf")
+        if float(g @ g) < _GRAD_EPS**2:
+            return _NO_ARM_CBF
         h = -self.config.cbf_alpha * arm.h
         if self.config.time_varying:
             h -= arm.dh_dt
         # h_m ~ d^2 / 2, so its row is about d (grad d . u): per unit of closing speed
         # relative to the distance, 1 / d^2
         d = max(arm.min_distance - self.config.safety_margin_m, URGENCY_FLOOR_M)
-        return Rows(g[None, :], np.array([h]), "arm_cbf", np.array([1.0 / (d * d)]))
+        return Rows(g.reshape(1, NU), np.array([h]), "arm_cbf", np.array([1.0 / (d * d)]))
+
+
+_NO_ARM_CBF = Rows.empty("arm_cbf")  # shared, never written to (no rows)
 
 
 @dc.dataclass(frozen=True)
@@ -433,11 +441,19 @@ class JointLimits:
     limits: RobotLimits
 
     def compute_qp_inequalities(self, tick: Tick) -> Rows:
-        b, db = barriers.joint_limit_barrier(tick.kin.q[3:], self.limits.q_lower,
-                                             self.limits.q_upper)
-        G = np.zeros((7, NU))
-        G[np.arange(7), 2 + np.arange(7)] = db
-        return Rows(G, -self.gamma * b, "joint_limits")
+        G, h = _joint_limit_rows(tick.kin.q, self.limits.q_lower, self.limits.q_upper,
+                                 self.gamma)
+        return Rows(G, h, "joint_limits")
+
+
+@numba.njit(cache=True)
+def _joint_limit_rows(q, lower, upper, gamma):
+    """db_jl/dq_i u_i >= -gamma b_jl per arm joint i (input 2 + i, position 3 + i)."""
+    b, db = barriers.joint_limit_barrier(q[3:], lower, upper)
+    G = np.zeros((7, NU))
+    for i in range(7):
+        G[i, 2 + i] = db[i]
+    return G, -gamma * b
 
 
 @dc.dataclass(frozen=True)
@@ -447,9 +463,16 @@ class SelfCollisionReach:
 
     def compute_qp_inequalities(self, tick: Tick) -> Rows:
         kin = tick.kin
-        b, grad = barriers.reach_barrier(kin.p_WE, kin.J_u[3:], kin.p_axle,
-                                         barriers.base_point_jacobian(kin.phi), self.p_max)
-        return Rows(grad[None, :], np.array([-self.gamma * b]), "self_collision")
+        G, h = _reach_row(kin.p_WE, kin.J_u, kin.p_axle, kin.phi, self.p_max, self.gamma)
+        return Rows(G, h, "self_collision")
+
+
+@numba.njit(cache=True)
+def _reach_row(p_WE, J_u, p_axle, phi, p_max, gamma):
+    """grad b_sc . u >= -gamma b_sc (J_u's linear rows are the EE's point Jacobian)."""
+    b, grad = barriers.reach_barrier(p_WE, J_u[3:], p_axle, barriers.base_point_jacobian(phi),
+                                     p_max)
+    return grad.reshape(1, -1), np.array([-gamma * b])
 
 
 def make_families(config: ControllerConfig, limits: RobotLimits) -> list:

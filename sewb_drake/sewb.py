@@ -37,6 +37,8 @@ import numpy as np
 from sewb_drake.constraints import (
     ARM_DIRECTIONAL,
     BASE_DIRECTIONAL,
+    Barriers,
+    Memory,
     Rows,
     Tick,
     directional_rows,
@@ -45,8 +47,9 @@ from sewb_drake.constraints import (
 )
 from sewb_drake.double_cbf import shape_nominal
 from sewb_drake.errors import NoSolutionFound
+from sewb_drake.kinematics import Kinematics
 from sewb_drake.qp import INF, QpProblem, SoftBrakeSolver, make_solver
-from sewb_drake.robot import NU, RobotLimits
+from sewb_drake.robot import NQ, NU, RobotLimits
 from sewb_drake.scenario import ControllerConfig
 
 FEASIBILITY_TOL = 1e-6
@@ -99,7 +102,12 @@ class SewbPolicy:
         self._margin = np.zeros(self.problem.num_rows)
         self._x = np.zeros(nx)
         self._counts = np.zeros(0, np.int64)
-        # the compiled checks, compiled (or loaded from numba's cache) here, not in a tick
+        # Compiled loops compile (or load from numba's cache) here, not in the first control
+        # tick: each family once on a robot at rest with nothing near, and the checks.
+        self.rows(Tick(Kinematics.make(np.zeros(NQ), np.zeros(3), np.zeros((6, NU))),
+                       Barriers([], None), np.zeros(NU),
+                       Memory.from_vector(np.zeros(Memory.size(num_obstacles)),
+                                          num_obstacles)))
         _violation(self.problem.A, self.problem.lower, self.problem.lb, self.problem.ub,
                    self._x, 0, self._margin, self._x.copy())
         _count_active(self._margin[:0], self._row_family, self.problem.lb, self.problem.ub,
