@@ -19,6 +19,7 @@ from __future__ import annotations
 
 import math
 
+import numba
 import numpy as np
 
 from sewb_drake.errors import NoSolutionFound
@@ -45,26 +46,18 @@ class HolisticNominal:
         self.problem.A[:, NU:] = np.eye(6)
         self._solver = make_solver(solver, NV, 6)
         self._posture = np.asarray(config.posture, dtype=float)
-        self._arm = 2 + np.arange(7)
         self._blend = 0.0
-        self._posture_weight = np.full(7, config.weight_arm * config.posture_gain)
+        self._params = np.array([c.gain, c.ee_speed_max, c.posture_near_m, c.posture_far_m,
+                                 c.weight_arm, c.posture_arm_weight, c.posture_gain,
+                                 c.manipulability_gain, c.heading_gain])
         self._dm: np.ndarray = np.zeros(7)
         self._dm_q: np.ndarray | None = None
         self.problem.lower[:3] = self.problem.upper[:3] = 0.0
-
-    def posture_blend(self, error_m: float) -> float:
-        """0 near the target, 1 far from it, linear in between."""
-        c = self.config
-        span = c.posture_far_m - c.posture_near_m
-        return min(1.0, max(0.0, (error_m - c.posture_near_m) / span))
-
-    def desired_ee_velocity(self, kin: Kinematics, target: np.ndarray) -> np.ndarray:
-        """v* (6,), rows [angular; linear]: saturated proportional control of the position."""
-        v = self.config.gain * (target - kin.p_WE)
-        speed = float(np.linalg.norm(v))
-        if speed > self.config.ee_speed_max:
-            v *= self.config.ee_speed_max / speed
-        return np.concatenate([np.zeros(3), v])
+        # compiled (or loaded from numba's cache) here, not in the first control tick
+        p = self.problem
+        _fill_qp(np.zeros((6, NU)), np.zeros(3), np.zeros(10), np.ones(3), self._params,
+                 self._posture, self._dm, p.H.copy(), p.f.copy(), p.A.copy(), p.lower.copy(),
+                 p.upper.copy())
 
     def manipulability_gradient(self, kin: Kinematics) -> np.ndarray:
         """dm/dq of the arm, recomputed when an arm joint has moved by more than
@@ -76,29 +69,12 @@ class HolisticNominal:
             self._dm_q = q.copy()
         return self._dm
 
-    def linear_cost(self, kin: Kinematics, target: np.ndarray, blend: float) -> np.ndarray:
-        g = self.problem.f
-        g[2:NU] = -self.config.manipulability_gain * self.manipulability_gradient(kin)
-        if blend > 0:
-            g[2:NU] += self._posture_weight * blend * (kin.q[3:] - self._posture)
-        bearing = math.atan2(target[1] - kin.q[1], target[0] - kin.q[0]) - kin.phi
-        theta = math.atan2(math.sin(bearing), math.cos(bearing))
-        g[1] = -self.config.heading_gain * theta
-        return g
-
     def build_qp(self, kin: Kinematics, target: np.ndarray) -> QpProblem:
-        p, c = self.problem, self.config
-        e = target - kin.p_WE
-        error = math.sqrt(float(e @ e))
-        blend = self.posture_blend(error)
-        if blend != self._blend:
-            self._blend = blend
-            p.H[self._arm, self._arm] = c.weight_arm * (1 + (c.posture_arm_weight - 1) * blend)
-            self._posture_weight = p.H[self._arm, self._arm] * c.posture_gain
-        p.A[:, :NU] = kin.J_u
-        gain = c.gain if c.gain * error <= c.ee_speed_max else c.ee_speed_max / max(error, 1e-12)
-        p.lower[3:] = p.upper[3:] = gain * e  # rows [angular (0); linear]
-        self.linear_cost(kin, target, blend)
+        """The QP of this tick, written into the problem's arrays in one compiled loop."""
+        p = self.problem
+        self._blend = _fill_qp(kin.J_u, kin.p_WE, kin.q, np.asarray(target, float),
+                               self._params, self._posture, self.manipulability_gradient(kin),
+                               p.H, p.f, p.A, p.lower, p.upper)
         return p
 
     def __call__(self, kin: Kinematics, target: np.ndarray) -> tuple[np.ndarray, bool]:
@@ -107,3 +83,34 @@ class HolisticNominal:
         except NoSolutionFound:
             return np.zeros(NU), False
         return x[:NU], True
+
+
+@numba.njit(cache=True)
+def _fill_qp(J_u, p_WE, q, target, params, posture, dm, H, f, A, lower, upper):
+    """Writes the nominal QP's numbers for EE position p_WE (Jacobian J_u), positions q and
+    the target; returns the posture blend (0 near the target, 1 far from it).
+
+    - rows [angular; linear] of J_u u + delta = v*, v* = (0, sat(k e)), e = target - p_WE;
+    - the arm's weights w = w_arm (1 + (posture_arm_weight - 1) blend) on H's diagonal;
+    - g_arm = -k_m dm/dq + blend w k_p (q - q_posture), g_omega = -k_heading theta,
+      theta the target's bearing in the base frame.
+    """
+    gain, speed_max, near, far, w_arm, posture_weight, posture_gain, k_m, k_heading = params
+    e0, e1, e2 = target[0] - p_WE[0], target[1] - p_WE[1], target[2] - p_WE[2]
+    error = math.sqrt(e0 * e0 + e1 * e1 + e2 * e2)
+    blend = min(1.0, max(0.0, (error - near) / (far - near)))
+    w = w_arm * (1.0 + (posture_weight - 1.0) * blend)
+    k = gain if gain * error <= speed_max else speed_max / max(error, 1e-12)
+    for r in range(6):
+        for j in range(J_u.shape[1]):
+            A[r, j] = J_u[r, j]
+    lower[3], lower[4], lower[5] = k * e0, k * e1, k * e2
+    upper[3], upper[4], upper[5] = k * e0, k * e1, k * e2
+    for i in range(7):
+        H[2 + i, 2 + i] = w
+        f[2 + i] = -k_m * dm[i]
+        if blend > 0:
+            f[2 + i] += w * posture_gain * blend * (q[3 + i] - posture[i])
+    bearing = math.atan2(target[1] - q[1], target[0] - q[0]) - q[2]
+    f[1] = -k_heading * math.atan2(math.sin(bearing), math.cos(bearing))
+    return blend
