@@ -19,6 +19,7 @@ import dataclasses as dc
 import math
 
 import daqp
+import numba
 import numpy as np
 from pydrake.solvers import (
     ClarabelSolver,
@@ -88,28 +89,29 @@ class DaqpSolver:
     def __init__(self, n: int, m: int):
         self._bu = np.empty(n + m)
         self._bl = np.empty(n + m)
-        self._gap = np.empty(n + m)
         self._sense = np.zeros(n + m, dtype=np.int32)
-        self._n = n
+        self._H = np.full((n, n), np.nan)  # the H the workspace holds
         self._model = daqp.Model()
         self._set_up = False
         self.last_status = ""
+        # compiled (or loaded from numba's cache) here, not in the first control tick
+        _daqp_bounds(np.eye(n), np.zeros(n), np.zeros(n), np.zeros(m), np.zeros(m),
+                     np.eye(n), self._bu, self._bl, self._sense)
 
     def solve(self, p: QpProblem) -> np.ndarray:
-        n, bu, bl, gap = self._n, self._bu, self._bl, self._gap
-        bu[:n], bu[n:] = p.ub, p.upper
-        bl[:n], bl[n:] = p.lb, p.lower
-        np.subtract(bu, bl, out=gap)
-        if gap.min() < 0.0:
+        bu, bl, sense = self._bu, self._bl, self._sense
+        flags = _daqp_bounds(p.H, p.lb, p.ub, p.lower, p.upper, self._H, bu, bl, sense)
+        if flags & _CROSSED:
             raise NoSolutionFound(self.name, "crossed bounds")
-        np.multiply(gap[n:] <= 0.0, 5, out=self._sense[n:], casting="unsafe")  # equality rows
-        if self._set_up:
-            flag = self._model.update(H=p.H, f=p.f, A=p.A, bupper=bu, blower=bl,
-                                      sense=self._sense)
-        else:
-            flag, _ = self._model.setup(p.H, p.f, p.A, bu, bl, self._sense)
+        if not self._set_up:
+            flag, _ = self._model.setup(p.H, p.f, p.A, bu, bl, sense)
             self._set_up = flag >= 0
+        elif flags & _NEW_H:  # H is refactored only when it changed
+            flag = self._model.update(H=p.H, f=p.f, A=p.A, bupper=bu, blower=bl, sense=sense)
+        else:
+            flag = self._model.update(f=p.f, A=p.A, bupper=bu, blower=bl, sense=sense)
         if flag < 0:
+            self._set_up = False  # set up afresh next time
             self.last_status = f"setup {flag}"
             raise NoSolutionFound(self.name, self.last_status)
         x, _, exitflag, _ = self._model.solve()
@@ -117,6 +119,32 @@ class DaqpSolver:
         if exitflag < 1 or not all_finite(x):
             raise NoSolutionFound(self.name, str(exitflag))
         return np.asarray(x)
+
+
+_CROSSED, _NEW_H = 1, 2
+
+
+@numba.njit(cache=True)
+def _daqp_bounds(H, lb, ub, lower, upper, H_held, bu, bl, sense):
+    """DAQP's bounds (variables first, then rows) and senses (5: an equality row) into
+    ``bu``, ``bl`` and ``sense``; ``H`` copied into ``H_held`` when it differs. Returns the
+    flags _CROSSED (a lower bound above its upper) and _NEW_H."""
+    n, flags = lb.shape[0], 0
+    for i in range(n):
+        bu[i], bl[i] = ub[i], lb[i]
+        if lb[i] > ub[i]:
+            flags |= _CROSSED
+    for i in range(lower.shape[0]):
+        bu[n + i], bl[n + i] = upper[i], lower[i]
+        sense[n + i] = 5 if upper[i] <= lower[i] else 0
+        if lower[i] > upper[i]:
+            flags |= _CROSSED
+    for i in range(n):
+        for j in range(n):
+            if H[i, j] != H_held[i, j]:
+                H_held[:, :] = H
+                return flags | _NEW_H
+    return flags
 
 
 class DrakeSolver:
