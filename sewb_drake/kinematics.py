@@ -170,23 +170,65 @@ def manipulability_gradient(J: np.ndarray) -> tuple[float, np.ndarray]:
     part I). The sum is taken in O(n) with the triple-product identity instead of forming
     H (``arm_hessian`` does, and tests check the two against each other):
     <A, H_j> = w_j . (sum_{i>j} w_i x a_i + sum_{i>=j} v_i x b_i) + v_j . sum_{i<j} b_i x w_i,
-    where a_i, b_i are the angular and linear parts of column i of A.
+    where a_i, b_i are the angular and linear parts of column i of A. One compiled loop;
+    (0, 0) when J J^T is singular.
     """
-    JJt = J @ J.T
-    try:
-        L = np.linalg.cholesky(JJt)
-    except np.linalg.LinAlgError:
-        return 0.0, np.zeros(J.shape[1])
-    m = float(np.prod(np.diag(L)))  # sqrt(det(J J^T))
+    grad = np.zeros(J.shape[1])
+    return _manipulability_gradient(np.ascontiguousarray(J, dtype=float), grad), grad
+
+
+@numba.njit(cache=True)
+def _manipulability_gradient(J, grad):
+    n = J.shape[1]
+    # J J^T = L L^T (Cholesky, 6 x 6); m = prod diag L
+    L = np.zeros((6, 6))
+    for i in range(6):
+        for k in range(i + 1):
+            total = 0.0
+            for j in range(n):
+                total += J[i, j] * J[k, j]
+            for j in range(k):
+                total -= L[i, j] * L[k, j]
+            if i == k:
+                if total <= 0.0:
+                    return 0.0  # singular: not positive definite
+                L[i, i] = math.sqrt(total)
+            else:
+                L[i, k] = total / L[k, k]
+    m = 1.0
+    for i in range(6):
+        m *= L[i, i]
     if m < 1e-9:
-        return m, np.zeros(J.shape[1])
-    A = np.linalg.solve(JJt, J)
-    w, v, a, b = J[:3].T, J[3:].T, A[:3].T, A[3:].T  # (7, 3) each
-    c = cross3(w, a)  # w_i x a_i
-    e = cross3(v, b)  # v_i x b_i
-    f = cross3(b, w)  # b_i x w_i
-    suffix_c = np.cumsum(c[::-1], axis=0)[::-1] - c  # sum over i > j
-    suffix_e = np.cumsum(e[::-1], axis=0)[::-1]  # sum over i >= j
-    prefix_f = np.cumsum(f, axis=0) - f  # sum over i < j
-    grad = np.einsum("ij,ij->i", w, suffix_c + suffix_e) + np.einsum("ij,ij->i", v, prefix_f)
-    return m, m * grad
+        return m
+    A = np.empty((6, n))  # (J J^T)^-1 J: forward then back substitution per column
+    for c in range(n):
+        for i in range(6):
+            total = J[i, c]
+            for j in range(i):
+                total -= L[i, j] * A[j, c]
+            A[i, c] = total / L[i, i]
+        for i in range(5, -1, -1):
+            total = A[i, c]
+            for j in range(i + 1, 6):
+                total -= L[j, i] * A[j, c]
+            A[i, c] = total / L[i, i]
+    suffix = np.zeros(3)  # sum_{i>j} w_i x a_i + sum_{i>=j} v_i x b_i, j from the last
+    for j in range(n - 1, -1, -1):
+        w, v, b = J[:3, j], J[3:, j], A[3:, j]
+        suffix[0] += v[1] * b[2] - v[2] * b[1]
+        suffix[1] += v[2] * b[0] - v[0] * b[2]
+        suffix[2] += v[0] * b[1] - v[1] * b[0]
+        grad[j] = w[0] * suffix[0] + w[1] * suffix[1] + w[2] * suffix[2]
+        a = A[:3, j]
+        suffix[0] += w[1] * a[2] - w[2] * a[1]
+        suffix[1] += w[2] * a[0] - w[0] * a[2]
+        suffix[2] += w[0] * a[1] - w[1] * a[0]
+    prefix = np.zeros(3)  # sum_{i<j} b_i x w_i
+    for j in range(n):
+        v = J[3:, j]
+        grad[j] = m * (grad[j] + v[0] * prefix[0] + v[1] * prefix[1] + v[2] * prefix[2])
+        w, b = J[:3, j], A[3:, j]
+        prefix[0] += b[1] * w[2] - b[2] * w[1]
+        prefix[1] += b[2] * w[0] - b[0] * w[2]
+        prefix[2] += b[0] * w[1] - b[1] * w[0]
+    return m
