@@ -54,6 +54,7 @@ class HolisticNominal:
         self._dm_q: np.ndarray | None = None
         self.problem.lower[:3] = self.problem.upper[:3] = 0.0
         # compiled (or loaded from numba's cache) here, not in the first control tick
+        manipulability_gradient(np.zeros((6, 7)))
         p = self.problem
         _fill_qp(np.zeros((6, NU)), np.zeros(3), np.zeros(10), np.ones(3), self._params,
                  self._posture, self._dm, p.H.copy(), p.f.copy(), p.A.copy(), p.lower.copy(),
