@@ -173,13 +173,15 @@ def manipulability_gradient(J: np.ndarray) -> tuple[float, np.ndarray]:
     where a_i, b_i are the angular and linear parts of column i of A. One compiled loop;
     (0, 0) when J J^T is singular.
     """
-    grad = np.zeros(J.shape[1])
-    return _manipulability_gradient(np.ascontiguousarray(J, dtype=float), grad), grad
+    grad = np.empty(J.shape[1])
+    return manipulability_gradient_into(np.ascontiguousarray(J, dtype=float), grad), grad
 
 
 @numba.njit(cache=True)
-def _manipulability_gradient(J, grad):
+def manipulability_gradient_into(J, grad):
+    """m; dm/dq into ``grad`` (zeros when J J^T is singular)."""
     n = J.shape[1]
+    grad[:] = 0.0
     # J J^T = L L^T (Cholesky, 6 x 6); m = prod diag L
     L = np.zeros((6, 6))
     for i in range(6):

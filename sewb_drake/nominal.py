@@ -23,7 +23,7 @@ import numba
 import numpy as np
 
 from sewb_drake.errors import NoSolutionFound
-from sewb_drake.kinematics import Kinematics, manipulability_gradient
+from sewb_drake.kinematics import Kinematics, manipulability_gradient_into
 from sewb_drake.qp import INF, QpProblem, make_solver
 from sewb_drake.robot import NU, RobotLimits
 from sewb_drake.scenario import NominalConfig
@@ -50,31 +50,21 @@ class HolisticNominal:
         self._params = np.array([c.gain, c.ee_speed_max, c.posture_near_m, c.posture_far_m,
                                  c.weight_arm, c.posture_arm_weight, c.posture_gain,
                                  c.manipulability_gain, c.heading_gain])
-        self._dm: np.ndarray = np.zeros(7)
-        self._dm_q: np.ndarray | None = None
+        # dm/dq of the arm and the arm joints it was evaluated at (NaN: not yet)
+        self._dm = np.zeros(7)
+        self._dm_q = np.full(7, np.nan)
         self.problem.lower[:3] = self.problem.upper[:3] = 0.0
         # compiled (or loaded from numba's cache) here, not in the first control tick
-        manipulability_gradient(np.zeros((6, 7)))
         p = self.problem
         _fill_qp(np.zeros((6, NU)), np.zeros(3), np.zeros(10), np.ones(3), self._params,
-                 self._posture, self._dm, p.H.copy(), p.f.copy(), p.A.copy(), p.lower.copy(),
-                 p.upper.copy())
-
-    def manipulability_gradient(self, kin: Kinematics) -> np.ndarray:
-        """dm/dq of the arm, recomputed when an arm joint has moved by more than
-        ``MANIPULABILITY_REFRESH_RAD`` since the last evaluation (it shapes the posture,
-        it is not a safety row; recomputing it every tick would cost a third of the QP)."""
-        q = kin.q[3:]
-        if self._dm_q is None or float(np.max(np.abs(q - self._dm_q))) > MANIPULABILITY_REFRESH_RAD:
-            self._dm = manipulability_gradient(kin.J_u[:, 2:])[1]
-            self._dm_q = q.copy()
-        return self._dm
+                 self._posture, self._dm.copy(), self._dm_q.copy(), p.H.copy(), p.f.copy(),
+                 p.A.copy(), p.lower.copy(), p.upper.copy())
 
     def build_qp(self, kin: Kinematics, target: np.ndarray) -> QpProblem:
         """The QP of this tick, written into the problem's arrays in one compiled loop."""
         p = self.problem
         self._blend = _fill_qp(kin.J_u, kin.p_WE, kin.q, np.asarray(target, float),
-                               self._params, self._posture, self.manipulability_gradient(kin),
+                               self._params, self._posture, self._dm, self._dm_q,
                                p.H, p.f, p.A, p.lower, p.upper)
         return p
 
@@ -87,9 +77,13 @@ class HolisticNominal:
 
 
 @numba.njit(cache=True)
-def _fill_qp(J_u, p_WE, q, target, params, posture, dm, H, f, A, lower, upper):
+def _fill_qp(J_u, p_WE, q, target, params, posture, dm, dm_q, H, f, A, lower, upper):
     """Writes the nominal QP's numbers for EE position p_WE (Jacobian J_u), positions q and
     the target; returns the posture blend (0 near the target, 1 far from it).
+
+    ``dm`` holds the arm's manipulability gradient dm/dq, evaluated at the arm joints
+    ``dm_q``; it is evaluated again (both updated) when an arm joint has moved more than
+    MANIPULABILITY_REFRESH_RAD since (it shapes the posture, it is not a safety row).
 
     - rows [angular; linear] of J_u u + delta = v*, v* = (0, sat(k e)), e = target - p_WE;
     - the arm's weights w = w_arm (1 + (posture_arm_weight - 1) blend) on H's diagonal;
@@ -97,6 +91,12 @@ def _fill_qp(J_u, p_WE, q, target, params, posture, dm, H, f, A, lower, upper):
       theta the target's bearing in the base frame.
     """
     gain, speed_max, near, far, w_arm, posture_weight, posture_gain, k_m, k_heading = params
+    moved = False
+    for i in range(7):
+        moved |= not abs(q[3 + i] - dm_q[i]) <= MANIPULABILITY_REFRESH_RAD  # NaN: moved
+    if moved:
+        manipulability_gradient_into(np.ascontiguousarray(J_u[:, 2:]), dm)
+        dm_q[:] = q[3:]
     e0, e1, e2 = target[0] - p_WE[0], target[1] - p_WE[1], target[2] - p_WE[2]
     error = math.sqrt(e0 * e0 + e1 * e1 + e2 * e2)
     blend = min(1.0, max(0.0, (error - near) / (far - near)))
