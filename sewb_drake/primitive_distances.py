@@ -551,20 +551,41 @@ class PrimitiveDistances:
     def pairs(self, q: np.ndarray, cutoff: float, p_spheres: np.ndarray,
               p_predicted: np.ndarray | None = None) -> PairSet:
         """The pairs within ``cutoff`` [m]: the robot at positions q (10), the spheres at
-        ``p_spheres`` (N x 3, W; parked ones far below) and at ``p_predicted``."""
-        X_WB = self.body_poses(q)
+        ``p_spheres`` (N x 3, W; parked ones far below) and at ``p_predicted``. A sphere
+        (or a shaft) with a non-finite position is not in the scene."""
         R, t = self._world.obstacle_poses(p_spheres, p_predicted)
-        on = self._slot_on
-        np.greater(t[:len(on), 2], -50.0, out=on)  # parked far below: not in the scene
-        if p_predicted is None:
-            on[self._world.num_spheres + self._world.num_static:] = False
-        n = robot_obstacle_pairs(X_WB, self._geometry_body, self._X_BG, self._X_WG,
-                                 self._robot_kind, self._robot_radius, self._robot_half,
-                                 self._robot_bound, self._slot_kind, R[:len(on)],
-                                 t[:len(on)], self._slot_size, self._slot_bound, on, cutoff,
-                                 self._out_geometry, self._out_slot, self._out_distance,
-                                 self._out_p, self._out_n)
-        g, k = self._out_geometry[:n], self._out_slot[:n]
-        return PairSet(self._part[g], self._slot_obstacle[k], self._slot_predicted[k],
-                       self._out_distance[:n].copy(), self._joints[g], self._out_p[:n].copy(),
-                       self._out_n[:n].copy())
+        K = len(self._slot_kind)
+        used = K if p_predicted is not None else self._world.num_spheres + self._world.num_static
+        return PairSet(*_posed_pairs(
+            np.ascontiguousarray(q, dtype=float), self._parent, self._joint, self._q_index,
+            self._axis, self._X_PF, self._X_MC, self._X_WB, self._geometry_body, self._X_BG,
+            self._X_WG, self._robot_kind, self._robot_radius, self._robot_half,
+            self._robot_bound, self._slot_kind, R[:K], t[:K], self._slot_size,
+            self._slot_bound, self._slot_on, used, cutoff, self._out_geometry, self._out_slot,
+            self._out_distance, self._out_p, self._out_n, self._part, self._joints,
+            self._slot_obstacle, self._slot_predicted))
+
+
+@numba.njit(cache=True)
+def _posed_pairs(q, parent, joint, q_index, axis, X_PF, X_MC, X_WB, geometry_body, X_BG,
+                 X_WG, robot_kind, robot_radius, robot_half, robot_bound, slot_kind, slot_R,
+                 slot_t, slot_size, slot_bound, slot_on, used, cutoff, out_geometry, out_slot,
+                 out_distance, out_p, out_n, part, joints, slot_obstacle, slot_predicted):
+    """:meth:`PrimitiveDistances.pairs` in one call: the robot posed at q, the slots from
+    ``used`` on and those parked (below z = -50 m) or not finite left out, the pairs, and
+    the PairSet's arrays (part, obstacle, predicted, distance, joints, p_WC, nhat_W)."""
+    forward_kinematics(q, parent, joint, q_index, axis, X_PF, X_MC, X_WB)
+    for k in range(slot_t.shape[0]):
+        finite = True
+        for i in range(3):
+            finite &= math.isfinite(slot_t[k, i])
+            for j in range(3):
+                finite &= math.isfinite(slot_R[k, i, j])
+        slot_on[k] = k < used and finite and slot_t[k, 2] > -50.0
+    n = robot_obstacle_pairs(X_WB, geometry_body, X_BG, X_WG, robot_kind, robot_radius,
+                             robot_half, robot_bound, slot_kind, slot_R, slot_t, slot_size,
+                             slot_bound, slot_on, cutoff, out_geometry, out_slot, out_distance,
+                             out_p, out_n)
+    g, k = out_geometry[:n], out_slot[:n]
+    return (part[g], slot_obstacle[k], slot_predicted[k], out_distance[:n].copy(), joints[g],
+            out_p[:n].copy(), out_n[:n].copy())

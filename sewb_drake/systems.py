@@ -361,8 +361,7 @@ class SewbController(LeafSystem):
         p = self._p_in.Eval(context).reshape(n, 3)
         pred = self._pred_in.Eval(context).reshape(n, 3)
         if self._primitives is not None:
-            pairs = self._primitives.pairs(q, self._cutoff, _finite_rows(p),
-                                           _finite_rows(pred))
+            pairs = self._primitives.pairs(q, self._cutoff, p, pred)  # non-finite: left out
         else:
             query = self._query_in.Eval(context)
             pairs = self._world.read_pairs(query, self._cutoff, p, pred)

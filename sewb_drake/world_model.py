@@ -101,7 +101,9 @@ def shaft_pose(p_tip: np.ndarray, p_end: np.ndarray
                ) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
     """(R_WG, p_WG, quaternion wxyz) of a capsule from ``p_tip`` to ``p_end`` (its z axis
     along the shaft, its origin half way); parked far below when an end is not in the scene
-    (below z = -50 m) or the two ends meet."""
+    (below z = -50 m, or not finite) or the two ends meet."""
+    if not (math.isfinite(float(p_tip.sum())) and math.isfinite(float(p_end.sum()))):
+        return np.eye(3), FAR_BELOW.copy(), np.array([1.0, 0.0, 0.0, 0.0])  # a lost end
     axis = p_end - p_tip
     norm = math.sqrt(float(axis @ axis))
     if p_tip[2] < -50.0 or p_end[2] < -50.0 or not norm > 1e-9:

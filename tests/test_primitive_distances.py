@@ -194,6 +194,17 @@ def test_obstacles_out_of_the_scene_give_no_pairs(scene):
     assert not without.predicted.any()
 
 
+def test_obstacles_with_a_non_finite_position_give_no_pairs(scene):
+    q, p, pred = _draw(np.random.default_rng(3))
+    p[:] = np.nan  # a lost track: NaN rows; each sphere (and the shaft it carries) is left out
+    pred[1:] = np.inf
+    pred[0] = [q[0] + 0.6, q[1], 0.3]  # one finite sphere, beside the base
+    pairs = scene.primitives.pairs(q, CUTOFF, p, pred)
+    assert np.all(np.isfinite(pairs.distance)) and np.all(np.isfinite(pairs.nhat_W))
+    assert set(pairs.obstacle[~pairs.predicted].tolist()) <= set(range(4, 9))  # statics
+    assert set(pairs.obstacle[pairs.predicted].tolist()) == {0}
+
+
 def test_a_robot_shape_it_cannot_measure_is_refused_naming_the_field(tmp_path):
     urdf = (project_root() / "models/mobile_panda.urdf").read_text()
     boxed = urdf.replace('<geometry><capsule radius="0.045" length="0.15"/></geometry>',
