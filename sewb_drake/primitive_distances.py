@@ -41,6 +41,7 @@ from pydrake.geometry import Capsule as CapsuleShape
 from pydrake.geometry import Cylinder as CylinderShape
 from pydrake.geometry import Sphere as SphereShape
 
+from sewb_drake.kinematics import KinematicTree, compose, forward_kinematics
 from sewb_drake.robot import BASE_BODY, NQ
 from sewb_drake.world_model import PairSet, WorldModel, arm_joints_moving
 
@@ -262,50 +263,6 @@ def _prisms(c, radius, half, kind, R, t, size, nhat, witness):
     return dist
 
 
-J_FIXED, J_REVOLUTE, J_PLANAR = 0, 1, 2
-
-
-@numba.njit(cache=True)
-def forward_kinematics(q, parent, joint, q_index, axis, X_PF, X_MC, X_WB):
-    """Body poses X_WB (B, 3, 4) of a tree in topological order: X_WC = X_WP X_PF X_FM(q)
-    X_MC, with X_FM a turn about ``axis`` (revolute), (x, y, turn about z) (planar) or the
-    identity (fixed; the weld's own X_FM folded into X_PF)."""
-    M = np.empty((3, 4))
-    A = np.empty((3, 4))
-    for b in range(parent.shape[0]):
-        # M = X_FM
-        M[:, :] = 0.0
-        M[0, 0] = M[1, 1] = M[2, 2] = 1.0
-        if joint[b] == J_REVOLUTE:
-            th = q[q_index[b]]
-            c, s = math.cos(th), math.sin(th)
-            x, y, z = axis[b, 0], axis[b, 1], axis[b, 2]
-            C = 1.0 - c
-            M[0, 0], M[0, 1], M[0, 2] = c + x * x * C, x * y * C - z * s, x * z * C + y * s
-            M[1, 0], M[1, 1], M[1, 2] = y * x * C + z * s, c + y * y * C, y * z * C - x * s
-            M[2, 0], M[2, 1], M[2, 2] = z * x * C - y * s, z * y * C + x * s, c + z * z * C
-        elif joint[b] == J_PLANAR:
-            i = q_index[b]
-            c, s = math.cos(q[i + 2]), math.sin(q[i + 2])
-            M[0, 0], M[0, 1], M[1, 0], M[1, 1] = c, -s, s, c
-            M[0, 3], M[1, 3] = q[i], q[i + 1]
-        _compose(X_PF[b], M, A)  # X_PM
-        if parent[b] >= 0:
-            _compose(X_WB[parent[b]], A, M)
-            _compose(M, X_MC[b], X_WB[b])
-        else:
-            _compose(A, X_MC[b], X_WB[b])
-
-
-@numba.njit(cache=True, inline="always")
-def _compose(X, Y, out):
-    """out = X Y for 3 x 4 rigid transforms [R | p]."""
-    for i in range(3):
-        for j in range(4):
-            v = X[i, 0] * Y[0, j] + X[i, 1] * Y[1, j] + X[i, 2] * Y[2, j]
-            out[i, j] = v + X[i, 3] if j == 3 else v
-
-
 @numba.njit(cache=True)
 def robot_obstacle_pairs(X_WB, geometry_body, X_BG, X_WG, robot_kind, robot_radius,
                          robot_half, robot_bound, slot_kind, slot_R, slot_t, slot_size,
@@ -322,7 +279,7 @@ def robot_obstacle_pairs(X_WB, geometry_body, X_BG, X_WG, robot_kind, robot_radi
     """
     G, K = X_BG.shape[0], slot_t.shape[0]
     for g in range(G):
-        _compose(X_WB[geometry_body[g]], X_BG[g], X_WG[g])
+        compose(X_WB[geometry_body[g]], X_BG[g], X_WG[g])
     a, b = np.empty(3), np.empty(3)  # the robot capsule's segment
     e0, e1 = np.empty(3), np.empty(3)  # the obstacle's segment (a shaft; a sphere: a point)
     pa, pc = np.empty(3), np.empty(3)
@@ -407,7 +364,11 @@ class PrimitiveDistances:
     def __init__(self, world: WorldModel):
         inspector = world.scene_graph.model_inspector()
         self._world = world
-        self._kinematic_tree(world)
+        try:
+            self._tree = KinematicTree(world.plant, world.robot_instance,
+                                       "controller.distance_backend = 'analytic'")
+        except ValueError as e:
+            raise ValueError(f"{e} (use distance_backend: scenegraph)") from e
         kinds, radius, half, bound, body, X_BG, part, joints = [], [], [], [], [], [], [], []
         base = world.plant.GetBodyByName(BASE_BODY)
         for gid in world.robot_geometry_ids:
@@ -432,7 +393,7 @@ class PrimitiveDistances:
                     "an upright cylinder on the base (use distance_backend: scenegraph)")
             radius.append(r)
             half.append(h)
-            body.append(self._tree_row[int(robot_body.index())])
+            body.append(self._tree.row_of_body[int(robot_body.index())])
             X_BG.append(X)
             part.append(role.part)
             joints.append(arm_joints_moving(robot_body.name()))
@@ -457,63 +418,9 @@ class PrimitiveDistances:
         parked = np.tile([0.0, 0.0, -1000.0], (world.num_spheres, 1))
         self.pairs(np.zeros(NQ), 0.0, parked, parked)
 
-    def _kinematic_tree(self, world: WorldModel) -> None:
-        """The robot's joints as :func:`forward_kinematics` tables, parents first; checked
-        against the plant's own kinematics at a few positions."""
-        plant = world.plant
-        pending = [plant.get_joint(j) for j in plant.GetJointIndices(world.robot_instance)]
-        world_body = int(plant.world_body().index())
-        self._tree_row: dict[int, int] = {}
-        rows = []
-        while pending:
-            joint = next((j for j in pending if int(j.parent_body().index()) == world_body
-                          or int(j.parent_body().index()) in self._tree_row), None)
-            if joint is None:  # pragma: no cover - a plant's joints form a tree
-                raise ValueError("controller.distance_backend = 'analytic': the robot's "
-                                 "joints do not form a tree from the world")
-            pending.remove(joint)
-            X_PF = joint.frame_on_parent().GetFixedPoseInBodyFrame()
-            axis = np.zeros(3)
-            kind = joint.type_name()
-            if kind == "weld":
-                X_PF, jtype = X_PF.multiply(joint.X_FM()), J_FIXED
-            elif kind == "revolute":
-                jtype, axis = J_REVOLUTE, joint.revolute_axis()
-            elif kind == "planar":
-                jtype = J_PLANAR
-            else:
-                raise ValueError(f"controller.distance_backend = 'analytic': joint "
-                                 f"{joint.name()!r} is {kind}: expected weld, revolute or "
-                                 "planar (use distance_backend: scenegraph)")
-            parent = int(joint.parent_body().index())
-            X_MC = joint.frame_on_child().GetFixedPoseInBodyFrame().inverse()
-            self._tree_row[int(joint.child_body().index())] = len(rows)
-            rows.append((self._tree_row.get(parent, -1), jtype, joint.position_start(), axis,
-                         X_PF.GetAsMatrix34(), X_MC.GetAsMatrix34(), joint.child_body()))
-        self._parent = np.array([r[0] for r in rows], np.int64)
-        self._joint = np.array([r[1] for r in rows], np.int64)
-        self._q_index = np.array([r[2] for r in rows], np.int64)
-        self._axis = np.array([r[3] for r in rows]).reshape(-1, 3)
-        self._X_PF = np.array([r[4] for r in rows]).reshape(-1, 3, 4)
-        self._X_MC = np.array([r[5] for r in rows]).reshape(-1, 3, 4)
-        self._X_WB = np.zeros((len(rows), 3, 4))
-        context = plant.CreateDefaultContext()
-        rng = np.random.default_rng(0)
-        for _ in range(3):  # the tables against the plant
-            q = rng.uniform(-2.0, 2.0, NQ)
-            plant.SetPositions(context, world.robot_instance, q)
-            self.body_poses(q)
-            for (*_, body), X in zip(rows, self._X_WB, strict=True):
-                X_ref = plant.EvalBodyPoseInWorld(context, body).GetAsMatrix34()
-                if not np.allclose(X, X_ref, atol=1e-9):  # pragma: no cover
-                    raise ValueError(f"controller.distance_backend = 'analytic': the pose "
-                                     f"of {body.name()!r} differs from the plant's")
-
     def body_poses(self, q: np.ndarray) -> np.ndarray:
         """X_WB (3 x 4) of the robot's bodies at positions q (10), in the tree's order."""
-        forward_kinematics(q, self._parent, self._joint, self._q_index, self._axis,
-                           self._X_PF, self._X_MC, self._X_WB)
-        return self._X_WB
+        return self._tree.body_poses(q)
 
     def _slots(self, world: WorldModel, inspector) -> None:
         """The obstacle slots, as WorldModel orders them: spheres (N), statics (S), the
@@ -554,11 +461,11 @@ class PrimitiveDistances:
         ``p_spheres`` (N x 3, W; parked ones far below) and at ``p_predicted``. A sphere
         (or a shaft) with a non-finite position is not in the scene."""
         R, t = self._world.obstacle_poses(p_spheres, p_predicted)
-        K = len(self._slot_kind)
+        K, tree = len(self._slot_kind), self._tree
         used = K if p_predicted is not None else self._world.num_spheres + self._world.num_static
         return PairSet(*_posed_pairs(
-            np.ascontiguousarray(q, dtype=float), self._parent, self._joint, self._q_index,
-            self._axis, self._X_PF, self._X_MC, self._X_WB, self._geometry_body, self._X_BG,
+            np.ascontiguousarray(q, dtype=float), tree.parent, tree.joint, tree.q_index,
+            tree.axis, tree.X_PF, tree.X_MC, tree.X_WF, tree.X_WB, self._geometry_body, self._X_BG,
             self._X_WG, self._robot_kind, self._robot_radius, self._robot_half,
             self._robot_bound, self._slot_kind, R[:K], t[:K], self._slot_size,
             self._slot_bound, self._slot_on, used, cutoff, self._out_geometry, self._out_slot,
@@ -567,14 +474,14 @@ class PrimitiveDistances:
 
 
 @numba.njit(cache=True)
-def _posed_pairs(q, parent, joint, q_index, axis, X_PF, X_MC, X_WB, geometry_body, X_BG,
+def _posed_pairs(q, parent, joint, q_index, axis, X_PF, X_MC, X_WF, X_WB, geometry_body, X_BG,
                  X_WG, robot_kind, robot_radius, robot_half, robot_bound, slot_kind, slot_R,
                  slot_t, slot_size, slot_bound, slot_on, used, cutoff, out_geometry, out_slot,
                  out_distance, out_p, out_n, part, joints, slot_obstacle, slot_predicted):
     """:meth:`PrimitiveDistances.pairs` in one call: the robot posed at q, the slots from
     ``used`` on and those parked (below z = -50 m) or not finite left out, the pairs, and
     the PairSet's arrays (part, obstacle, predicted, distance, joints, p_WC, nhat_W)."""
-    forward_kinematics(q, parent, joint, q_index, axis, X_PF, X_MC, X_WB)
+    forward_kinematics(q, parent, joint, q_index, axis, X_PF, X_MC, X_WF, X_WB)
     for k in range(slot_t.shape[0]):
         finite = True
         for i in range(3):

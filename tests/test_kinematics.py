@@ -295,3 +295,16 @@ def test_base_rotation_matches_drake_yaw(fk):
     R2 = ee_pose(q2).rotation()
     np.testing.assert_allclose((RotationMatrix.MakeZRotation(0.9) @ R1).matrix(), R2.matrix(),
                                atol=1e-12)
+
+
+@pytest.mark.parametrize("seed", SEEDS)
+def test_the_compiled_tree_gives_the_plants_ee_pose_and_jacobian(kin_eval, random_q, seed):
+    """KinematicsEvaluator's compiled tree against the plant's own (CalcPointsPositions,
+    CalcJacobianSpatialVelocity times N(phi)) at random positions, base turned included."""
+    assert kin_eval.compiled
+    q = random_q(np.random.default_rng(500 + seed))
+    q[:3] = np.random.default_rng(seed).uniform([-5.0, -5.0, -7.0], [5.0, 5.0, 7.0])
+    mine, ref = kin_eval._from_tree(q), kin_eval._from_plant(q)
+    np.testing.assert_allclose(mine.p_WE, ref.p_WE, atol=1e-12)
+    np.testing.assert_allclose(mine.J_u, ref.J_u, atol=1e-12)
+    assert kin_eval(q).q is not q  # the snapshot keeps its own copy
