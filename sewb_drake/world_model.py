@@ -20,6 +20,7 @@ import dataclasses as dc
 import math
 import typing
 
+import numba
 import numpy as np
 from pydrake.geometry import (
     Box as BoxShape,
@@ -97,28 +98,63 @@ class PairSet:
         return len(self.distance)
 
 
+@numba.njit(cache=True)
 def shaft_pose(p_tip: np.ndarray, p_end: np.ndarray
                ) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
     """(R_WG, p_WG, quaternion wxyz) of a capsule from ``p_tip`` to ``p_end`` (its z axis
     along the shaft, its origin half way); parked far below when an end is not in the scene
     (below z = -50 m, or not finite) or the two ends meet."""
-    if not (math.isfinite(float(p_tip.sum())) and math.isfinite(float(p_end.sum()))):
-        return np.eye(3), FAR_BELOW.copy(), np.array([1.0, 0.0, 0.0, 0.0])  # a lost end
-    axis = p_end - p_tip
-    norm = math.sqrt(float(axis @ axis))
-    if p_tip[2] < -50.0 or p_end[2] < -50.0 or not norm > 1e-9:
+    a0, a1, a2 = p_end[0] - p_tip[0], p_end[1] - p_tip[1], p_end[2] - p_tip[2]
+    norm = math.sqrt(a0 * a0 + a1 * a1 + a2 * a2)  # NaN when an end is not finite
+    if p_tip[2] < -50.0 or p_end[2] < -50.0 or not norm > 1e-9 or not math.isfinite(norm):
         return np.eye(3), FAR_BELOW.copy(), np.array([1.0, 0.0, 0.0, 0.0])
-    u = axis / norm
-    if u[2] < -1.0 + 1e-12:  # pointing straight down: half a turn about x
-        quat = np.array([0.0, 1.0, 0.0, 0.0])
+    u0, u1, u2 = a0 / norm, a1 / norm, a2 / norm
+    if u2 < -1.0 + 1e-12:  # pointing straight down: half a turn about x
+        w, x, y, z = 0.0, 1.0, 0.0, 0.0
     else:  # the shortest rotation taking z to u: (1 + z.u, z x u), normalized
-        quat = np.array([1.0 + u[2], -u[1], u[0], 0.0])
-        quat /= math.sqrt(float(quat @ quat))
-    w, x, y, z = quat
+        w, x, y = 1.0 + u2, -u1, u0
+        scale = math.sqrt(w * w + x * x + y * y)
+        w, x, y, z = w / scale, x / scale, y / scale, 0.0
     R = np.array([[1 - 2 * (y * y + z * z), 2 * (x * y - w * z), 2 * (x * z + w * y)],
                   [2 * (x * y + w * z), 1 - 2 * (x * x + z * z), 2 * (y * z - w * x)],
                   [2 * (x * z - w * y), 2 * (y * z + w * x), 1 - 2 * (x * x + y * y)]])
-    return R, 0.5 * (p_tip + p_end), quat
+    return R, 0.5 * (p_tip + p_end), np.array([w, x, y, z])
+
+
+@numba.njit(cache=True)
+def _pose_shafts(p_spheres, p_predicted, with_predicted, shaft, pole, offset, R, t):
+    """Each shaft's slot (and, ``with_predicted``, its predicted slot ``offset`` on) posed
+    between its pole's tip and its own marker."""
+    for i in range(shaft.shape[0]):
+        k, tip = shaft[i], pole[i]
+        R[k], t[k], _ = shaft_pose(p_spheres[tip], p_spheres[k])
+        if with_predicted:
+            R[offset + k], t[offset + k], _ = shaft_pose(p_predicted[tip], p_predicted[k])
+
+
+@numba.njit(cache=True)
+def _pair_velocities(obstacle, predicted, p_WC, distance, nhat_W, v_obstacles, p_spheres,
+                     p_predicted, with_predicted, pole_of):
+    """WorldModel.pair_velocities in one loop: per pair the obstacle's velocity, along a
+    shaft interpolated between its tip's and its marker's at the witness point."""
+    P = obstacle.shape[0]
+    v = np.empty((P, 3))
+    for i in range(P):
+        k = obstacle[i]
+        tip = pole_of[k]
+        if tip < 0:
+            v[i] = v_obstacles[k]
+            continue
+        ends = p_predicted if with_predicted and predicted[i] else p_spheres
+        num = den = 0.0
+        for c in range(3):
+            ab = ends[k, c] - ends[tip, c]
+            num += (p_WC[i, c] - distance[i] * nhat_W[i, c] - ends[tip, c]) * ab
+            den += ab * ab
+        s = min(max(num / max(den, 1e-12), 0.0), 1.0)
+        for c in range(3):
+            v[i, c] = (1.0 - s) * v_obstacles[tip, c] + s * v_obstacles[k, c]
+    return v
 
 
 def arm_joints_moving(body_name: str) -> int:
@@ -174,6 +210,15 @@ class WorldModel:
         self.num_positions = self.plant.num_positions()
         self._classify_geometry()
         self._filter_collisions()
+        # The per-tick loops compiled (or loaded from numba's cache) here, not in a tick.
+        parked = np.tile(FAR_BELOW, (self.num_spheres, 1))
+        self.obstacle_poses(parked, parked if with_predicted else None)
+        self.pair_velocities(PairSet(np.zeros(0, np.int64), np.zeros(0, np.int64),
+                                     np.zeros(0, bool), np.zeros(0), np.zeros(0, np.int64),
+                                     np.zeros((0, 3)), np.zeros((0, 3))),
+                             np.zeros((self.num_spheres + self.num_static, 3)), parked, parked)
+        if self.shafts:
+            shaft_pose(FAR_BELOW, FAR_BELOW)
 
     # -- construction -------------------------------------------------------------------
     def _add_sphere(self, s: SphereObstacle, name: str, kind: str, length: float | None):
@@ -252,9 +297,11 @@ class WorldModel:
         self._slot_radius[:n] = self._slot_radius[n + ns:] = self._sphere_radius
         # per obstacle index: its witness point is posed (R p + t), not centre + r nhat
         self._posed = [k in self.shafts for k in range(n)] + [True] * ns
-        self._pole_of = np.full(n + ns, -1)  # per obstacle index: its pole's, for a shaft
+        self._pole_of = np.full(n + ns, -1, np.int64)  # per obstacle: its pole's, for a shaft
         for k, pole in self.shafts.items():
             self._pole_of[k] = pole
+        self._shaft = np.array(list(self.shafts), np.int64)
+        self._shaft_pole = np.array(list(self.shafts.values()), np.int64)
         for k, gid in enumerate(self._static_ids):
             X = inspector.GetPoseInFrame(gid)
             self._slot_R[n + k] = X.rotation().matrix()
@@ -382,36 +429,25 @@ class WorldModel:
         t[:n] = p_spheres
         if p_predicted is not None:
             t[n + ns:] = p_predicted
-        for k, pole in self.shafts.items():
-            R[k], t[k], _ = shaft_pose(p_spheres[pole], p_spheres[k])
-            if p_predicted is not None:
-                R[n + ns + k], t[n + ns + k], _ = shaft_pose(p_predicted[pole], p_predicted[k])
+        if self.shafts:
+            with_predicted = p_predicted is not None
+            _pose_shafts(p_spheres, p_predicted if with_predicted else p_spheres,
+                         with_predicted, self._shaft, self._shaft_pole, n + ns, R, t)
         return R, t
 
     def pair_velocities(self, pairs: PairSet, v_obstacles: np.ndarray, p_spheres: np.ndarray,
                         p_predicted: np.ndarray | None = None) -> np.ndarray:
         """The obstacle's velocity at each pair's witness point (P x 3) [m/s]: the
-        obstacle's own, and along a shaft interpolated between its tip and its marker.
+        obstacle's own, and along a shaft interpolated between its tip and its marker
+        (between the predicted ends for a pair with a predicted shaft).
         ``v_obstacles`` (num_obstacles x 3) per obstacle index."""
-        v = v_obstacles[pairs.obstacle]
-        if not self.shafts:
-            return v
-        shaft = np.flatnonzero(self._pole_of[pairs.obstacle] >= 0)
-        if len(shaft) == 0:
-            return v
-        k = pairs.obstacle[shaft]
-        pole = self._pole_of[k]
-        a, b = p_spheres[pole], p_spheres[k]  # the shaft's tip and marker
-        if p_predicted is not None:  # a predicted shaft: between the predicted ends
-            predicted = pairs.predicted[shaft, None]
-            a = np.where(predicted, p_predicted[pole], a)
-            b = np.where(predicted, p_predicted[k], b)
-        ab = b - a
-        p_WO = pairs.p_WC[shaft] - pairs.distance[shaft, None] * pairs.nhat_W[shaft]
-        s = np.clip(((p_WO - a) * ab).sum(axis=1) / np.maximum((ab * ab).sum(axis=1), 1e-12),
-                    0.0, 1.0)[:, None]
-        v[shaft] = (1.0 - s) * v_obstacles[pole] + s * v_obstacles[k]
-        return v
+        with_predicted = p_predicted is not None
+        c = np.ascontiguousarray
+        return _pair_velocities(c(pairs.obstacle, np.int64), c(pairs.predicted, np.bool_),
+                                c(pairs.p_WC), c(pairs.distance), c(pairs.nhat_W),
+                                c(v_obstacles, float), c(p_spheres, float),
+                                c(p_predicted if with_predicted else p_spheres, float),
+                                with_predicted, self._pole_of)
 
     def role_counts(self) -> tuple[int, int]:
         """(base geometries, arm geometries)."""
