@@ -21,9 +21,11 @@ How each pair is measured:
   larger; this is exact, in contact too;
 - a segment against a cylinder or a box (an arm capsule against a static obstacle, the
   base against a shaft): the minimum over the segment of the obstacle's signed-distance
-  function, which is convex along a line, by golden-section search to 1e-10 of its
-  length. Exact when apart; in contact it is the deepest point of the segment (SceneGraph
-  reports the least translation that separates them: the two agree only while apart).
+  function, which is convex along a line: at an end when its slope along the segment does
+  not change sign there, else where the slope is zero (regula falsi and bisection, to
+  1e-13 m). Exact when apart; in contact it is the deepest point of the segment
+  (SceneGraph reports the least translation that separates them: the two agree only while
+  apart).
 
 Conventions as :class:`sewb_drake.world_model.PairSet`: ``nhat_W`` the unit normal from
 the obstacle to the robot (moving the robot's witness point along it increases the
@@ -50,8 +52,7 @@ R_CAPSULE, R_CYLINDER = 0, 1
 # Obstacle shapes
 O_SPHERE, O_CAPSULE, O_CYLINDER, O_BOX = 0, 1, 2, 3
 
-_GOLDEN = (math.sqrt(5.0) - 1.0) / 2.0
-_SEARCH_STEPS = 50  # golden-section steps: 0.618^50 = 4e-11 of the segment
+_SEARCH_STEPS = 80  # at most, for a minimum inside a segment (the bracket halves per 2)
 
 
 @numba.njit(cache=True, inline="always")
@@ -122,38 +123,42 @@ def _sdf_posed(kind, R, t, size, x0, x1, x2, grad):
 
 @numba.njit(cache=True)
 def _segment_vs_posed(a, b, kind, R, t, size, grad, point):
-    """min over s in [0, 1] of the posed shape's signed distance at a + s (b - a), by
-    golden section (convex along the segment); the minimizer into ``point``, the gradient
-    there into ``grad``."""
-    lo, hi = 0.0, 1.0
-    s1 = hi - _GOLDEN * (hi - lo)
-    s2 = lo + _GOLDEN * (hi - lo)
+    """min over s in [0, 1] of the posed shape's signed distance f(s) at a + s (b - a); the
+    minimizer into ``point``, the gradient there into ``grad``.
+
+    f is convex along the segment and f'(s) = grad sdf . (b - a) is nondecreasing: the
+    minimum is at an end when f' does not change sign, else at the root of f' inside,
+    found by regula falsi alternating with bisection (the bracket at least halves every
+    two steps) until |f'| times the bracket, a bound on f's error, is below 1e-13 m.
+    """
     e0, e1, e2 = b[0] - a[0], b[1] - a[1], b[2] - a[2]
-    f1 = _sdf_posed(kind, R, t, size, a[0] + s1 * e0, a[1] + s1 * e1, a[2] + s1 * e2, grad)
-    f2 = _sdf_posed(kind, R, t, size, a[0] + s2 * e0, a[1] + s2 * e1, a[2] + s2 * e2, grad)
-    if e0 * e0 + e1 * e1 + e2 * e2 > 0.0:
-        for _ in range(_SEARCH_STEPS):
-            if f1 <= f2:
-                hi, s2, f2 = s2, s1, f1
-                s1 = hi - _GOLDEN * (hi - lo)
-                f1 = _sdf_posed(kind, R, t, size, a[0] + s1 * e0, a[1] + s1 * e1,
-                                a[2] + s1 * e2, grad)
-            else:
-                lo, s1, f1 = s1, s2, f2
-                s2 = lo + _GOLDEN * (hi - lo)
-                f2 = _sdf_posed(kind, R, t, size, a[0] + s2 * e0, a[1] + s2 * e1,
-                                a[2] + s2 * e2, grad)
-    best = 0.5 * (lo + hi)
-    fa = _sdf_posed(kind, R, t, size, a[0], a[1], a[2], grad)
-    fb = _sdf_posed(kind, R, t, size, b[0], b[1], b[2], grad)
-    fm = _sdf_posed(kind, R, t, size, a[0] + best * e0, a[1] + best * e1,
-                    a[2] + best * e2, grad)
-    if fa < fm and fa <= fb:  # an end (the search keeps to the interior)
-        best = 0.0
-    elif fb < fm:
-        best = 1.0
-    point[0], point[1], point[2] = a[0] + best * e0, a[1] + best * e1, a[2] + best * e2
-    return _sdf_posed(kind, R, t, size, point[0], point[1], point[2], grad)
+    f = _sdf_posed(kind, R, t, size, a[0], a[1], a[2], grad)
+    g_lo = grad[0] * e0 + grad[1] * e1 + grad[2] * e2
+    point[0], point[1], point[2] = a[0], a[1], a[2]
+    if g_lo >= 0.0:  # rising from a (a zero-length segment too)
+        return f
+    f = _sdf_posed(kind, R, t, size, b[0], b[1], b[2], grad)
+    g_hi = grad[0] * e0 + grad[1] * e1 + grad[2] * e2
+    point[0], point[1], point[2] = b[0], b[1], b[2]
+    if g_hi <= 0.0:  # falling all the way to b
+        return f
+    lo, hi = 0.0, 1.0
+    for step in range(_SEARCH_STEPS):
+        s = 0.5 * (lo + hi) if step % 2 else lo - g_lo * (hi - lo) / (g_hi - g_lo)
+        if not lo < s < hi:
+            s = 0.5 * (lo + hi)
+        point[0], point[1], point[2] = a[0] + s * e0, a[1] + s * e1, a[2] + s * e2
+        f = _sdf_posed(kind, R, t, size, point[0], point[1], point[2], grad)
+        g = grad[0] * e0 + grad[1] * e1 + grad[2] * e2
+        if g > 0.0:
+            hi, g_hi = s, g
+        elif g < 0.0:
+            lo, g_lo = s, g
+        else:
+            break
+        if abs(g) * (hi - lo) <= 1e-13:
+            break
+    return f
 
 
 @numba.njit(cache=True, inline="always")
