@@ -16,6 +16,8 @@ Two additions, both switchable (DESIGN.md, "A trap"):
 
 from __future__ import annotations
 
+import math
+
 import numpy as np
 
 _EPS = 1e-9
@@ -30,9 +32,9 @@ def closed_form_l_star(n: np.ndarray, w: np.ndarray, l_prev: np.ndarray | None =
     """
     if len(n) < 2:
         return None
-    pw = w - (n @ w) * n
-    norm = float(np.linalg.norm(pw))
-    if norm > _EPS * max(1.0, float(np.linalg.norm(w))):
+    pw = w - float(n @ w) * n
+    norm = math.sqrt(float(pw @ pw))
+    if norm > _EPS * max(1.0, math.sqrt(float(w @ w))):
         return pw / norm
     for candidate in ([l_prev] if l_prev is not None else []) + [np.eye(len(n))[np.argmin(
             np.abs(n))]]:
@@ -68,45 +70,49 @@ def sampled_l_star(n: np.ndarray, w: np.ndarray, directions: np.ndarray) -> np.n
     return candidates[int(np.argmax(candidates @ w))]
 
 
-def circulation_sense(l_base: np.ndarray, phi: float, p_control: np.ndarray,
-                      p_obstacle: np.ndarray, lookahead: float) -> float:
+def circulation_sense(l_base, phi: float, p_control, p_obstacle, lookahead: float) -> float:
     """Sense (+1 CCW, -1 CW about z, 0 undecided) in which base input l = (v, omega) moves
-    a control point ``lookahead`` [m] ahead of the axle around the obstacle, in W."""
-    heading = np.array([np.cos(phi), np.sin(phi)])
-    left = np.array([-heading[1], heading[0]])
-    velocity = l_base[0] * heading + l_base[1] * lookahead * left
-    r = p_control[:2] - p_obstacle[:2]
-    c = r[0] * velocity[1] - r[1] * velocity[0]
-    return float(np.sign(c)) if abs(c) > 1e-9 else 0.0
+    a control point ``lookahead`` [m] ahead of the axle around the obstacle, in W.
+
+    Scalar arithmetic on the 2-D vectors (numpy's per-call cost is most of the tick's)."""
+    c, s = math.cos(phi), math.sin(phi)
+    v, omega_l = float(l_base[0]), float(l_base[1]) * lookahead
+    velocity_x, velocity_y = v * c - omega_l * s, v * s + omega_l * c  # heading, left
+    r_x, r_y = float(p_control[0] - p_obstacle[0]), float(p_control[1] - p_obstacle[1])
+    cross = r_x * velocity_y - r_y * velocity_x
+    return (1.0 if cross > 0.0 else -1.0) if abs(cross) > 1e-9 else 0.0
 
 
-def base_l_star(n: np.ndarray, w: np.ndarray, *, grad_predicted: np.ndarray,
-                locked_side: float, sense_of, switch_margin: float, use_lock: bool
-                ) -> tuple[np.ndarray, float]:
+def base_l_star(n, w, *, grad_predicted, locked_side: float, sense_of, switch_margin: float,
+                use_lock: bool) -> tuple[np.ndarray, float]:
     """l* for the 2-D base inputs and the side to remember.
 
     ``sense_of(l)`` gives the circulation sense of a candidate (see circulation_sense).
     Without the lock this is the paper's argmax over the two members of L. With it, a
     locked side changes only when the predicted-obstacle term alone, l . grad h(q, xi_hat),
     favours the other side by ``switch_margin * |grad h(q, xi_hat)|`` (a moving obstacle
-    coming round that side); the nominal's pull never flips it.
+    coming round that side); the nominal's pull never flips it. ``n``, ``w`` and
+    ``grad_predicted`` are 2-vectors (arrays or tuples).
     """
-    perp = np.array([-n[1], n[0]])
-    candidates = (perp, -perp)
-    scores = (float(perp @ w), float(-perp @ w))
+    perp = (-float(n[1]), float(n[0]))
+    candidates = (np.array(perp), np.array((-perp[0], -perp[1])))
+    w0, w1 = float(w[0]), float(w[1])
+    score = perp[0] * w0 + perp[1] * w1
+    scores = (score, -score)
     best = 0 if scores[0] >= scores[1] else 1
     if not use_lock:
         return candidates[best], 0.0
     senses = (sense_of(candidates[0]), sense_of(candidates[1]))
     if locked_side == 0.0:
-        if abs(scores[0] - scores[1]) <= 1e-9 * max(1.0, float(np.linalg.norm(w))):
+        if abs(scores[0] - scores[1]) <= 1e-9 * max(1.0, math.hypot(w0, w1)):
             best = 0 if senses[0] >= senses[1] else 1  # a tie: circulate counter-clockwise
         return candidates[best], senses[best]
     keep = 0 if senses[0] == locked_side else 1 if senses[1] == locked_side else best
     other = 1 - keep
-    obstacle_score = (float(candidates[0] @ grad_predicted), float(candidates[1] @ grad_predicted))
-    if obstacle_score[other] - obstacle_score[keep] > switch_margin * float(
-            np.linalg.norm(grad_predicted)):
+    g0, g1 = float(grad_predicted[0]), float(grad_predicted[1])
+    obstacle = perp[0] * g0 + perp[1] * g1
+    obstacle_score = (obstacle, -obstacle)
+    if obstacle_score[other] - obstacle_score[keep] > switch_margin * math.hypot(g0, g1):
         keep = other
     side = senses[keep] if senses[keep] != 0.0 else locked_side
     return candidates[keep], side

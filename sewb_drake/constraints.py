@@ -311,44 +311,51 @@ class BaseAci:
         c = self.config
         rows, rhs = [], []
         sides = tick.memory.base_side
-        engaged = set()
+        engaged = []
         source = tick.barriers.closest if c.base_aci_distance == "closest_part" else \
             tick.barriers.base
+        kin = tick.kin
+        lookahead = self.lookahead_m
+        p_control = (float(kin.p_axle[0] + lookahead * kin.heading[0]),
+                     float(kin.p_axle[1] + lookahead * kin.heading[1]))
+        u_v, u_omega = float(tick.u_d[0]), float(tick.u_d[1])
         for b in source:
             T = c.aci_gain_base * (c.d_b - b.h)
             if b.h > c.d_b + RELEASE_MARGIN_M:
                 continue
-            engaged.add(b.obstacle)
-            kin = tick.kin
-            p_control = kin.p_axle + self.lookahead_m * kin.heading
+            engaged.append(b.obstacle)
             frame = self._direction_space(kin, b, p_control)
             if T <= 0 or frame is None:
                 continue
             n, g_pred, scale = frame
-            w = c.zeta * g_pred + (1 - c.zeta) * tick.u_d[:2] * scale
+            w = (c.zeta * g_pred[0] + (1 - c.zeta) * u_v * scale[0],
+                 c.zeta * g_pred[1] + (1 - c.zeta) * u_omega * scale[1])
 
-            def sense_of(candidate, b=b, p_control=p_control, phi=kin.phi, scale=scale):
-                return aci.circulation_sense(candidate / scale, phi, p_control, b.p_WO,
-                                             self.lookahead_m)
+            def sense_of(candidate, b=b, phi=kin.phi, scale=scale):
+                return aci.circulation_sense((candidate[0] / scale[0], candidate[1] / scale[1]),
+                                             phi, p_control, b.p_WO, lookahead)
 
             l_b, side = aci.base_l_star(n, w, grad_predicted=g_pred,
                                         locked_side=float(sides[b.obstacle]),
                                         sense_of=sense_of, switch_margin=c.side_switch_margin,
                                         use_lock=c.side_lock)
-            l_b = l_b * scale  # the row l . s >= T in u = (v, omega)
             sides[b.obstacle] = side
             row = np.zeros(NU)
-            row[:2] = l_b
+            row[0], row[1] = l_b[0] * scale[0], l_b[1] * scale[1]  # l . s >= T in u = (v, omega)
             rows.append(row)
             rhs.append(T)
-        for k in range(len(sides)):
-            if k not in engaged:
-                sides[k] = 0.0
-        return Rows(np.array(rows).reshape(-1, NU), np.array(rhs), "base_aci")
+        if len(engaged) < len(sides):  # the sense is held only while engaged
+            held = sides[engaged].copy()
+            sides[:] = 0.0
+            sides[engaged] = held
+        if not rows:
+            return _NO_BASE_ACI
+        return Rows(np.array(rows), np.array(rhs), "base_aci")
 
-    def _direction_space(self, kin: Kinematics, b: BaseBarrier, p_control: np.ndarray):
+    def _direction_space(self, kin: Kinematics, b: BaseBarrier, p_control: tuple):
         """(n, grad_pred, scale): where l* is chosen. ``n`` is the unit normal and
-        ``grad_pred`` the predicted obstacle's gradient in coordinates s = scale * (v, omega).
+        ``grad_pred`` the predicted obstacle's gradient in coordinates s = scale * (v, omega),
+        as 2-tuples.
 
         "witness" (the paper): s = (v, omega), n = grad h_b / |grad h_b|. "lookahead": s =
         (v, L omega), the velocity of the control point P = axle + L heading in the base
@@ -357,18 +364,24 @@ class BaseAci:
         undefined.
         """
         if self.config.base_aci_point == "witness":
-            g = b.grad[:2]
-            norm = float(np.linalg.norm(g))
-            return None if norm < _GRAD_EPS else (g / norm, b.grad_predicted[:2], np.ones(2))
-        heading, left = kin.heading[:2], np.array([-kin.heading[1], kin.heading[0]])
-        r = (p_control - b.p_WO)[:2]
-        r_pred = r - self.horizon_s * b.v_obstacle[:2]
-        norm, norm_pred = float(np.linalg.norm(r)), float(np.linalg.norm(r_pred))
+            g0, g1 = float(b.grad[0]), float(b.grad[1])
+            norm = math.hypot(g0, g1)
+            return None if norm < _GRAD_EPS else (
+                (g0 / norm, g1 / norm), (float(b.grad_predicted[0]), float(b.grad_predicted[1])),
+                (1.0, 1.0))
+        h0, h1 = float(kin.heading[0]), float(kin.heading[1])  # heading; left = (-h1, h0)
+        r0, r1 = p_control[0] - float(b.p_WO[0]), p_control[1] - float(b.p_WO[1])
+        q0 = r0 - self.horizon_s * float(b.v_obstacle[0])
+        q1 = r1 - self.horizon_s * float(b.v_obstacle[1])
+        norm, norm_pred = math.hypot(r0, r1), math.hypot(q0, q1)
         if norm < _GRAD_EPS or norm_pred < _GRAD_EPS:
             return None
-        n = np.array([r @ heading, r @ left]) / norm
-        n_pred = np.array([r_pred @ heading, r_pred @ left]) / norm_pred
-        return n, n_pred, np.array([1.0, self.lookahead_m])
+        n = ((r0 * h0 + r1 * h1) / norm, (-r0 * h1 + r1 * h0) / norm)
+        n_pred = ((q0 * h0 + q1 * h1) / norm_pred, (-q0 * h1 + q1 * h0) / norm_pred)
+        return n, n_pred, (1.0, self.lookahead_m)
+
+
+_NO_BASE_ACI = Rows.empty("base_aci")  # shared, never written to (no rows)
 
 
 @dc.dataclass(frozen=True)
@@ -405,11 +418,11 @@ class ArmAci:
         memory = tick.memory
         if arm is None or arm.h >= c.d_m:
             memory.arm_l_prev[:] = 0.0
-            return Rows.empty("arm_aci")
+            return _NO_ARM_ACI
         g = _arm_mask(c.arm_aci_inputs, arm.grad)
-        norm = float(np.linalg.norm(g))
+        norm = math.sqrt(float(g @ g))
         if norm < _GRAD_EPS:
-            return Rows.empty("arm_aci")
+            return _NO_ARM_ACI
         n = g / norm
         w = _arm_mask(c.arm_aci_inputs, c.zeta * arm.grad_predicted + (1 - c.zeta) * tick.u_d)
         l_prev = memory.arm_l_prev if memory.arm_l_prev.any() else None
@@ -419,13 +432,16 @@ class ArmAci:
             l_m = aci.sampled_l_star(n, w, _mask_rows(c.arm_aci_inputs, dirs))
         else:
             if l_prev is not None and c.continuity_kappa > 0:
-                w = w + c.continuity_kappa * float(np.linalg.norm(w)) * l_prev
+                w = w + c.continuity_kappa * math.sqrt(float(w @ w)) * l_prev
             l_m = aci.closed_form_l_star(n, w, l_prev)
         if l_m is None:
-            return Rows.empty("arm_aci")
+            return _NO_ARM_ACI
         memory.arm_l_prev[:] = l_m
         T = c.aci_gain_arm * (c.d_m - arm.h)
         return Rows(l_m[None, :], np.array([T]), "arm_aci")
+
+
+_NO_ARM_ACI = Rows.empty("arm_aci")  # shared, never written to (no rows)
 
 
 def _mask_rows(inputs: str, dirs: np.ndarray) -> np.ndarray:
