@@ -82,8 +82,14 @@ class Memory:
 
     @staticmethod
     def from_vector(x: np.ndarray, num_obstacles: int) -> Memory:
+        return Memory.view(x.copy(), num_obstacles)
+
+    @staticmethod
+    def view(x: np.ndarray, num_obstacles: int) -> Memory:
+        """The memory whose fields are views into x (2 num_obstacles + 9): writing them
+        writes x."""
         n = num_obstacles
-        return Memory(x[:n].copy(), x[n:n + NU].copy(), x[n + NU:2 * n + NU].copy())
+        return Memory(x[:n], x[n:n + NU], x[n + NU:2 * n + NU])
 
 
 @dc.dataclass

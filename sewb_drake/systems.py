@@ -60,6 +60,13 @@ STATUS_FIELDS = (
     "aci_relaxation",  # sum of the soft ACI rows' slacks this tick
 )
 STATUS = {name: i for i, name in enumerate(STATUS_FIELDS)}
+_QP_FAILURES, _FALLBACKS, _BAD_INPUTS = (STATUS[k] for k in ("qp_failures", "fallbacks",
+                                                             "bad_inputs"))
+
+
+def _status_row(**fields: float) -> tuple:
+    """The status vector from every field of STATUS_FIELDS by name, in its order."""
+    return tuple(fields[name] for name in STATUS_FIELDS)
 
 
 class TaskSequencer(LeafSystem):
@@ -334,19 +341,20 @@ class SewbController(LeafSystem):
         if prof is not None:
             prof.begin(context.get_time())
         x = context.get_discrete_state(self._xd).get_value()
-        status = x[NU + self._memory_size:].copy()
-        memory = Memory.from_vector(x[NU:NU + self._memory_size], self._num_obstacles)
-        u, tick_status = self._tick(context, memory, status, prof, float(x[0]))
+        # The new state starts as the old; the tick writes the memory and the status into
+        # it in place (Memory.view), then the command.
         out = discrete_state.get_mutable_vector(self._xd).get_mutable_value()
-        out[:NU] = u
-        out[NU:NU + self._memory_size] = memory.to_vector()
-        out[NU + self._memory_size:] = tick_status
+        out[:] = x
+        m = self._memory_size
+        memory = Memory.view(out[NU:NU + m], self._num_obstacles)
+        out[:NU] = self._tick(context, memory, out[NU + m:], prof, float(x[0]))
         if prof is not None:
             prof.end()
 
     def _tick(self, context: Context, memory: Memory, status: np.ndarray,
-              prof: TickProfiler | None, v_prev: float) -> tuple[np.ndarray, np.ndarray]:
-        """One tick; ``v_prev`` is the last command's forward speed [m/s]."""
+              prof: TickProfiler | None, v_prev: float) -> np.ndarray:
+        """One tick: the command u (9); ``status`` (last tick's) is updated in place,
+        ``v_prev`` is the last command's forward speed [m/s]."""
         lap = prof.lap if prof is not None else _no_lap
         state = self._state_in.Eval(context)
         q = state[:NQ]
@@ -354,7 +362,7 @@ class SewbController(LeafSystem):
             status[STATUS["bad_inputs"]] += 1
             status[STATUS["fallback"]] = Fallback.STOP
             status[STATUS["fallbacks"]] += 1
-            return np.zeros(NU), status
+            return np.zeros(NU)
         kin = self._kin(q)
         lap("kinematics")
         n = self._world.num_spheres
@@ -383,31 +391,26 @@ class SewbController(LeafSystem):
             lap("nominal")
             outcome = self._policy(Tick(kin, bars, u_d, memory))
             lap("primary_qp")
-        s = status
-        s[STATUS["solved"]] = float(outcome.fallback == Fallback.NONE)
-        s[STATUS["fallback"]] = int(outcome.fallback)
-        s[STATUS["active_rows"]] = sum(outcome.active.values())
-        s[STATUS["num_rows"]] = outcome.num_rows
-        if outcome.fallback != Fallback.NONE:
-            s[STATUS["qp_failures"]] += 1
-            s[STATUS["fallbacks"]] += 1
-        s[STATUS["h_b_min"]] = min((b.h for b in bars.base), default=self._cutoff)
-        s[STATUS["h_m"]] = bars.arm.h if bars.arm is not None else 1e3
-        s[STATUS["arm_distance_min"]] = (bars.arm.min_distance if bars.arm is not None
-                                         else self._cutoff)
-        s[STATUS["nominal_ok"]] = (self._ok_in.Eval(context)[0] if self._baseline is None
-                                   else 1.0)
-        s[STATUS["base_aci_rows"]] = float(np.count_nonzero(memory.base_side))
-        s[STATUS["arm_aci_rows"]] = float(memory.arm_l_prev.any())
-        s[STATUS["active_cbf"]] = outcome.active.get("base_cbf", 0) + outcome.active.get(
-            "arm_cbf", 0)
-        s[STATUS["active_aci"]] = outcome.active.get("base_aci", 0) + outcome.active.get(
-            "arm_aci", 0)
-        s[STATUS["aci_relaxation"]] = outcome.aci_relaxation
+        failed = float(outcome.fallback != Fallback.NONE)
+        active, arm = outcome.active, bars.arm
+        status[:] = _status_row(
+            solved=1.0 - failed, fallback=int(outcome.fallback),
+            active_rows=sum(active.values()), num_rows=outcome.num_rows,
+            qp_failures=status[_QP_FAILURES] + failed, fallbacks=status[_FALLBACKS] + failed,
+            h_b_min=min((b.h for b in bars.base), default=self._cutoff),
+            h_m=arm.h if arm is not None else 1e3,
+            arm_distance_min=arm.min_distance if arm is not None else self._cutoff,
+            nominal_ok=self._ok_in.Eval(context)[0] if self._baseline is None else 1.0,
+            bad_inputs=status[_BAD_INPUTS],
+            base_aci_rows=float(np.count_nonzero(memory.base_side)),
+            arm_aci_rows=float(memory.arm_l_prev.any()),
+            active_cbf=active.get("base_cbf", 0) + active.get("arm_cbf", 0),
+            active_aci=active.get("base_aci", 0) + active.get("arm_aci", 0),
+            aci_relaxation=outcome.aci_relaxation)
         u = outcome.u
         if not all_finite(u):  # cannot happen after the policy's checks; belt and braces
             u = np.zeros(NU)
-        return u, s
+        return u
 
     def _calc_u(self, context: Context, output: BasicVector) -> None:
         output.SetFromVector(context.get_discrete_state(self._xd).get_value()[:NU])
