@@ -77,9 +77,8 @@ def MakeController(scenario: Scenario, profiler: TickProfiler | None = None) -> 
     builder.ExportInput(predictor.GetInputPort("obstacles.measured"), "obstacles.measured")
     for name in ("obstacles.position_estimated", "obstacles.position_predicted"):
         builder.Connect(predictor.GetOutputPort(name), positions.GetInputPort(name))
-        builder.Connect(predictor.GetOutputPort(name), sewb.GetInputPort(name))
-    builder.Connect(predictor.GetOutputPort("obstacles.velocity_estimated"),
-                    sewb.GetInputPort("obstacles.velocity_estimated"))
+    builder.Connect(predictor.GetOutputPort("obstacles.estimate"),
+                    sewb.GetInputPort("obstacles.estimate"))
     builder.Connect(positions.get_output_port(), to_pose.get_input_port())
     builder.Connect(sg.get_query_output_port(), sewb.GetInputPort("model.query"))
     builder.Connect(task.GetOutputPort("task.target"), nominal.GetInputPort("task.target"))

@@ -309,6 +309,7 @@ class ObstaclePredictor(LeafSystem):
         - obstacles.velocity_estimated
         - obstacles.position_predicted
         - obstacles.valid
+        - obstacles.estimate
         - predictor.status
 
     Notation: all positions are in the world frame W [m], velocities [m/s],
@@ -319,7 +320,9 @@ class ObstaclePredictor(LeafSystem):
     ``obstacles.position_estimated`` / ``obstacles.velocity_estimated`` are the
     filter estimate extrapolated (closed-form CA model) from the last update to
     the context time t; ``obstacles.position_predicted`` is the position at
-    ``t + horizon_s``. ``obstacles.valid`` (N) is 1.0 if the track is
+    ``t + horizon_s``. ``obstacles.estimate`` (9N) is those three stacked
+    (position, velocity, predicted position), for a reader of all three: one port
+    read instead of three. ``obstacles.valid`` (N) is 1.0 if the track is
     initialized, not stale (last accepted measurement at most ``stale_after_s``
     before t) and not dropped, else 0.0; invalid tracks output position and
     prediction (0, 0, -1000) and velocity 0 (never NaN). ``predictor.status``
@@ -400,6 +403,8 @@ class ObstaclePredictor(LeafSystem):
             self.DeclareVectorOutputPort(name, 3 * n, self._slice_output(3 * n * k, 3 * n),
                                          cached)
         self.DeclareVectorOutputPort("obstacles.valid", n, self._slice_output(9 * n, n),
+                                     cached)
+        self.DeclareVectorOutputPort("obstacles.estimate", 9 * n, self._slice_output(0, 9 * n),
                                      cached)
         self.DeclareVectorOutputPort(
             "predictor.status", _NUM_COUNTERS, self._calc_status, {self.xd_ticket()}

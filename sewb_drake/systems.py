@@ -231,9 +231,7 @@ class SewbController(LeafSystem):
         - nominal.velocity
         - nominal.ok
         - task.target
-        - obstacles.position_estimated
-        - obstacles.velocity_estimated
-        - obstacles.position_predicted
+        - obstacles.estimate
         output_ports:
         - mm.velocity_commanded
         - sewb.status
@@ -245,7 +243,8 @@ class SewbController(LeafSystem):
     QueryObject of the controller's own SceneGraph, read only with
     ``distance_backend: scenegraph`` (the default measures the distances itself,
     sewb_drake/primitive_distances.py). ``sewb.status`` is laid out as
-    :data:`STATUS_FIELDS`.
+    :data:`STATUS_FIELDS`. ``obstacles.estimate`` (9N) is the predictor's: the spheres'
+    estimated positions, velocities and predicted positions, stacked.
     """
 
     def __init__(self, *, config: ControllerConfig, limits: RobotLimits, world: WorldModel,
@@ -297,10 +296,7 @@ class SewbController(LeafSystem):
         self._ud_in = self.DeclareVectorInputPort("nominal.velocity", NU)
         self._ok_in = self.DeclareVectorInputPort("nominal.ok", 1)
         self._target_in = self.DeclareVectorInputPort("task.target", 3)
-        self._p_in = self.DeclareVectorInputPort("obstacles.position_estimated", 3 * n_spheres)
-        self._v_in = self.DeclareVectorInputPort("obstacles.velocity_estimated", 3 * n_spheres)
-        self._pred_in = self.DeclareVectorInputPort("obstacles.position_predicted",
-                                                    3 * n_spheres)
+        self._estimate_in = self.DeclareVectorInputPort("obstacles.estimate", 9 * n_spheres)
         self._memory_size = Memory.size(self._num_obstacles)
         x0 = np.zeros(NU + self._memory_size + len(STATUS_FIELDS))
         self._xd = self.DeclareDiscreteState(x0)
@@ -366,8 +362,7 @@ class SewbController(LeafSystem):
         kin = self._kin(q)
         lap("kinematics")
         n = self._world.num_spheres
-        p = self._p_in.Eval(context).reshape(n, 3)
-        pred = self._pred_in.Eval(context).reshape(n, 3)
+        p, v, pred = self._estimate_in.Eval(context).reshape(3, n, 3)  # one read for the three
         if self._primitives is not None:
             pairs = self._primitives.pairs(q, self._cutoff, p, pred)  # non-finite: left out
         else:
@@ -375,7 +370,6 @@ class SewbController(LeafSystem):
             pairs = self._world.read_pairs(query, self._cutoff, p, pred)
         lap("distances")
         grad = point_gradients(kin, pairs.p_WC, pairs.nhat_W, pairs.joints)
-        v = self._v_in.Eval(context).reshape(n, 3)
         self._v_obstacles[:n] = v if all_finite(v) else np.nan_to_num(v)
         v_pairs = self._world.pair_velocities(pairs, self._v_obstacles, p, pred)
         bars = evaluate_barriers(kin, pairs, grad, v_pairs, self._config, self._m_arm, n)

@@ -24,6 +24,7 @@ OUTPUT_NAMES = (
     "obstacles.velocity_estimated",
     "obstacles.position_predicted",
     "obstacles.valid",
+    "obstacles.estimate",
     "predictor.status",
 )
 
@@ -280,7 +281,7 @@ def test_system_ports_and_state_layout():
     assert sys.get_input_port(0).get_name() == "obstacles.measured"
     assert sys.get_input_port(0).size() == 3 * n
     assert sys.num_output_ports() == len(OUTPUT_NAMES)
-    sizes = [3 * n, 3 * n, 3 * n, n, 4]
+    sizes = [3 * n, 3 * n, 3 * n, n, 9 * n, 4]
     for name, size in zip(OUTPUT_NAMES, sizes, strict=True):
         assert sys.GetOutputPort(name).size() == size
         for j in range(sys.num_output_ports()):
@@ -333,13 +334,18 @@ def _build(n, fn, config):
 
 def _outputs(pred, ctx):
     n = pred.num_obstacles
-    return {
+    out = {
         "p": pred.GetOutputPort("obstacles.position_estimated").Eval(ctx).reshape(n, 3),
         "v": pred.GetOutputPort("obstacles.velocity_estimated").Eval(ctx).reshape(n, 3),
         "pred": pred.GetOutputPort("obstacles.position_predicted").Eval(ctx).reshape(n, 3),
         "valid": pred.GetOutputPort("obstacles.valid").Eval(ctx),
         "status": pred.GetOutputPort("predictor.status").Eval(ctx),
     }
+    # obstacles.estimate is the three stacked, for a reader of all three (the SEWB system)
+    np.testing.assert_array_equal(pred.GetOutputPort("obstacles.estimate").Eval(ctx),
+                                  np.concatenate([out["p"].ravel(), out["v"].ravel(),
+                                                  out["pred"].ravel()]))
+    return out
 
 
 class _MeasurementNoise:

@@ -117,9 +117,7 @@ def test_sewb_leaf_system_ports_match_its_docstring(path):
         "nominal.velocity": NU,
         "nominal.ok": 1,
         "task.target": 3,
-        "obstacles.position_estimated": 3 * n,
-        "obstacles.velocity_estimated": 3 * n,
-        "obstacles.position_predicted": 3 * n,
+        "obstacles.estimate": 9 * n,
     }
     assert outputs == {"mm.velocity_commanded": NU, "sewb.status": len(STATUS_FIELDS)}
 
