@@ -30,6 +30,18 @@ OUTPUT_NAMES = (
 
 
 # --------------------------------------------------------------------------- filter
+def test_the_filters_3x3_inverse_is_lapacks():
+    from sewb_drake.predictor import inverse_3x3
+
+    rng = np.random.default_rng(0)
+    for _ in range(200):
+        M = rng.normal(size=(3, 3))
+        S = M @ M.T + 1e-3 * np.eye(3)  # an innovation covariance: positive definite
+        np.testing.assert_allclose(inverse_3x3(S), np.linalg.inv(S), rtol=1e-9, atol=1e-12)
+        np.testing.assert_allclose(inverse_3x3(M), np.linalg.inv(M), rtol=1e-7, atol=1e-9)
+    assert ConstantAccelerationFilter(PredictorConfig()).kalman_filter.inv is inverse_3x3
+
+
 def _ballistic(p0, v0):
     return lambda t: p0 + v0 * t + 0.5 * G * t * t
 
