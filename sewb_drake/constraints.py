@@ -150,16 +150,10 @@ def evaluate_barriers(kin: Kinematics, pairs: PairSet, grad: np.ndarray,
         return Barriers([], None)
     delta_s = (barriers.softmin_margin(config.softmin_z, m_arm) if config.softmin_delta is None
                else config.softmin_delta)
-    num_obstacles = int(pairs.obstacle.max()) + 1
-    index = np.empty((6, num_obstacles), np.int64)
-    p_WO = np.empty((len(pairs), 3))
-    arm = np.empty(3 + 2 * NU)
-    c = np.ascontiguousarray  # one specialization of the loop, whichever backend
-    counts = _sort_pairs(c(pairs.part, np.int64), c(pairs.obstacle, np.int64),
-                         c(pairs.predicted, np.bool_), c(pairs.distance), c(grad),
-                         c(pairs.p_WC), c(pairs.nhat_W), c(v_pairs), num_spheres,
-                         config.safety_margin_m, config.softmin_z, m_arm, delta_s, index,
-                         p_WO, arm)
+    counts, index, p_WO, arm = _sort_pairs(
+        pairs.part, pairs.obstacle, pairs.predicted, pairs.distance, grad, pairs.p_WC,
+        pairs.nhat_W, v_pairs, num_spheres, config.safety_margin_m, config.softmin_z, m_arm,
+        delta_s)
     margin = config.safety_margin_m
     d = pairs.distance
 
@@ -171,9 +165,10 @@ def evaluate_barriers(kin: Kinematics, pairs: PairSet, grad: np.ndarray,
                            p_WO[i], v_pairs[i])
 
     base_order, any_order, now, future, closest_now, closest_future = index.tolist()
-    base = [barrier(k, now[k], future[k]) for k in base_order[:counts[0]]]
-    closest = [barrier(k, closest_now[k], closest_future[k]) for k in any_order[:counts[1]]]
-    if not counts[2]:
+    n_base, n_any, n_arm = counts.tolist()
+    base = [barrier(k, now[k], future[k]) for k in base_order[:n_base]]
+    closest = [barrier(k, closest_now[k], closest_future[k]) for k in any_order[:n_any]]
+    if not n_arm:
         return Barriers(base, None, closest)
     return Barriers(base, ArmBarrier(float(arm[0]), arm[3:3 + NU], arm[3 + NU:],
                                      float(arm[1]), float(arm[2])), closest)
@@ -181,16 +176,23 @@ def evaluate_barriers(kin: Kinematics, pairs: PairSet, grad: np.ndarray,
 
 @numba.njit(cache=True)
 def _sort_pairs(part, obstacle, predicted, distance, grad, p_WC, nhat_W, v_pairs,
-                num_spheres, margin, z, m_arm, delta_s, index, p_WO, arm):
-    """The barriers' pairs, in one loop. Per obstacle k, ``index`` rows 2-5: its closest
-    base pair now and at the predicted position, its closest pair of any part now and
-    predicted (-1: none). Row 0 lists the obstacles with a base pair now, in the order
-    their first one comes; row 1 those with any pair now, likewise. ``p_WO`` gets the
-    obstacle's witness points; ``arm`` (3 + 2 * 9) h_m, dh_m/dt, the smallest arm
-    distance, grad h_m, and grad h_m at the predicted positions (statics where they are).
-    Returns (obstacles in row 0, in row 1, arm pairs now)."""
+                num_spheres, margin, z, m_arm, delta_s):
+    """The barriers' pairs, in one loop. Returns (counts, index, p_WO, arm):
+
+    - ``index`` (6 x obstacles): per obstacle k, rows 2-5 its closest base pair now and at
+      the predicted position, its closest pair of any part now and predicted (-1: none);
+      row 0 lists the obstacles with a base pair now, in the order their first one comes,
+      row 1 those with any pair now, likewise; ``counts`` = (how many in row 0, in row 1,
+      arm pairs now);
+    - ``p_WO`` (P x 3) the obstacle's witness points;
+    - ``arm`` (3 + 2 * 9): h_m, dh_m/dt, the smallest arm distance, grad h_m, and grad h_m
+      at the predicted positions (statics where they are).
+    """
     P, nu = distance.shape[0], grad.shape[1]
-    index[2:, :] = -1
+    index = np.full((6, obstacle.max() + 1), -1, np.int64)
+    p_WO = np.empty((P, 3))
+    arm = np.zeros(3 + 2 * nu)
+    counts = np.zeros(3, np.int64)
     n_base = n_any = n_now = n_future = 0
     arm_now = np.empty(P, np.int64)
     arm_future = np.empty(P, np.int64)
@@ -218,8 +220,9 @@ def _sort_pairs(part, obstacle, predicted, distance, grad, p_WC, nhat_W, v_pairs
             if predicted[i] or k >= num_spheres:  # statics are where they are now
                 arm_future[n_future] = i
                 n_future += 1
+    counts[0], counts[1], counts[2] = n_base, n_any, n_now
     if n_now == 0:
-        return n_base, n_any, 0
+        return counts, index, p_WO, arm
     d = np.empty(n_now)
     g = np.empty((n_now, nu))
     dh_dd = np.empty(n_now)
@@ -246,7 +249,7 @@ def _sort_pairs(part, obstacle, predicted, distance, grad, p_WC, nhat_W, v_pairs
             d[j] = distance[i] - margin
             g[j] = grad[i]
         _arm_barrier(d, g, z, m_arm, delta_s, arm[3 + nu:], np.empty(n_future))
-    return n_base, n_any, n_now
+    return counts, index, p_WO, arm
 
 
 def compile_barriers(config: ControllerConfig) -> None:

@@ -6,6 +6,9 @@ robot.py, generalized velocities of the plant (planar joint in W, then the arm).
 
 from __future__ import annotations
 
+import math
+
+import numba
 import numpy as np
 from pydrake.common.value import AbstractValue
 from pydrake.geometry import QueryObject
@@ -158,11 +161,12 @@ class NominalController(LeafSystem):
     def _calc(self, context: Context, value: AbstractValue) -> None:
         q = self._state_in.Eval(context)[:NQ]
         target = self._target_in.Eval(context)
-        out = np.zeros(NU + 1)
+        out = value.get_mutable_value()  # (u_d, ok), written in place
         if all_finite(q) and all_finite(target):
             u_d, ok = self._nominal(self._kin(q), target)
             out[:NU], out[NU] = u_d, float(ok)
-        value.set_value(out)
+        else:
+            out[:] = 0.0
 
     def _out_u(self, context: Context, output: BasicVector) -> None:
         output.SetFromVector(self._cache.Eval(context)[:NU])
@@ -297,6 +301,7 @@ class SewbController(LeafSystem):
         self._ok_in = self.DeclareVectorInputPort("nominal.ok", 1)
         self._target_in = self.DeclareVectorInputPort("task.target", 3)
         self._estimate_in = self.DeclareVectorInputPort("obstacles.estimate", 9 * n_spheres)
+        _plausible(np.zeros(STATE_SIZE), MAX_PLAUSIBLE_Q)  # compiled here, not in a tick
         self._memory_size = Memory.size(self._num_obstacles)
         x0 = np.zeros(NU + self._memory_size + len(STATUS_FIELDS))
         self._xd = self.DeclareDiscreteState(x0)
@@ -354,7 +359,7 @@ class SewbController(LeafSystem):
         lap = prof.lap if prof is not None else _no_lap
         state = self._state_in.Eval(context)
         q = state[:NQ]
-        if not (all_finite(state) and float(np.abs(q).max()) < MAX_PLAUSIBLE_Q):
+        if not _plausible(state, MAX_PLAUSIBLE_Q):
             status[STATUS["bad_inputs"]] += 1
             status[STATUS["fallback"]] = Fallback.STOP
             status[STATUS["fallbacks"]] += 1
@@ -416,3 +421,12 @@ class SewbController(LeafSystem):
 
 def _no_lap(part: str) -> None:
     pass
+
+
+@numba.njit(cache=True)
+def _plausible(state: np.ndarray, max_q: float) -> bool:
+    """True when the measured state (q, v) is finite and every |q_i| < max_q."""
+    for i in range(state.shape[0]):
+        if not math.isfinite(state[i]) or (i < NQ and not abs(state[i]) < max_q):
+            return False
+    return True

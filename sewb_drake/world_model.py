@@ -416,7 +416,9 @@ class WorldModel:
             index = [i for i, _ in posed_pairs]
             p_GCo = np.array([p for _, p in posed_pairs])
             p_WC[index] += np.matmul(R[slot[index]], p_GCo[:, :, None])[:, :, 0]
-        return PairSet(robot[:, 0], other[:, 1], other[:, 2].astype(bool), d, robot[:, 1],
+        c = np.ascontiguousarray  # the compiled consumers take one layout
+        return PairSet(c(robot[:, 0], np.int64), c(other[:, 1], np.int64),
+                       other[:, 2].astype(bool), d, c(robot[:, 1], np.int64),
                        p_WC, nhat_W)
 
     def obstacle_poses(self, p_spheres: np.ndarray, p_predicted: np.ndarray | None
