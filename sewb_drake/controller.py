@@ -83,9 +83,8 @@ def MakeController(scenario: Scenario, profiler: TickProfiler | None = None) -> 
     builder.Connect(sg.get_query_output_port(), sewb.GetInputPort("model.query"))
     builder.Connect(task.GetOutputPort("task.target"), nominal.GetInputPort("task.target"))
     builder.Connect(task.GetOutputPort("task.target"), sewb.GetInputPort("task.target"))
-    builder.Connect(nominal.GetOutputPort("nominal.velocity"),
-                    sewb.GetInputPort("nominal.velocity"))
-    builder.Connect(nominal.GetOutputPort("nominal.ok"), sewb.GetInputPort("nominal.ok"))
+    builder.Connect(nominal.GetOutputPort("nominal.command"),
+                    sewb.GetInputPort("nominal.command"))
     builder.ExportOutput(sewb.GetOutputPort("mm.velocity_commanded"), "mm.velocity_commanded")
     builder.ExportOutput(sewb.GetOutputPort("sewb.status"), "sewb.status")
     builder.ExportOutput(task.GetOutputPort("task.target"), "task.target")

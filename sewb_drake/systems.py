@@ -139,8 +139,11 @@ class NominalController(LeafSystem):
         output_ports:
         - nominal.velocity
         - nominal.ok
+        - nominal.command
 
-    Notation: ``nominal.velocity`` u_d (9) = (v [m/s], omega [rad/s], qdot [rad/s]).
+    Notation: ``nominal.velocity`` u_d (9) = (v [m/s], omega [rad/s], qdot [rad/s]);
+    ``nominal.ok`` 1 when its QP solved (else u_d = 0); ``nominal.command`` (10) the two
+    together, for a reader of both (the SEWB system): one port read instead of two.
     """
 
     def __init__(self, *, config: NominalConfig, limits: RobotLimits,
@@ -157,6 +160,8 @@ class NominalController(LeafSystem):
         self.DeclareVectorOutputPort("nominal.velocity", NU, self._out_u,
                                      {self._cache.ticket()})
         self.DeclareVectorOutputPort("nominal.ok", 1, self._out_ok, {self._cache.ticket()})
+        self.DeclareVectorOutputPort("nominal.command", NU + 1, self._out_command,
+                                     {self._cache.ticket()})
 
     def _calc(self, context: Context, value: AbstractValue) -> None:
         q = self._state_in.Eval(context)[:NQ]
@@ -173,6 +178,9 @@ class NominalController(LeafSystem):
 
     def _out_ok(self, context: Context, output: BasicVector) -> None:
         output.SetFromVector(self._cache.Eval(context)[NU:])
+
+    def _out_command(self, context: Context, output: BasicVector) -> None:
+        output.SetFromVector(self._cache.Eval(context))
 
 
 class ModelPositions(LeafSystem):
@@ -232,8 +240,7 @@ class SewbController(LeafSystem):
         input_ports:
         - mm.state_measured
         - model.query
-        - nominal.velocity
-        - nominal.ok
+        - nominal.command
         - task.target
         - obstacles.estimate
         output_ports:
@@ -243,7 +250,8 @@ class SewbController(LeafSystem):
     Notation: ``mm.velocity_commanded`` u (9) = (v [m/s], omega [rad/s], qdot [rad/s]),
     held between ticks (zero-order hold of the discrete state). With ``config.method``
     "neo" or "mpc" the same system runs that baseline's QP instead (it reads
-    ``task.target``; the nominal's output is then not evaluated). ``model.query`` is the
+    ``task.target``; the nominal's output is then not evaluated). ``nominal.command`` is
+    the nominal's (u_d (9), ok (1)). ``model.query`` is the
     QueryObject of the controller's own SceneGraph, read only with
     ``distance_backend: scenegraph`` (the default measures the distances itself,
     sewb_drake/primitive_distances.py). ``sewb.status`` is laid out as
@@ -297,8 +305,7 @@ class SewbController(LeafSystem):
         self._state_in = self.DeclareVectorInputPort("mm.state_measured", STATE_SIZE)
         self._query_in = self.DeclareAbstractInputPort("model.query",
                                                        AbstractValue.Make(QueryObject()))
-        self._ud_in = self.DeclareVectorInputPort("nominal.velocity", NU)
-        self._ok_in = self.DeclareVectorInputPort("nominal.ok", 1)
+        self._nominal_in = self.DeclareVectorInputPort("nominal.command", NU + 1)  # (u_d, ok)
         self._target_in = self.DeclareVectorInputPort("task.target", 3)
         self._estimate_in = self.DeclareVectorInputPort("obstacles.estimate", 9 * n_spheres)
         _plausible(np.zeros(STATE_SIZE), MAX_PLAUSIBLE_Q)  # compiled here, not in a tick
@@ -383,10 +390,12 @@ class SewbController(LeafSystem):
         lap("gradients")
         if self._baseline is not None:
             u, ok = self._baseline(kin, self._target_in.Eval(context), pairs, grad, v_pairs)
+            nominal_ok = 1.0  # no nominal: the baseline's own QP
             lap("primary_qp")
             outcome = Outcome(u, Fallback.NONE if ok else Fallback.SOFT_BRAKE, "", {}, 0)
         else:
-            u_d = self._ud_in.Eval(context)
+            nominal = self._nominal_in.Eval(context)
+            u_d, nominal_ok = nominal[:NU], float(nominal[NU])
             lap("nominal")
             outcome = self._policy(Tick(kin, bars, u_d, memory))
             lap("primary_qp")
@@ -399,7 +408,7 @@ class SewbController(LeafSystem):
             h_b_min=min((b.h for b in bars.base), default=self._cutoff),
             h_m=arm.h if arm is not None else 1e3,
             arm_distance_min=arm.min_distance if arm is not None else self._cutoff,
-            nominal_ok=self._ok_in.Eval(context)[0] if self._baseline is None else 1.0,
+            nominal_ok=nominal_ok,
             bad_inputs=status[_BAD_INPUTS],
             base_aci_rows=float(np.count_nonzero(memory.base_side)),
             arm_aci_rows=float(memory.arm_l_prev.any()),

@@ -444,12 +444,10 @@ class WorldModel:
         (between the predicted ends for a pair with a predicted shaft).
         ``v_obstacles`` (num_obstacles x 3) per obstacle index."""
         with_predicted = p_predicted is not None
-        c = np.ascontiguousarray
-        return _pair_velocities(c(pairs.obstacle, np.int64), c(pairs.predicted, np.bool_),
-                                c(pairs.p_WC), c(pairs.distance), c(pairs.nhat_W),
-                                c(v_obstacles, float), c(p_spheres, float),
-                                c(p_predicted if with_predicted else p_spheres, float),
-                                with_predicted, self._pole_of)
+        return _pair_velocities(pairs.obstacle, pairs.predicted, pairs.p_WC, pairs.distance,
+                                pairs.nhat_W, v_obstacles, p_spheres,
+                                p_predicted if with_predicted else p_spheres, with_predicted,
+                                self._pole_of)
 
     def role_counts(self) -> tuple[int, int]:
         """(base geometries, arm geometries)."""

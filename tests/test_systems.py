@@ -114,8 +114,7 @@ def test_sewb_leaf_system_ports_match_its_docstring(path):
     assert inputs == {
         "mm.state_measured": 2 * NQ,
         "model.query": ABSTRACT,
-        "nominal.velocity": NU,
-        "nominal.ok": 1,
+        "nominal.command": NU + 1,
         "task.target": 3,
         "obstacles.estimate": 9 * n,
     }
