@@ -1,12 +1,17 @@
 """Tick benchmark: wall time of one controller tick on the Experiment 1 scene, by part.
 
     python benchmarks/tick.py [--scenario diagrams/exp1_dynamic.yaml] [--duration 20]
-                              [--controller sewb] [--seed 0]
+                              [--controller sewb] [--seed 0] [--alone]
 
 A tick is what the controller does at one control instant: the predictor's update (when
 it runs at that instant), the distance query, the gradients and barriers, the nominal QP
 and the primary QP. It prints p50/p99/mean per part [us] and the implied control
 frequency. The numbers are wall time on a shared machine: compare runs made together.
+
+``--alone`` also times the controller diagram by itself, as it runs on a robot: the
+simulation's controller inputs (measured state, measured obstacles) are recorded at every
+control instant and played back into a fresh controller with no simulator between its
+ticks; its commands are not fed back (they are the recorded run's).
 """
 
 from __future__ import annotations
@@ -14,12 +19,60 @@ from __future__ import annotations
 import argparse
 import json
 import sys
+import time
 from pathlib import Path
 
 sys.path.insert(0, str(Path(__file__).resolve().parent.parent))
 
-from sewb_drake.run import simulate  # noqa: E402
+from pydrake.systems.analysis import Simulator  # noqa: E402
+
+from sewb_drake.controller import MakeController  # noqa: E402
+from sewb_drake.profiling import TickProfiler  # noqa: E402
+from sewb_drake.run import build_diagram, simulate  # noqa: E402
 from sewb_drake.scenario import load_scenario, with_controller  # noqa: E402
+
+INPUTS = ("mm.state_measured", "obstacles.measured")
+
+
+def controller_alone(scenario, duration_s: float) -> dict:
+    """The controller's tick profile on its own, from a recorded simulation's inputs."""
+    a = build_diagram(scenario)
+    simulator = Simulator(a.diagram)
+    controller = a.diagram.GetSubsystemByName("controller")
+    context = controller.GetMyContextFromRoot(simulator.get_mutable_context())
+    dt = 1.0 / scenario.controller.rate_hz
+    recorded = []
+    simulator.Initialize()
+    for k in range(int(round(duration_s / dt)) + 1):  # the inputs each tick reads
+        simulator.AdvanceTo(k * dt)
+        recorded.append((k * dt, [controller.GetInputPort(n).Eval(context).copy()
+                                  for n in INPUTS]))
+    profiler = TickProfiler()
+    alone = MakeController(a.scenario, profiler).diagram
+    replay = Simulator(alone)
+    ports = [alone.GetInputPort(n) for n in INPUTS]
+    replay_context = replay.get_mutable_context()
+    replay.Initialize()
+    wall = time.perf_counter()
+    for t, values in recorded:
+        for port, value in zip(ports, values, strict=True):
+            port.FixValue(replay_context, value)
+        replay.AdvanceTo(t + 0.5 * dt)  # the tick at t, with its inputs
+    summary = profiler.summary_us()
+    tick = summary.pop("tick")
+    return {"tick": tick, "parts": summary, "control_frequency_hz": 1e6 / tick["mean"],
+            "simulated_s": recorded[-1][0], "wall_time_s": time.perf_counter() - wall,
+            "ticks": len(profiler.times), "recorded": len(recorded)}
+
+
+def _print(title: str, result: dict) -> None:
+    print(title)
+    print(f"{'part':<12}{'p50 [us]':>10}{'p99 [us]':>10}{'mean [us]':>11}")
+    for name, v in result["parts"].items():
+        print(f"{name:<12}{v['p50']:>10.1f}{v['p99']:>10.1f}{v['mean']:>11.1f}")
+    t = result["tick"]
+    print(f"{'tick':<12}{t['p50']:>10.1f}{t['p99']:>10.1f}{t['mean']:>11.1f}")
+    print(f"control frequency (1 / mean tick): {result['control_frequency_hz']:.0f} Hz")
 
 
 def main(argv: list[str] | None = None) -> int:
@@ -29,27 +82,29 @@ def main(argv: list[str] | None = None) -> int:
     parser.add_argument("--controller", default="sewb")
     parser.add_argument("--seed", type=int, default=0)
     parser.add_argument("--set", default="", help="YAML overrides of the scenario")
+    parser.add_argument("--alone", action="store_true",
+                        help="also time the controller diagram alone, on recorded inputs")
     parser.add_argument("--json", action="store_true", help="print JSON instead of a table")
     args = parser.parse_args(argv)
     scenario = with_controller(load_scenario(args.scenario, overrides=args.set),
                                args.controller)
     scenario = type(scenario)(**{**scenario.__dict__, "random_seed": args.seed})
     _, metrics = simulate(scenario, duration_s=args.duration)
-    parts = metrics["tick_breakdown_us"]
-    result = {"tick": metrics["tick_time_us"], "parts": parts,
+    result = {"tick": metrics["tick_time_us"], "parts": metrics["tick_breakdown_us"],
               "control_frequency_hz": metrics["control_frequency_hz"],
               "simulated_s": metrics["simulated_s"], "wall_time_s": metrics["wall_time_s"]}
+    results = {"in_simulation": result}
+    if args.alone:
+        results["controller_alone"] = controller_alone(scenario, metrics["simulated_s"])
     if args.json:
-        print(json.dumps(result, indent=2))
+        print(json.dumps(results if args.alone else result, indent=2))
         return 0
-    print(f"scenario {args.scenario}, controller {args.controller}, seed {args.seed}, "
-          f"{metrics['simulated_s']:.1f} s simulated in {metrics['wall_time_s']:.1f} s")
-    print(f"{'part':<12}{'p50 [us]':>10}{'p99 [us]':>10}{'mean [us]':>11}")
-    for name, v in parts.items():
-        print(f"{name:<12}{v['p50']:>10.1f}{v['p99']:>10.1f}{v['mean']:>11.1f}")
-    t = metrics["tick_time_us"]
-    print(f"{'tick':<12}{t['p50']:>10.1f}{t['p99']:>10.1f}{t['mean']:>11.1f}")
-    print(f"control frequency (1 / mean tick): {metrics['control_frequency_hz']:.0f} Hz")
+    _print(f"scenario {args.scenario}, controller {args.controller}, seed {args.seed}, "
+           f"{metrics['simulated_s']:.1f} s simulated in {metrics['wall_time_s']:.1f} s",
+           result)
+    if args.alone:
+        _print("the controller alone, on the run's recorded inputs:",
+               results["controller_alone"])
     return 0
 
 

@@ -43,7 +43,7 @@ from pydrake.geometry import Capsule as CapsuleShape
 from pydrake.geometry import Cylinder as CylinderShape
 from pydrake.geometry import Sphere as SphereShape
 
-from sewb_drake.kinematics import KinematicTree, compose, forward_kinematics
+from sewb_drake.kinematic_tree import KinematicTree, compose, forward_kinematics
 from sewb_drake.robot import BASE_BODY, NQ
 from sewb_drake.world_model import PairSet, WorldModel, arm_joints_moving
 

@@ -37,7 +37,6 @@ import numpy as np
 from sewb_drake.constraints import (
     ARM_DIRECTIONAL,
     BASE_DIRECTIONAL,
-    Barriers,
     Memory,
     Rows,
     Tick,
@@ -51,6 +50,7 @@ from sewb_drake.kinematics import Kinematics
 from sewb_drake.qp import INF, QpProblem, SoftBrakeSolver, make_solver
 from sewb_drake.robot import NQ, NU, RobotLimits
 from sewb_drake.scenario import ControllerConfig
+from sewb_drake.scene_barriers import Barriers
 
 FEASIBILITY_TOL = 1e-6
 SOFT_FAMILIES = BASE_DIRECTIONAL + ARM_DIRECTIONAL  # soft with ControllerConfig.aci_soft_weight

@@ -20,13 +20,7 @@ from pydrake.systems.framework import (
     ValueProducer,
 )
 
-from sewb_drake.constraints import (
-    Memory,
-    Tick,
-    compile_barriers,
-    cutoff_distance,
-    evaluate_barriers,
-)
+from sewb_drake.constraints import Memory, Tick, cutoff_distance
 from sewb_drake.kinematics import KinematicsEvaluator, point_gradients
 from sewb_drake.landing import falling_ball, landing_barriers, static_room
 from sewb_drake.mpc import MpcPolicy
@@ -37,6 +31,7 @@ from sewb_drake.profiling import TickProfiler
 from sewb_drake.qp import all_finite
 from sewb_drake.robot import NQ, NU, RobotLimits
 from sewb_drake.scenario import ControllerConfig, NominalConfig, TaskConfig
+from sewb_drake.scene_barriers import compile_barriers, evaluate_barriers
 from sewb_drake.sewb import Fallback, Outcome, SewbPolicy
 from sewb_drake.world_model import FAR_BELOW, WorldModel
 

@@ -357,10 +357,11 @@ def test_point_robot_offset_start_cbf_alone_is_much_slower():
 def _base_aci_row(point: str, obstacle_xy, u_d_base):
     """The base ACI row for a round base at the origin heading +x, with a static obstacle
     whose closest point is at ``obstacle_xy``, 0.1 m inside d_b."""
-    from sewb_drake.constraints import Barriers, BaseAci, BaseBarrier, Memory, Tick
+    from sewb_drake.constraints import BaseAci, Memory, Tick
     from sewb_drake.kinematics import Kinematics
     from sewb_drake.robot import NU
     from sewb_drake.scenario import ControllerConfig
+    from sewb_drake.scene_barriers import Barriers, BaseBarrier
 
     config = ControllerConfig(base_aci_point=point)
     kin = Kinematics.make(np.zeros(10), np.array([0.3, 0.0, 1.0]), np.zeros((6, NU)))

@@ -7,11 +7,12 @@ import numpy as np
 import pytest
 
 from sewb_drake.circulation import ArmCirculation, BaseCirculation, arm_rotation
-from sewb_drake.constraints import ArmBarrier, Barriers, BaseBarrier, Memory, Tick
+from sewb_drake.constraints import Memory, Tick
 from sewb_drake.kinematics import Kinematics
 from sewb_drake.robot import NU
 from sewb_drake.run import simulate
 from sewb_drake.scenario import ControllerConfig, load_scenario, with_controller
+from sewb_drake.scene_barriers import ArmBarrier, Barriers, BaseBarrier
 
 CONFIG = dc.replace(ControllerConfig(), circulation=True, aci_base=False, aci_arm=False)
 STALL = Path(__file__).resolve().parent.parent / "diagrams" / "static_stall.yaml"

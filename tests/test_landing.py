@@ -8,7 +8,7 @@ import xml.etree.ElementTree as ET
 import numpy as np
 import pytest
 
-from sewb_drake.constraints import URGENCY_FLOOR_M, Barriers, BaseLanding, Memory, Tick
+from sewb_drake.constraints import URGENCY_FLOOR_M, BaseLanding, Memory, Tick
 from sewb_drake.controller import MakeController
 from sewb_drake.kinematics import Kinematics
 from sewb_drake.landing import (
@@ -24,6 +24,7 @@ from sewb_drake.landing import (
 from sewb_drake.robot import NU, input_map
 from sewb_drake.run import simulate
 from sewb_drake.scenario import ControllerConfig, load_scenario, project_root, with_controller
+from sewb_drake.scene_barriers import Barriers
 from sewb_drake.world_model import WorldModel
 
 G = 9.81

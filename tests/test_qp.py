@@ -7,20 +7,13 @@ import numpy as np
 import pytest
 
 from sewb_drake.barriers import arm_barrier, softmin_margin
-from sewb_drake.constraints import (
-    ArmBarrier,
-    Barriers,
-    BaseBarrier,
-    Memory,
-    Tick,
-    evaluate_barriers,
-    max_rows,
-)
+from sewb_drake.constraints import Memory, Tick, max_rows
 from sewb_drake.errors import NoSolutionFound
 from sewb_drake.kinematics import point_gradients
 from sewb_drake.qp import INF, DaqpSolver, DrakeSolver, QpProblem, make_solver
 from sewb_drake.robot import NU, RobotLimits
 from sewb_drake.scenario import HOME_ARM_Q, ControllerConfig, RobotConfig
+from sewb_drake.scene_barriers import ArmBarrier, Barriers, BaseBarrier, evaluate_barriers
 from sewb_drake.sewb import Fallback, SewbPolicy
 from sewb_drake.world_model import ARM, BASE, PairSet
 

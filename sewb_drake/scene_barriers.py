@@ -1,0 +1,190 @@
+"""The barriers of one tick, from the robot-obstacle pairs within the cut-off (paper §5.1).
+
+:func:`evaluate_barriers` sorts the pairs (a :class:`sewb_drake.world_model.PairSet` with
+the gradients of their distances along u) into what the constraint families read:
+
+- per obstacle near the base, h_b = its closest base pair's distance less the safety
+  margin, with its gradient now and at the obstacle's predicted position (Eq. d_b);
+- per obstacle near any part of the robot, its closest pair as a barrier (what the base
+  ACI circulates with ``base_aci_distance: closest_part``);
+- h_m, the softmin over the arm's pairs (:func:`sewb_drake.barriers.arm_barrier`), its
+  gradient now and predicted, and dh_m/dt from the obstacles' motion.
+
+The sorting is one compiled loop; the barriers are small objects, one per obstacle.
+"""
+
+from __future__ import annotations
+
+import dataclasses as dc
+
+import numba
+import numpy as np
+
+from sewb_drake import barriers
+from sewb_drake.barriers import _arm_barrier
+from sewb_drake.kinematics import Kinematics
+from sewb_drake.landing import LandingBarrier
+from sewb_drake.robot import NU
+from sewb_drake.scenario import ControllerConfig
+from sewb_drake.world_model import BASE, PairSet
+
+_ZERO_U = np.zeros(NU)
+_ZERO_U.flags.writeable = False
+
+
+@dc.dataclass
+class BaseBarrier:
+    obstacle: int
+    h: float  # h_b [m]
+    grad: np.ndarray  # (9,) grad h_b w.r.t. u
+    grad_predicted: np.ndarray  # (9,) grad h_b(q, xi_hat)
+    nhat_W: np.ndarray  # (3,) normal from the obstacle to the base
+    p_WO: np.ndarray  # (3,) obstacle witness point [m]
+    v_obstacle: np.ndarray  # (3,) obstacle velocity estimate [m/s]
+
+
+@dc.dataclass
+class ArmBarrier:
+    h: float  # h_m [m^2]
+    grad: np.ndarray  # (9,)
+    grad_predicted: np.ndarray  # (9,)
+    dh_dt: float  # dh_m/dt from obstacle motion [m^2/s]
+    min_distance: float  # [m]
+
+
+@dc.dataclass
+class Barriers:
+    base: list[BaseBarrier]  # h_b per obstacle near the base (the base's CBF rows)
+    arm: ArmBarrier | None
+    # Per obstacle near any part of the robot, the closest pair (base or arm) as a barrier
+    # through all inputs: what the base ACI circulates with "closest_part".
+    closest: list[BaseBarrier] = dc.field(default_factory=list)
+    # Per ball coming down on the deck: where and when (sewb_drake/landing.py).
+    landing: list[LandingBarrier] = dc.field(default_factory=list)
+
+
+def evaluate_barriers(kin: Kinematics, pairs: PairSet, grad: np.ndarray,
+                      v_pairs: np.ndarray, config: ControllerConfig, m_arm: int,
+                      num_spheres: int) -> Barriers:
+    """h_b per obstacle and h_m, with gradients, from the pairs within the cut-off.
+
+    ``grad`` (P x 9) holds d distance / du per pair; ``v_pairs`` (P x 3) the obstacle's
+    velocity at each pair's witness point (zero for static ones; along a pole's shaft
+    it varies, see ``WorldModel.pair_velocities``); ``m_arm`` the number of arm-obstacle
+    pairs in the scene (the m of the softmin, fixed so h_m does not jump with culling);
+    obstacles ``>= num_spheres`` are static. The pairs are sorted into barriers in one
+    compiled loop (:func:`_sort_pairs`); per obstacle the base's barrier is its closest
+    base pair now, with the gradient of its closest base pair at the predicted position.
+    """
+    if len(pairs) == 0:
+        return Barriers([], None)
+    delta_s = (barriers.softmin_margin(config.softmin_z, m_arm) if config.softmin_delta is None
+               else config.softmin_delta)
+    counts, index, p_WO, arm = _sort_pairs(
+        pairs.part, pairs.obstacle, pairs.predicted, pairs.distance, grad, pairs.p_WC,
+        pairs.nhat_W, v_pairs, num_spheres, config.safety_margin_m, config.softmin_z, m_arm,
+        delta_s)
+    margin = config.safety_margin_m
+    d = pairs.distance
+
+    def barrier(k: int, i: int, j: int) -> BaseBarrier:
+        # A static obstacle is where it is now; a sphere whose prediction left the cut-off
+        # adds nothing (j < 0).
+        g_pred = grad[j] if j >= 0 else (grad[i] if k >= num_spheres else _ZERO_U)
+        return BaseBarrier(k, float(d[i]) - margin, grad[i], g_pred, pairs.nhat_W[i],
+                           p_WO[i], v_pairs[i])
+
+    base_order, any_order, now, future, closest_now, closest_future = index.tolist()
+    n_base, n_any, n_arm = counts.tolist()
+    base = [barrier(k, now[k], future[k]) for k in base_order[:n_base]]
+    closest = [barrier(k, closest_now[k], closest_future[k]) for k in any_order[:n_any]]
+    if not n_arm:
+        return Barriers(base, None, closest)
+    return Barriers(base, ArmBarrier(float(arm[0]), arm[3:3 + NU], arm[3 + NU:],
+                                     float(arm[1]), float(arm[2])), closest)
+
+
+@numba.njit(cache=True)
+def _sort_pairs(part, obstacle, predicted, distance, grad, p_WC, nhat_W, v_pairs,
+                num_spheres, margin, z, m_arm, delta_s):
+    """The barriers' pairs, in one loop. Returns (counts, index, p_WO, arm):
+
+    - ``index`` (6 x obstacles): per obstacle k, rows 2-5 its closest base pair now and at
+      the predicted position, its closest pair of any part now and predicted (-1: none);
+      row 0 lists the obstacles with a base pair now, in the order their first one comes,
+      row 1 those with any pair now, likewise; ``counts`` = (how many in row 0, in row 1,
+      arm pairs now);
+    - ``p_WO`` (P x 3) the obstacle's witness points;
+    - ``arm`` (3 + 2 * 9): h_m, dh_m/dt, the smallest arm distance, grad h_m, and grad h_m
+      at the predicted positions (statics where they are).
+    """
+    P, nu = distance.shape[0], grad.shape[1]
+    index = np.full((6, obstacle.max() + 1), -1, np.int64)
+    p_WO = np.empty((P, 3))
+    arm = np.zeros(3 + 2 * nu)
+    counts = np.zeros(3, np.int64)
+    n_base = n_any = n_now = n_future = 0
+    arm_now = np.empty(P, np.int64)
+    arm_future = np.empty(P, np.int64)
+    for i in range(P):
+        k = obstacle[i]
+        for c in range(3):
+            p_WO[i, c] = p_WC[i, c] - distance[i] * nhat_W[i, c]
+        row = 5 if predicted[i] else 4  # the closest pair of any part
+        if row == 4 and index[4, k] < 0:
+            index[1, n_any] = k
+            n_any += 1
+        if index[row, k] < 0 or distance[i] < distance[index[row, k]]:
+            index[row, k] = i
+        if part[i] == BASE:
+            row = 3 if predicted[i] else 2
+            if row == 2 and index[2, k] < 0:
+                index[0, n_base] = k
+                n_base += 1
+            if index[row, k] < 0 or distance[i] < distance[index[row, k]]:
+                index[row, k] = i
+        else:
+            if not predicted[i]:
+                arm_now[n_now] = i
+                n_now += 1
+            if predicted[i] or k >= num_spheres:  # statics are where they are now
+                arm_future[n_future] = i
+                n_future += 1
+    counts[0], counts[1], counts[2] = n_base, n_any, n_now
+    if n_now == 0:
+        return counts, index, p_WO, arm
+    d = np.empty(n_now)
+    g = np.empty((n_now, nu))
+    dh_dd = np.empty(n_now)
+    d_min = distance[arm_now[0]]
+    for j in range(n_now):
+        i = arm_now[j]
+        d[j] = distance[i] - margin
+        d_min = min(d_min, distance[i])
+        g[j] = grad[i]
+    arm[0] = _arm_barrier(d, g, z, m_arm, delta_s, arm[3:3 + nu], dh_dd)
+    dh_dt = 0.0
+    for j in range(n_now):  # dd/dt = -nhat . v_obs (statics have v = 0)
+        i = arm_now[j]
+        dh_dt -= dh_dd[j] * (nhat_W[i, 0] * v_pairs[i, 0] + nhat_W[i, 1] * v_pairs[i, 1]
+                             + nhat_W[i, 2] * v_pairs[i, 2])
+    arm[1], arm[2] = dh_dt, d_min
+    if n_future == 0:
+        arm[3 + nu:] = 0.0
+    else:
+        d = np.empty(n_future)
+        g = np.empty((n_future, nu))
+        for j in range(n_future):
+            i = arm_future[j]
+            d[j] = distance[i] - margin
+            g[j] = grad[i]
+        _arm_barrier(d, g, z, m_arm, delta_s, arm[3 + nu:], np.empty(n_future))
+    return counts, index, p_WO, arm
+
+
+def compile_barriers(config: ControllerConfig) -> None:
+    """Compiles (or loads from numba's cache) :func:`evaluate_barriers`' loop, so that the
+    first control tick does not."""
+    pairs = PairSet(np.array([BASE, 1]), np.zeros(2, np.int64), np.zeros(2, bool),
+                    np.ones(2), np.zeros(2, np.int64), np.zeros((2, 3)), np.zeros((2, 3)))
+    evaluate_barriers(None, pairs, np.zeros((2, NU)), np.zeros((2, 3)), config, 2, 1)
