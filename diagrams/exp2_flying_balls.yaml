@@ -12,7 +12,8 @@
 # fixes the rest: a ball that reaches the arm at 2 m/s after 0.3-0.5 s left the hand
 # 0.5-1 m away and lower (from farther it could not arrive so slowly). The throw as drawn
 # is in the run folder's scenario.yaml, the launch point and aim in metrics.json.
-# The predictor drops a ball below 0.15 m (it has landed and may bounce), as the paper does;
+# The predictor drops a ball once it has landed (it may bounce), as the paper does: its
+# centre below 0.11 m, the ball's radius (0.1 m, touching the floor) plus 3 noise stds;
 # d_m = 0.5 as the paper uses here. The run goes on after the goal until every ball is down.
 # Run:   sewb run diagrams/exp2_flying_balls.yaml --seed 3
 #        sewb bench diagrams/exp2_flying_balls.yaml --controllers sewb,neo --trials 100
@@ -119,7 +120,7 @@ predictor:
   rate_hz: 100.0
   measurement_noise_m: 0.003
   process_noise: 50.0
-  drop_below_height_m: 0.15
+  drop_below_height_m: 0.11  # the radius + 1 cm: landed (0.15 hid the last 5 cm of its fall)
 driver:
   time_step_s: 0.002
   measurement_rate_hz: 100.0
