@@ -66,13 +66,15 @@ def arm_barrier(distance: np.ndarray, grad_distance: np.ndarray, z: float, m: in
         raise ValueError(f"arm_barrier: m = {m} < {len(distance)} pairs; expected m >= the "
                          "number of pairs")
     grad, dh_dd = np.empty(NU), np.empty(len(distance))
-    h = _arm_barrier(np.asarray(distance, float), np.asarray(grad_distance, float), float(z),
-                     int(m), float(delta_s), grad, dh_dd)
+    h = arm_barrier_into(np.asarray(distance, float), np.asarray(grad_distance, float),
+                         float(z), int(m), float(delta_s), grad, dh_dd)
     return h, grad, dh_dd
 
 
 @numba.njit(cache=True)
-def _arm_barrier(distance, grad_distance, z, m, delta_s, grad, dh_dd):
+def arm_barrier_into(distance, grad_distance, z, m, delta_s, grad, dh_dd):
+    """:func:`arm_barrier` compiled, for compiled callers: returns h_m; grad h_m (9,) and
+    dh_m/dd_i (k,) into ``grad`` and ``dh_dd``."""
     k = distance.shape[0]
     G = np.empty(k)
     for i in range(k):

@@ -91,11 +91,11 @@ class KinematicsEvaluator:
         row = tree.row_of_body.get(int(ee_frame.body().index()))
         if row is None or self._plant.num_positions(self._robot) != NQ:
             return None
+        self._ee_row = row
         on_path = np.zeros(len(tree.parent), bool)  # the joints between the EE and the world
         while row >= 0:
             on_path[row] = True
             row = int(tree.parent[row])
-        self._ee_row = tree.row_of_body[int(ee_frame.body().index())]
         self._X_BE = ee_frame.GetFixedPoseInBodyFrame().GetAsMatrix34()
         self._on_path = on_path
         self._J_v = np.zeros((6, NQ))
@@ -172,7 +172,7 @@ def _gradient_rows(J_u, p_axle, heading, p_WE, p_W, nhat_W, joints, out):
 
 
 def point_jacobian(kin: Kinematics, p_W: np.ndarray, joints: int) -> np.ndarray:
-    """dp/du (3 x 9) of one robot point (used by the self-collision reach barrier, tests)."""
+    """dp/du (3 x 9) of one robot point (the tests check point_gradients against it)."""
     J = np.zeros((3, NU))
     J[:, 0] = kin.heading
     r = p_W - kin.p_axle

@@ -46,7 +46,6 @@ class HolisticNominal:
         self.problem.A[:, NU:] = np.eye(6)
         self._solver = make_solver(solver, NV, 6)
         self._posture = np.asarray(config.posture, dtype=float)
-        self._blend = 0.0
         self._params = np.array([c.gain, c.ee_speed_max, c.posture_near_m, c.posture_far_m,
                                  c.weight_arm, c.posture_arm_weight, c.posture_gain,
                                  c.manipulability_gain, c.heading_gain])
@@ -63,9 +62,9 @@ class HolisticNominal:
     def build_qp(self, kin: Kinematics, target: np.ndarray) -> QpProblem:
         """The QP of this tick, written into the problem's arrays in one compiled loop."""
         p = self.problem
-        self._blend = _fill_qp(kin.J_u, kin.p_WE, kin.q, np.asarray(target, float),
-                               self._params, self._posture, self._dm, self._dm_q,
-                               p.H, p.f, p.A, p.lower, p.upper)
+        _fill_qp(kin.J_u, kin.p_WE, kin.q, np.asarray(target, float),
+                 self._params, self._posture, self._dm, self._dm_q, p.H, p.f, p.A, p.lower,
+                 p.upper)
         return p
 
     def __call__(self, kin: Kinematics, target: np.ndarray) -> tuple[np.ndarray, bool]:

@@ -21,8 +21,7 @@ import numba
 import numpy as np
 
 from sewb_drake import barriers
-from sewb_drake.barriers import _arm_barrier
-from sewb_drake.kinematics import Kinematics
+from sewb_drake.barriers import arm_barrier_into
 from sewb_drake.landing import LandingBarrier
 from sewb_drake.robot import NU
 from sewb_drake.scenario import ControllerConfig
@@ -63,9 +62,8 @@ class Barriers:
     landing: list[LandingBarrier] = dc.field(default_factory=list)
 
 
-def evaluate_barriers(kin: Kinematics, pairs: PairSet, grad: np.ndarray,
-                      v_pairs: np.ndarray, config: ControllerConfig, m_arm: int,
-                      num_spheres: int) -> Barriers:
+def evaluate_barriers(pairs: PairSet, grad: np.ndarray, v_pairs: np.ndarray,
+                      config: ControllerConfig, m_arm: int, num_spheres: int) -> Barriers:
     """h_b per obstacle and h_m, with gradients, from the pairs within the cut-off.
 
     ``grad`` (P x 9) holds d distance / du per pair; ``v_pairs`` (P x 3) the obstacle's
@@ -162,7 +160,7 @@ def _sort_pairs(part, obstacle, predicted, distance, grad, p_WC, nhat_W, v_pairs
         d[j] = distance[i] - margin
         d_min = min(d_min, distance[i])
         g[j] = grad[i]
-    arm[0] = _arm_barrier(d, g, z, m_arm, delta_s, arm[3:3 + nu], dh_dd)
+    arm[0] = arm_barrier_into(d, g, z, m_arm, delta_s, arm[3:3 + nu], dh_dd)
     dh_dt = 0.0
     for j in range(n_now):  # dd/dt = -nhat . v_obs (statics have v = 0)
         i = arm_now[j]
@@ -178,7 +176,7 @@ def _sort_pairs(part, obstacle, predicted, distance, grad, p_WC, nhat_W, v_pairs
             i = arm_future[j]
             d[j] = distance[i] - margin
             g[j] = grad[i]
-        _arm_barrier(d, g, z, m_arm, delta_s, arm[3 + nu:], np.empty(n_future))
+        arm_barrier_into(d, g, z, m_arm, delta_s, arm[3 + nu:], np.empty(n_future))
     return counts, index, p_WO, arm
 
 
@@ -187,4 +185,4 @@ def compile_barriers(config: ControllerConfig) -> None:
     first control tick does not."""
     pairs = PairSet(np.array([BASE, 1]), np.zeros(2, np.int64), np.zeros(2, bool),
                     np.ones(2), np.zeros(2, np.int64), np.zeros((2, 3)), np.zeros((2, 3)))
-    evaluate_barriers(None, pairs, np.zeros((2, NU)), np.zeros((2, 3)), config, 2, 1)
+    evaluate_barriers(pairs, np.zeros((2, NU)), np.zeros((2, 3)), config, 2, 1)

@@ -379,7 +379,7 @@ class SewbController(LeafSystem):
         grad = point_gradients(kin, pairs.p_WC, pairs.nhat_W, pairs.joints)
         self._v_obstacles[:n] = v if all_finite(v) else np.nan_to_num(v)
         v_pairs = self._world.pair_velocities(pairs, self._v_obstacles, p, pred)
-        bars = evaluate_barriers(kin, pairs, grad, v_pairs, self._config, self._m_arm, n)
+        bars = evaluate_barriers(pairs, grad, v_pairs, self._config, self._m_arm, n)
         if self._airborne:
             bars.landing = self._landing(kin, p, pred, bars, memory.landing_sense, v_prev)
         lap("gradients")

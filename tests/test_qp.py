@@ -224,7 +224,7 @@ def _pair_barriers(kin, num_obstacles):
     grad = point_gradients(kin, pairs.p_WC, pairs.nhat_W, pairs.joints)
     v = np.zeros((num_obstacles, 3))
     v[0] = [1.0, 0.0, 0.0]
-    return evaluate_barriers(kin, pairs, grad, v[pairs.obstacle], CONFIG, m_arm=22,
+    return evaluate_barriers(pairs, grad, v[pairs.obstacle], CONFIG, m_arm=22,
                              num_spheres=1)
 
 
