@@ -8,15 +8,16 @@ the deck's rim. The base could have driven out from under it, had it started whe
 ball was thrown. This barrier reads where the ball will come down instead.
 
 A ball in free flight (an obstacle of kind "airborne": a pole's tip is held, and a ball on
-the ground rolls) above the deck plane (centre p, velocity v, vertical acceleration a_z,
-estimated by the predictor; W frame) follows p(tau) = p + v tau + (0, 0, a_z tau^2 / 2):
-horizontally a falling ball has no acceleration, and the filter's estimate of it is noise
-for its first 0.1 s (tens of m/s^2), which would throw the landing point about by metres.
-Its centre crosses the deck plane
+the ground rolls; centre p, velocity v, vertical acceleration a_z, estimated by the
+predictor; W frame) follows p(tau) = p + v tau + (0, 0, a_z tau^2 / 2): horizontally a
+falling ball has no acceleration, and the filter's estimate of it is noise for its first
+0.1 s (tens of m/s^2), which would throw the landing point about by metres. Its centre
+comes down through the deck plane
 
     z_L = z_top + r + margin      (deck top of the base cylinder, ball radius, margin)
 
-at tau_1 and the floor (z = r) at tau_2 (capped at the horizon): below z_L the ball can
+at tau_1 (a ball thrown from below z_L, still rising: after its apex) and the floor
+(z = r) at tau_2 (capped at the horizon): below z_L the ball can
 meet the base cylinder, on its deck or its side. Seen from the base (x ahead, y left, from
 the cylinder's centre c: the axle p_axle plus the cylinder's offset o along the heading),
 that part of the path is the segment l(tau) = l(tau_1) + (tau - tau_1) v_l.
@@ -48,8 +49,9 @@ and the row is
     grad_u h_L . u >= s - alpha H                                          (landing row)
 
 with grad_u h_L from d l_x/dt = omega l_y - v, d l_y/dt = -omega (l_x + o)
-(:func:`along_track_clearance`). A ball below z_L already, or that does not come down to
-it within the horizon, adds no row: what is level with the base is the CBF rows' job.
+(:func:`along_track_clearance`). A ball below z_L that will not rise above it, or that
+does not come down to it within the horizon, adds no row: what is level with the base is
+the CBF rows' job.
 """
 
 from __future__ import annotations
@@ -89,19 +91,20 @@ class LandingBarrier:
 
 
 def time_to_height(z: float, vz: float, az: float, z_L: float, horizon_s: float) -> float | None:
-    """The first tau in (0, horizon_s] with z + vz tau + az tau^2 / 2 = z_L, for a body
-    above z_L now (z > z_L); None if it does not come down to z_L by then."""
-    dz = z_L - z  # < 0
-    if dz >= 0.0:
-        return None
+    """The first tau in (0, horizon_s] at which z + vz tau + az tau^2 / 2 comes *down*
+    through z_L (vz + az tau < 0 there): for a body above z_L now its first crossing, for
+    one below it (a ball thrown from low, still rising) the crossing after its apex; None
+    if it does not come down to z_L by then."""
+    dz = z_L - z
     if abs(az) < 1e-9:
-        tau = dz / vz if vz < 0.0 else math.inf
+        tau = dz / vz if (vz < 0.0 and dz < 0.0) else math.inf
     else:
         disc = vz * vz + 2.0 * az * dz
         if disc < 0.0:
-            return None  # rising with upward acceleration that never turns it, or the apex
+            return None  # never at z_L: below its apex, or rising with upward acceleration
         root = math.sqrt(disc)
-        taus = [t for t in ((-vz - root) / az, (-vz + root) / az) if t > 0.0]
+        taus = [t for t in ((-vz - root) / az, (-vz + root) / az)
+                if t > 0.0 and vz + az * t < 0.0]
         tau = min(taus, default=math.inf)
     return tau if tau <= horizon_s else None
 
@@ -188,13 +191,14 @@ class FallingBall:
 def falling_ball(obstacle: int, p: np.ndarray, v: np.ndarray, a_z: float, radius: float,
                  footprint: BaseFootprint, margin_m: float,
                  horizon_s: float) -> FallingBall | None:
-    """The ball (centre ``p``, velocity ``v``, vertical acceleration ``a_z``) if it is
-    above the deck plane and comes down to it within ``horizon_s``; else None (a position
-    or acceleration that is not finite, or a radius of 0, gives None too). The per-tick
+    """The ball (centre ``p``, velocity ``v``, vertical acceleration ``a_z``) if it
+    comes down through the deck plane within ``horizon_s`` (from above it now, or after
+    rising above it); else None (a position or acceleration that is not finite, or a
+    radius of 0, gives None too). The per-tick
     test of every ball: a few floats."""
     z, vz = float(p[2]), float(v[2])
     z_L = footprint.top_m + radius + margin_m
-    if not (radius > 0.0 and z > z_L and math.isfinite(a_z)):
+    if not (radius > 0.0 and math.isfinite(z) and math.isfinite(a_z)):
         return None
     tau1 = time_to_height(z, vz, a_z, z_L, horizon_s)
     if tau1 is None:

@@ -52,10 +52,17 @@ def test_time_to_height_is_the_falling_root_of_the_parabola():
     assert 0.7 + 2.0 * tau - 0.5 * G * tau ** 2 == pytest.approx(0.5)
     assert 2.0 - G * tau < 0  # coming down there
     assert time_to_height(0.7, -1.0, 0.0, 0.5, 2.0) == pytest.approx(0.2)  # no acceleration
+    # thrown up at 3 m/s from 0.3 m, below the plane: the crossing after its apex, not the
+    # one on its way up
+    tau = time_to_height(0.3, 3.0, -G, 0.5, 2.0)
+    assert tau == pytest.approx((3.0 + math.sqrt(9.0 - 2 * G * 0.2)) / G)
+    assert 3.0 - G * tau < 0
 
 
 @pytest.mark.parametrize("z, vz, az, horizon", [
     (0.4, -1.0, -G, 2.0),  # already below the plane: the CBF rows' job
+    (0.3, 1.0, -G, 2.0),  # thrown up from below it, but its apex (0.35 m) is below it too
+    (0.3, 3.0, -G, 0.3),  # over it and back down only after the horizon
     (1.0, 1.0, 0.0, 2.0),  # rising, never turned
     (1.0, 0.0, 2.0, 2.0),  # pushed up
     (3.0, 0.0, -G, 0.5),  # lands after the horizon
@@ -161,6 +168,22 @@ def test_along_track_gradient_matches_the_motion_of_the_point(lx, ly, sense):
         lx2, ly2 = lx + eps * (w * ly - v), ly + eps * (-w * (lx + o))
         fd = (along_track_clearance(lx2, ly2, o, rho, sense)[0] - h) / eps
         assert g_v * v + g_w * w == pytest.approx(fd, abs=1e-5)
+
+
+def test_a_ball_thrown_from_below_the_deck_plane_gives_its_barrier_while_it_rises():
+    """A ball leaves the hand at 0.3 m, below the deck plane, rising towards the robot: its
+    barrier starts at the throw, not once it has risen above the plane (0.1 s later, of the
+    0.6 s the base has to get out from under it)."""
+    kin = _kin(0.0, 0.0, 0.0)
+    p = np.array([[1.2, 0.0, 0.3]])
+    v = np.array([[-1.5, 0.0, 3.0]])
+    (b,) = _barriers(kin, p, v, np.array([-G]), np.array([0.1]), DECK, 0.05, 1.0, 2.0)
+    z_L = DECK.top_m + 0.1 + 0.05
+    tau1 = (3.0 + math.sqrt(9.0 - 2 * G * (z_L - 0.3))) / G  # down through it, after the apex
+    tau2 = (3.0 + math.sqrt(9.0 - 2 * G * (0.1 - 0.3))) / G  # on the floor
+    assert tau1 < b.tau_P <= tau2 + 1e-12
+    assert 1.2 - 1.5 * tau2 - 1e-9 <= b.p_P[0] <= 1.2 - 1.5 * tau1 + 1e-9  # on that path
+    assert b.h_L < 0  # it comes down on the deck unless the base drives
 
 
 def test_balls_that_come_down_late_or_are_no_balls_add_no_barrier():
