@@ -9,7 +9,8 @@ the barrier values and gradients they share are evaluated once per tick into
 family                    row                                         paper
 ========================  ==========================================  ===============
 BaseCbf                   grad h_b . u >= -a h_b (+ n . v_obs)        Eq. cbf, §5.1
-BaseLanding               grad h_L . u >= s - a (h_L + s tau_P)       (ours, landing.py)
+BaseLanding               grad h_L . u >= s - a (h_L + s tau_P),      (ours, landing.py)
+                          and then |omega| <= omega_L
 BaseAci                   l*_b . u >= k_b (d_b - h_b)                 Eq. aci, d_b
 ArmCbf                    grad h_m . u >= -a h_m (- dh_m/dt)          Eq. cbf, §5.1
 ArmAci                    l*_m . u >= k_m (d_m - h_m)                 Eq. aci, d_m
@@ -130,11 +131,25 @@ class BaseCbf:
 
 _NO_BASE_CBF = Rows.empty("base_cbf")  # shared, never written to (no rows)
 _NO_LANDING = Rows.empty("base_landing")  # shared, never written to
+_TURN_ROWS = np.zeros((2, NU))  # omega >= -omega_L, -omega >= -omega_L
+_TURN_ROWS[0, 1], _TURN_ROWS[1, 1] = 1.0, -1.0
 
 
 @dc.dataclass(frozen=True)
 class BaseLanding:
-    """The landing rows grad_u h_L . u >= s - alpha H (sewb_drake/landing.py)."""
+    """The landing rows grad_u h_L . u >= s - alpha H (sewb_drake/landing.py), one per ball
+    coming down on the deck plane, and while one of them needs the deck to drive out of
+    its path (h_L < 0) the escape's turn rows omega >= -omega_L and -omega >= -omega_L
+    (omega_L = ``landing_turn_max``).
+
+    Why the turn rows: h_L is the drive needed along the heading, and the static rows
+    measure the room along it; both are first order in omega. The least-violation brake
+    (every row soft, its rows weighed by urgency) spins the base at its yaw limit for the
+    few per cent of a static row's violation that a turn relieves now, and half a second
+    of that swings the way out into the obstacle behind (Exp 2: the crate). With |omega|
+    <= omega_L the heading turns by at most omega_L tau_P over the escape. u = 0 satisfies
+    them, so they make no problem infeasible; in the brake they weigh as the nearest
+    obstacle (1 / URGENCY_FLOOR_M)."""
 
     config: ControllerConfig
 
@@ -143,9 +158,21 @@ class BaseLanding:
         bars = tick.barriers.landing
         if not bars:
             return _NO_LANDING
-        return Rows(np.array([b.grad for b in bars]),
-                    np.array([c.landing_escape_speed - c.cbf_alpha * b.H for b in bars]),
-                    "base_landing", np.array([1.0 / max(b.H, URGENCY_FLOOR_M) for b in bars]))
+        n = len(bars)
+        escaping = any(b.h_L < 0.0 for b in bars)  # a path the deck must drive out of
+        m = n + 2 if escaping else n
+        G = np.empty((m, NU))
+        h = np.empty(m)
+        urgency = np.empty(m)
+        for i, b in enumerate(bars):
+            G[i] = b.grad
+            h[i] = c.landing_escape_speed - c.cbf_alpha * b.H
+            urgency[i] = 1.0 / max(b.H, URGENCY_FLOOR_M)
+        if escaping:
+            G[n:] = _TURN_ROWS
+            h[n:] = -c.landing_turn_max
+            urgency[n:] = 1.0 / URGENCY_FLOOR_M
+        return Rows(G, h, "base_landing", urgency)
 
 
 @dc.dataclass(frozen=True)
@@ -373,9 +400,9 @@ def directional_rows(config: ControllerConfig, num_obstacles: int) -> int:
 
 def max_rows(config: ControllerConfig, num_obstacles: int) -> int:
     """Rows of the primary QP at most: the CBF rows (one per obstacle for the base, one for
-    the arm), the landing rows (one per obstacle), the directional rows, 7 joint limits and
-    the reach barrier."""
-    landing = num_obstacles if config.base_landing else 0
+    the arm), the landing rows (one per obstacle, and the escape's two turn rows), the
+    directional rows, 7 joint limits and the reach barrier."""
+    landing = num_obstacles + 2 if config.base_landing else 0
     return num_obstacles + landing + 1 + directional_rows(config, num_obstacles) + 7 + 1
 
 

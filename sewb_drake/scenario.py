@@ -143,6 +143,10 @@ class ControllerConfig:
     base_landing: bool = True
     landing_escape_speed: float = 1.0  # s [m/s]; below the base's top speed
     landing_horizon_s: float = 1.0  # balls landing later than this add no row [s]
+    # While a ball has a landing row the base escapes straight: |omega| <= this [rad/s].
+    # The barrier measures the way out along the heading; turning fast turns that way
+    # itself (into a crate behind, say), which its first-order rows do not see.
+    landing_turn_max: float = 0.5
     gamma_jl: float = 0.1  # joint-limit barrier gain (Eq. jl) [1/s]
     gamma_sc: float = 0.1  # self-collision reach barrier gain (Eq. sc) [1/s]
     reach_max_m: float = 0.85  # p_max of the reach barrier [m]
@@ -342,7 +346,7 @@ def validate_scenario(s: Scenario) -> None:
     _check(0 < c.zeta < 1, "controller.zeta", c.zeta, "in (0, 1)")
     for key in ("cbf_alpha", "d_b", "d_m", "aci_gain_base", "aci_gain_arm", "softmin_z",
                 "gamma_jl", "gamma_sc", "reach_max_m", "cutoff_m", "landing_escape_speed",
-                "landing_horizon_s"):
+                "landing_horizon_s", "landing_turn_max"):
         _check(_finite_pos(getattr(c, key)), f"controller.{key}", getattr(c, key), "> 0")
     _check(c.landing_escape_speed < s.robot.base_v_max, "controller.landing_escape_speed",
            c.landing_escape_speed, f"< robot.base_v_max = {s.robot.base_v_max} [m/s]")

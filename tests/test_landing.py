@@ -244,6 +244,42 @@ def test_the_landing_row_asks_the_base_out_from_under_the_ball():
     assert early.family == "base_landing"
 
 
+def test_while_a_ball_comes_down_the_base_turns_no_faster_than_landing_turn_max():
+    """The landing family adds |omega| <= landing_turn_max while a ball's path needs the
+    deck to drive out of it (so the way out stays along the heading it measures), weighed
+    in the brake as the nearest obstacle; nothing for a ball that comes down clear of the
+    deck, or when no ball is coming down."""
+    config = ControllerConfig(landing_turn_max=0.4)
+    family = BaseLanding(config)
+    kin = _kin(0.0, 0.0, 0.0)
+    p = np.array([[0.0, 0.0, 1.2], [3.0, 0.0, 1.2]])
+    bars = _barriers(kin, p, np.zeros((2, 3)), np.full(2, -G), np.full(2, 0.1), DECK,
+                     config.safety_margin_m, config.landing_escape_speed,
+                     config.landing_horizon_s)
+    assert len(bars) == 2
+
+    def rows(bars):
+        tick = Tick(kin, Barriers([], None, [], bars), np.zeros(NU),
+                    Memory(np.zeros(2), np.zeros(NU)))
+        return family.compute_qp_inequalities(tick)
+
+    r = rows(bars)
+    assert r.G.shape == (4, NU)
+    turn = np.zeros((2, NU))
+    turn[0, 1], turn[1, 1] = 1.0, -1.0
+    np.testing.assert_array_equal(r.G[2:], turn)
+    np.testing.assert_array_equal(r.h[2:], [-0.4, -0.4])
+    np.testing.assert_array_equal(r.urgency[2:], [1.0 / URGENCY_FLOOR_M] * 2)
+    for w, ok in ((0.4, True), (-0.4, True), (0.41, False), (-0.41, False)):
+        u = np.zeros(NU)
+        u[1] = w
+        assert bool(np.all(r.G[2:] @ u >= r.h[2:] - 1e-12)) == ok
+    assert bars[0].h_L < 0 < bars[1].h_L  # on the deck; 3 m ahead
+    clear = rows(bars[1:])
+    assert len(clear.h) == 1 and clear.G[0, 1] != 1.0  # its landing row, no turn rows
+    assert len(rows([]).h) == 0  # no ball coming down: the base turns as it likes
+
+
 def test_the_footprint_is_read_from_the_model():
     world = WorldModel(robot=load_scenario(project_root() / "diagrams/exp1_dynamic.yaml").robot,
                        spheres=[], statics=[], with_predicted=False)

@@ -71,6 +71,7 @@ def test_typo_names_the_field(overrides, field):
     ("controller: {zeta: 0.0}", "controller.zeta"),
     ("controller: {d_b: -0.3}", "controller.d_b"),
     ("controller: {softmin_z: .nan}", "controller.softmin_z"),
+    ("controller: {landing_turn_max: 0.0}", "controller.landing_turn_max"),
     ("task: {targets: [[1.0, 2.0]]}", "task.targets[0]"),
     ("task: {targets: []}", "task.targets"),
     ("controller: {solver: foo}", "controller.solver"),
