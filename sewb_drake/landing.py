@@ -31,12 +31,15 @@ w + sense l_x, w = sqrt(rho^2 - l_y^2), in the direction ``sense`` (+1 ahead, -1
 
 (The Euclidean distance |l| - rho would do for a base that moves any way; for a point
 straight beside the centre its gradient in (v, omega) is zero, and the base would not
-move.) ``sense`` is chosen when the ball first gives a barrier (away from the point along
-the heading; within 5 cm of the centre, the way the base is driving) and kept while the
-ball has one, unless the other way falls clearly less short of the drive it needs, short
-of time or of room before a static obstacle (:func:`escape_sense`). The path's worst
-point l_P (at tau_P) is the least h along the segment (its ends, or inside the band its
-one minimum: h is convex along a straight path). The barrier is
+move.) ``sense`` is chosen when the ball first gives a barrier, by the clearance that
+driving each way at top speed keeps from the path in time (the ball is at l(tau) when
+the base has driven that far), as far as the room before a static obstacle allows
+(:class:`StaticFootprints`): for a ball travelling along the heading the retreat (the
+way it travels) if that keeps the deck clear, else the way that keeps more; it is kept
+while it still makes it, also through ticks without a barrier while the ball is in the
+air (:func:`escape_sense`). The path's worst point l_P (at tau_P) is the least h along
+the segment (its ends, or inside the band its one minimum: h is convex along a straight
+path). The barrier is
 
     h_L = h(l_P) [m],   H = h_L + s tau_P
 
@@ -60,15 +63,18 @@ import dataclasses as dc
 import math
 import typing
 
+import numba
 import numpy as np
 
 from sewb_drake.kinematics import Kinematics
+from sewb_drake.obstacles import Box, Cylinder
 from sewb_drake.robot import NU
 
 _EPS_M = 1e-6
 _W_FLOOR_FRACTION = 0.2  # the band's half-width floors at this fraction of rho in dh/domega
-SENSE_HYSTERESIS_M = 0.05  # escape_sense keeps the way it is going within this of the centre
-SENSE_SWITCH_M = 0.05  # escape_sense turns when the other way falls this much less short [m]
+FREE_FALL_MIN_M_S2 = 0.5 * 9.81  # a ball is falling if it accelerates down at least this
+SENSE_SWITCH_M = 0.05  # escape_sense turns when the other way keeps this much more clearance [m]
+ESCAPE_SAMPLES = 13  # points along the path where escape_clearance reads it
 
 
 @dc.dataclass(frozen=True)
@@ -133,47 +139,128 @@ def along_track_clearance(lx: float, ly: float, offset: float, rho: float,
     return h, qx * dlx_dv / h, (qx * dlx_dw + qy * dly_dw) / h
 
 
-def escape_sense(lx: float, ly: float, rho: float, reach: float, v_prev: float,
+def escape_sense(l1: tuple[float, float], vl: tuple[float, float], tau1: float, tau2: float,
+                 rho: float, v_max: float,
                  room: tuple[float, float] = (math.inf, math.inf), locked: float = 0.0) -> float:
-    """Which way (+1 ahead, -1 back) to drive out from under a point (lx, ly) from the deck
-    centre, which the ball reaches in the time the base can drive ``reach`` [m].
+    """Which way (+1 ahead, -1 back) to drive out from under the ball's path below the deck
+    plane, l(tau) = l1 + (tau - tau1) vl for tau in [tau1, tau2] (from the deck centre, in
+    the base frame, as the path of :func:`landing_barriers`).
 
-    Each way needs w + sense lx of driving; it falls short by what exceeds ``reach`` or
-    ``room`` (back, ahead) [m], how far the base can drive that way before a static
-    obstacle's CBF row stops it. The way kept is: last tick's (``locked``), else away from
-    the point, else (within SENSE_HYSTERESIS_M of the centre) the way the base is driving,
-    since turning back would cost the way made. It turns to the other way only if that
-    falls short by SENSE_SWITCH_M less: the estimate of where the ball comes down wanders
-    by a decimetre or two from tick to tick while the filter settles."""
+    A way makes it if driving it at the top speed ``v_max`` [m/s], as far as ``room``
+    (back, ahead) [m] lets it (how far it can drive before a static obstacle's CBF row
+    stops it), keeps the deck clear of the path in time (:func:`escape_clearance` >= 0:
+    the ball is at l(tau) when the base has driven that far). For a ball that travels
+    more along the heading than across it, the retreat (the way it travels) if that
+    makes it, so that the robot's front and arm draw back from it too: driving ahead
+    under a ball that comes from ahead may clear the deck, but takes the arm into it.
+    Otherwise the way that keeps more clearance. Last tick's way (``locked``) is kept
+    while it makes it, or while the other does no SENSE_SWITCH_M better: the estimate of
+    the path wanders by a decimetre or two from tick to tick while the filter settles."""
+    ahead = escape_clearance(l1, vl, tau1, tau2, rho, v_max, 1.0, room[1])
+    back = escape_clearance(l1, vl, tau1, tau2, rho, v_max, -1.0, room[0])
     if locked != 0.0:
-        sense = locked
-    else:
-        sense = -1.0 if lx > 0 else 1.0
-        if abs(lx) < SENSE_HYSTERESIS_M and abs(v_prev) > 1e-3:
-            sense = math.copysign(1.0, v_prev)
-    if abs(ly) >= rho:
-        return sense
-    w = math.sqrt(rho * rho - ly * ly)
-
-    def short(s: float) -> float:
-        return max(0.0, w + s * lx - min(reach, room[0 if s < 0 else 1]))
-
-    return -sense if short(-sense) + SENSE_SWITCH_M < short(sense) else sense
+        kept, other = (ahead, back) if locked > 0 else (back, ahead)
+        return -locked if kept < 0.0 and other > kept + SENSE_SWITCH_M else locked
+    best = 1.0 if ahead > back else -1.0
+    if abs(vl[0]) <= abs(vl[1]):  # a ball crossing the heading: no way is a retreat
+        return best
+    retreat = 1.0 if vl[0] > 0.0 else -1.0
+    return retreat if (ahead if retreat > 0 else back) >= 0.0 else best
 
 
-def static_room(base_barriers, num_spheres: int) -> tuple[float, float]:
-    """(back, ahead) [m]: how far the base can drive along its heading before the first
-    static obstacle's h_b reaches zero, to first order (h_b / |dh_b/dv|); inf if none."""
-    back = ahead = math.inf
-    for b in base_barriers:
-        if b.obstacle < num_spheres:
+@numba.njit(cache=True)
+def escape_clearance(l1: tuple[float, float], vl: tuple[float, float], tau1: float,
+                     tau2: float, rho: float, v_max: float, sense: float,
+                     room: float) -> float:
+    """The least of |l(tau) - (d(tau), 0)| - rho [m] for tau in [tau1, tau2], with
+    d(tau) = sense min(v_max tau, room) the drive of the deck centre ahead (sense +1) or
+    back (-1) at top speed until the room runs out; read at ESCAPE_SAMPLES points."""
+    best = math.inf
+    for i in range(ESCAPE_SAMPLES):
+        tau = tau1 + (tau2 - tau1) * i / (ESCAPE_SAMPLES - 1)
+        d = sense * min(v_max * tau, room)
+        x = l1[0] + (tau - tau1) * vl[0] - d
+        y = l1[1] + (tau - tau1) * vl[1]
+        best = min(best, math.hypot(x, y) - rho)
+    return best
+
+
+@dc.dataclass(frozen=True)
+class StaticFootprints:
+    """The static obstacles as the deck meets them: their outlines on the floor (W frame),
+    of those whose bottom is below the deck's top. Upright cylinders (x, y, r) and boxes
+    turned about z (x, y, cos yaw, sin yaw, half sizes hx, hy), one row each [m]."""
+
+    cylinders: np.ndarray = dc.field(default_factory=lambda: np.zeros((0, 3)))
+    boxes: np.ndarray = dc.field(default_factory=lambda: np.zeros((0, 6)))
+
+    @staticmethod
+    def from_statics(statics: typing.Sequence, deck_top_m: float) -> StaticFootprints:
+        cylinders, boxes = [], []
+        for o in statics:
+            if isinstance(o, Cylinder):  # from the floor up
+                cylinders.append((o.center_xy[0], o.center_xy[1], o.radius))
+            elif isinstance(o, Box) and float(o.center[2]) - 0.5 * float(o.size[2]) < deck_top_m:
+                boxes.append((o.center[0], o.center[1], math.cos(o.yaw), math.sin(o.yaw),
+                              0.5 * o.size[0], 0.5 * o.size[1]))
+        return StaticFootprints(np.array(cylinders, float).reshape(-1, 3),
+                                np.array(boxes, float).reshape(-1, 6))
+
+    def room(self, c: np.ndarray, heading: np.ndarray, rho: float) -> tuple[float, float]:
+        """(back, ahead) [m]: how far a disc of radius ``rho`` centred at ``c`` (2,) can
+        slide along -``heading`` and +``heading`` (unit, 2,) before it touches an outline
+        (0 if it touches one now; inf if none is in the way): a ray cast against each
+        outline grown by rho (a circle; a box with rounded corners)."""
+        cx, cy, ex, ey = float(c[0]), float(c[1]), float(heading[0]), float(heading[1])
+        return (_cast(self.cylinders, self.boxes, cx, cy, -ex, -ey, rho),
+                _cast(self.cylinders, self.boxes, cx, cy, ex, ey, rho))
+
+
+@numba.njit(cache=True)
+def _cast(cylinders, boxes, cx, cy, ex, ey, rho):
+    """The least slide t >= 0 of a disc (centre (cx, cy), radius rho) along the unit
+    (ex, ey) until it touches an outline of :class:`StaticFootprints` (inf if none)."""
+    best = math.inf
+    for i in range(cylinders.shape[0]):
+        best = min(best, _ray_circle(cx - cylinders[i, 0], cy - cylinders[i, 1], ex, ey,
+                                     cylinders[i, 2] + rho))
+    for i in range(boxes.shape[0]):
+        x, y, cs, sn, hx, hy = boxes[i]
+        px, py = cs * (cx - x) + sn * (cy - y), -sn * (cx - x) + cs * (cy - y)  # box frame
+        dx, dy = cs * ex + sn * ey, -sn * ex + cs * ey
+        t = min(_ray_box(px, py, dx, dy, hx + rho, hy), _ray_box(px, py, dx, dy, hx, hy + rho))
+        for sx in (-hx, hx):
+            for sy in (-hy, hy):
+                t = min(t, _ray_circle(px - sx, py - sy, dx, dy, rho))
+        best = min(best, t)
+    return best
+
+
+@numba.njit(cache=True)
+def _ray_circle(px, py, dx, dy, r):
+    """The least t >= 0 with |p + t d| = r (d unit), 0 if |p| <= r, inf if none."""
+    b = px * dx + py * dy
+    q = px * px + py * py - r * r
+    if q <= 0.0:
+        return 0.0
+    disc = b * b - q
+    if b >= 0.0 or disc < 0.0:
+        return math.inf
+    return -b - math.sqrt(disc)
+
+
+@numba.njit(cache=True)
+def _ray_box(px, py, dx, dy, hx, hy):
+    """The least t >= 0 with p + t d in [-hx, hx] x [-hy, hy], 0 inside, inf if none."""
+    t0, t1 = 0.0, math.inf
+    for p_, d_, h_ in ((px, dx, hx), (py, dy, hy)):
+        if abs(d_) < 1e-12:
+            if abs(p_) > h_:
+                return math.inf
             continue
-        g = float(b.grad[0])
-        if g > 1e-6:
-            back = min(back, max(b.h, 0.0) / g)
-        elif g < -1e-6:
-            ahead = min(ahead, max(b.h, 0.0) / -g)
-    return back, ahead
+        a, b = (-h_ - p_) / d_, (h_ - p_) / d_
+        t0, t1 = max(t0, min(a, b)), min(t1, max(a, b))
+    return t0 if t0 <= t1 else math.inf
 
 
 @dc.dataclass(frozen=True)
@@ -194,12 +281,14 @@ def falling_ball(obstacle: int, p: np.ndarray, v: np.ndarray, a_z: float, radius
     """The ball (centre ``p``, velocity ``v``, vertical acceleration ``a_z``) if it
     comes down through the deck plane within ``horizon_s`` (from above it now, or after
     rising above it); else None (a position or acceleration that is not finite, or a
-    radius of 0, gives None too). The per-tick
-    test of every ball: a few floats."""
+    radius of 0, gives None too, and so does a vertical acceleration above
+    -FREE_FALL_MIN_M_S2: a ball carried through the air, like Exp 1's, is in no free
+    fall, and the noise of its estimate would bring it down). The per-tick test of every
+    ball: a few floats."""
     z, vz = float(p[2]), float(v[2])
     z_L = footprint.top_m + radius + margin_m
-    if not (radius > 0.0 and math.isfinite(z) and math.isfinite(a_z)):
-        return None
+    if not (radius > 0.0 and math.isfinite(z) and a_z < -FREE_FALL_MIN_M_S2):
+        return None  # not finite, or not falling: a ball flown at a height, say
     tau1 = time_to_height(z, vz, a_z, z_L, horizon_s)
     if tau1 is None:
         return None
@@ -209,21 +298,16 @@ def falling_ball(obstacle: int, p: np.ndarray, v: np.ndarray, a_z: float, radius
 
 def landing_barriers(kin: Kinematics, balls: typing.Sequence[FallingBall],
                      footprint: BaseFootprint, margin_m: float, escape_speed: float,
-                     v_max: float, v_prev: float = 0.0,
-                     room: tuple[float, float] = (math.inf, math.inf),
+                     v_max: float, room: tuple[float, float] = (math.inf, math.inf),
                      senses: np.ndarray | None = None) -> list[LandingBarrier]:
-    """One barrier per falling ball. ``v_max`` [m/s]: the base's top speed; ``v_prev``
-    [m/s]: its last forward speed command; ``room``: see :func:`escape_sense`; ``senses``
-    (by obstacle index): each ball's way, last tick's in, this tick's out (0 for a ball
-    with no barrier now)."""
+    """One barrier per falling ball. ``v_max`` [m/s]: the base's top speed; ``room``: see
+    :func:`escape_sense` (:meth:`StaticFootprints.room`); ``senses`` (by obstacle index):
+    each ball's way, last tick's in (0: none yet), this tick's out."""
     out: list[LandingBarrier] = []
     heading = kin.heading[:2]
     perp = np.array([-heading[1], heading[0]])
     c = kin.p_axle[:2] + footprint.offset_m * heading
     o = footprint.offset_m
-    locked = np.zeros(0) if senses is None else senses.copy()
-    if senses is not None:
-        senses[:] = 0.0
     for ball in balls:
         tau1, tau2 = ball.tau_deck, ball.tau_floor
         rho = footprint.radius_m + ball.radius + margin_m
@@ -232,8 +316,8 @@ def landing_barriers(kin: Kinematics, balls: typing.Sequence[FallingBall],
         l1 = (float(d1 @ heading), float(d1 @ perp))
         vl = (float(ball.v[:2] @ heading), float(ball.v[:2] @ perp))
         k = ball.obstacle
-        sense = escape_sense(l1[0], l1[1], rho, v_max * tau1, v_prev, room,
-                             float(locked[k]) if senses is not None else 0.0)
+        sense = escape_sense(l1, vl, tau1, tau2, rho, v_max, room,
+                             float(senses[k]) if senses is not None else 0.0)
         if senses is not None:
             senses[k] = sense
         best = None
@@ -263,3 +347,9 @@ def _path_points(l1, vl, tau1: float, tau2: float, rho: float,
         if tau1 < t < tau2:
             return tau1, t, tau2
     return tau1, tau2
+
+
+def compile_landing() -> None:
+    """Compiles (or loads from numba's cache) the compiled loops, so that no tick does."""
+    StaticFootprints(np.zeros((1, 3)), np.zeros((1, 6))).room(np.zeros(2), np.ones(2), 0.1)
+    escape_clearance((0.0, 0.0), (0.0, 0.0), 0.0, 1.0, 0.1, 1.0, 1.0, 1.0)

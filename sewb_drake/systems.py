@@ -22,7 +22,12 @@ from pydrake.systems.framework import (
 
 from sewb_drake.constraints import Memory, Tick, cutoff_distance
 from sewb_drake.kinematics import KinematicsEvaluator, point_gradients
-from sewb_drake.landing import falling_ball, landing_barriers, static_room
+from sewb_drake.landing import (
+    StaticFootprints,
+    compile_landing,
+    falling_ball,
+    landing_barriers,
+)
 from sewb_drake.mpc import MpcPolicy
 from sewb_drake.neo import NeoPolicy
 from sewb_drake.nominal import HolisticNominal
@@ -274,6 +279,10 @@ class SewbController(LeafSystem):
             raise ValueError("controller.base_landing = true: needs the base's collision "
                              "geometry to be one upright cylinder on its axis (the deck); "
                              "set base_landing: false for this robot model")
+        self._statics = (None if self._footprint is None else
+                         StaticFootprints.from_statics(world.statics, self._footprint.top_m))
+        if landing:
+            compile_landing()  # here, not in a tick
         if not predictor_horizon_s > 0:
             raise ValueError(f"SewbController: predictor_horizon_s = {predictor_horizon_s!r}: "
                              "expected > 0 [s]")
@@ -314,11 +323,11 @@ class SewbController(LeafSystem):
         self.DeclareVectorOutputPort("sewb.status", len(STATUS_FIELDS), self._calc_status,
                                      {self.xd_ticket()})
 
-    def _landing(self, kin, p: np.ndarray, pred: np.ndarray, bars, senses: np.ndarray,
-                 v_prev: float) -> list:
+    def _landing(self, kin, p: np.ndarray, pred: np.ndarray, senses: np.ndarray) -> list:
         """The landing barriers of the balls that come down on the deck plane within the
         horizon (sewb_drake/landing.py); ``senses`` (memory) keeps each ball's way while it
-        has one."""
+        is in the air, also through ticks where the estimate, still settling, does not
+        bring it down on the deck plane."""
         c, dt = self._config, self._horizon
         v, radius = self._v_obstacles, self._world.sphere_radius
         balls = []
@@ -328,12 +337,15 @@ class SewbController(LeafSystem):
                                 c.safety_margin_m, c.landing_horizon_s)
             if ball is not None:
                 balls.append(ball)
+            elif not float(p[k, 2]) > float(radius[k]):  # landed, dropped or not seen
+                senses[k] = 0.0
         if not balls:  # most ticks
-            senses[:] = 0.0
             return []
+        c_deck = kin.p_axle[:2] + self._footprint.offset_m * kin.heading[:2]
+        room = self._statics.room(c_deck, kin.heading[:2],
+                                  self._footprint.radius_m + c.safety_margin_m)
         return landing_barriers(kin, balls, self._footprint, c.safety_margin_m,
-                                c.landing_escape_speed, self._v_max, v_prev,
-                                static_room(bars.base, len(p)), senses)
+                                c.landing_escape_speed, self._v_max, room, senses)
 
     @property
     def policy(self) -> SewbPolicy:
@@ -350,14 +362,13 @@ class SewbController(LeafSystem):
         out[:] = x
         m = self._memory_size
         memory = Memory.view(out[NU:NU + m], self._num_obstacles)
-        out[:NU] = self._tick(context, memory, out[NU + m:], prof, float(x[0]))
+        out[:NU] = self._tick(context, memory, out[NU + m:], prof)
         if prof is not None:
             prof.end()
 
     def _tick(self, context: Context, memory: Memory, status: np.ndarray,
-              prof: TickProfiler | None, v_prev: float) -> np.ndarray:
-        """One tick: the command u (9); ``status`` (last tick's) is updated in place,
-        ``v_prev`` is the last command's forward speed [m/s]."""
+              prof: TickProfiler | None) -> np.ndarray:
+        """One tick: the command u (9); ``status`` (last tick's) is updated in place."""
         lap = prof.lap if prof is not None else _no_lap
         state = self._state_in.Eval(context)
         q = state[:NQ]
@@ -381,7 +392,7 @@ class SewbController(LeafSystem):
         v_pairs = self._world.pair_velocities(pairs, self._v_obstacles, p, pred)
         bars = evaluate_barriers(pairs, grad, v_pairs, self._config, self._m_arm, n)
         if self._airborne:
-            bars.landing = self._landing(kin, p, pred, bars, memory.landing_sense, v_prev)
+            bars.landing = self._landing(kin, p, pred, memory.landing_sense)
         lap("gradients")
         if self._baseline is not None:
             u, ok = self._baseline(kin, self._target_in.Eval(context), pairs, grad, v_pairs)

@@ -181,6 +181,7 @@ class WorldModel:
         self.num_spheres = len(spheres)
         self.sphere_kinds = [s.kind for s in spheres]  # SphereObstacle.kind per sphere
         self.num_static = len(statics)
+        self.statics = tuple(statics)  # the map
         self.with_predicted = with_predicted
         self.plant = MultibodyPlant(time_step=0.0)
         self.scene_graph = SceneGraph()

@@ -12,15 +12,16 @@ from sewb_drake.constraints import URGENCY_FLOOR_M, BaseLanding, Memory, Tick
 from sewb_drake.controller import MakeController
 from sewb_drake.kinematics import Kinematics
 from sewb_drake.landing import (
-    SENSE_HYSTERESIS_M,
     BaseFootprint,
+    StaticFootprints,
     along_track_clearance,
+    escape_clearance,
     escape_sense,
     falling_ball,
     landing_barriers,
-    static_room,
     time_to_height,
 )
+from sewb_drake.obstacles import Box, Cylinder
 from sewb_drake.robot import NU, input_map
 from sewb_drake.run import simulate
 from sewb_drake.scenario import ControllerConfig, load_scenario, project_root, with_controller
@@ -118,44 +119,100 @@ def test_a_ball_landing_beside_the_centre_is_escaped_along_the_heading():
     assert along_track_clearance(0.3, rho + 0.4, 0.1, rho, 1.0)[0] == pytest.approx(0.5)
 
 
-def test_the_escape_goes_away_from_the_path_or_on_the_way_it_is_driving():
-    rho, reach = 0.5, 2.0
-    assert escape_sense(0.3, 0.0, rho, reach, 0.0) == -1.0  # away: back
-    assert escape_sense(-0.3, 0.0, rho, reach, 0.0) == 1.0  # away: ahead
-    assert escape_sense(0.3, 0.0, rho, reach, 1.0) == -1.0  # far ahead: back, however driving
-    assert escape_sense(0.5 * SENSE_HYSTERESIS_M, 0.0, rho, reach, 1.0) == 1.0  # near: on
-    assert escape_sense(-0.5 * SENSE_HYSTERESIS_M, 0.0, rho, reach, -0.7) == -1.0
+def test_escape_clearance_is_the_least_distance_from_the_path_in_time():
+    """A ball coming straight down on the deck centre from tau 0.2 s to 0.4 s: backing at
+    1.5 m/s the deck centre is 0.3 m off it when it gets to the deck plane (0.2 m inside
+    rho = 0.5) and 0.6 m off when it lands; with 0.25 m of room, 0.25 m off throughout."""
+    args = ((0.0, 0.0), (0.0, 0.0), 0.2, 0.4, 0.5, 1.5)
+    assert escape_clearance(*args, -1.0, math.inf) == pytest.approx(-0.2)
+    assert escape_clearance(*args, -1.0, 0.25) == pytest.approx(-0.25)
+    assert escape_clearance(*args, 1.0, math.inf) == pytest.approx(-0.2)  # the same ahead
+    # a path 0.45 m ahead coming back at 1.7 m/s: backing keeps 0.445 m - rho; driving
+    # ahead meets it
+    path = ((0.45, 0.0), (-1.7, 0.0), 0.35, 0.5, 0.4, 1.5)
+    assert escape_clearance(*path, -1.0, math.inf) == pytest.approx(0.195 + 0.75 - 0.4)
+    assert escape_clearance(*path, 1.0, math.inf) < -0.3
 
 
-def test_the_escape_keeps_its_way_while_both_ways_make_it():
-    """The estimate of the path wanders: a way once chosen is kept while it does not fall
-    short, even with the path now on its side."""
-    rho, reach = 0.5, 2.0
-    assert escape_sense(0.2, 0.0, rho, reach, 1.0, locked=1.0) == 1.0
-    assert escape_sense(0.2, 0.0, rho, 0.6, 1.0, locked=1.0) == -1.0  # ahead 0.7 m: short
+def test_the_escape_retreats_from_the_ball_when_that_makes_it():
+    """A ball from ahead coming down on the deck: backing clears it in time and draws the
+    arm back from it, so back, though ahead would clear the deck too if the ball came
+    down slower."""
+    rho, v = 0.4, 1.5
+    assert escape_sense((0.45, 0.0), (-1.7, 0.0), 0.35, 0.5, rho, v) == -1.0
+    # from behind, the retreat is ahead
+    assert escape_sense((-0.45, 0.0), (1.7, 0.0), 0.35, 0.5, rho, v) == 1.0
 
 
-def test_the_escape_does_not_drive_into_a_wall_when_the_other_way_is_open():
-    rho, lx, reach = 0.5, -0.02, 1.0  # backing needs 0.52 m, going ahead 0.48 m
-    assert escape_sense(lx, 0.0, rho, reach, -1.0) == -1.0  # keeps backing...
-    assert escape_sense(lx, 0.0, rho, reach, -1.0, room=(0.24, 1.3)) == 1.0  # ...not into it
-    assert escape_sense(lx, 0.0, rho, reach, -1.0, room=(0.24, 0.22)) == -1.0  # both as shut
-    # away is shut, but ahead is too far to make in time: the shorter shortfall, back
-    assert escape_sense(0.34, 0.0, rho, 0.58, -0.6, room=(0.08, 2.0)) == -1.0
-    assert escape_sense(0.3, 0.0, rho, 1.0, 0.0, room=(0.1, 2.0)) == 1.0  # ahead makes it
+def test_the_escape_does_not_drive_into_a_wall_when_the_other_way_makes_it():
+    rho, v = 0.5, 1.5
+    # coming down 0.1 m behind the deck centre, drifting back at 0.2 m/s, at the deck plane
+    # 0.5 s from now: both ways make it (back keeps 0.15 m, ahead 0.35 m); the retreat
+    # (the way it drifts: back) is taken
+    drop = ((-0.1, 0.0), (-0.2, 0.0), 0.5, 0.65, rho, v)
+    assert escape_clearance(*drop, -1.0, math.inf) == pytest.approx(0.15)
+    assert escape_sense(*drop) == -1.0
+    assert escape_sense(*drop, room=(0.1, math.inf)) == 1.0  # ...not into the crate
+    # neither makes it: the one that keeps more clearance
+    assert escape_sense(*drop, room=(0.1, 0.2)) == 1.0  # back 0.5 m short, ahead 0.2 m
+    assert escape_sense(*drop, room=(0.35, 0.1)) == -1.0  # back 0.28 m short, ahead 0.3 m
+    # sooner, only ahead makes it
+    assert escape_sense((-0.1, 0.0), (-0.2, 0.0), 0.3, 0.45, rho, v) == 1.0
+    # straight down, no drift: no way is a retreat, the one that keeps more (ahead)
+    assert escape_sense((-0.1, 0.0), (0.0, 0.0), 0.5, 0.65, rho, v) == 1.0
 
 
-def test_static_room_is_the_drive_left_before_each_wall():
-    class B:  # the fields of a BaseBarrier that static_room reads
-        def __init__(self, obstacle, h, g_v):
-            self.obstacle, self.h, self.grad = obstacle, h, np.array([g_v] + [0.0] * 8)
+def test_the_escape_keeps_its_way_while_it_makes_it():
+    """The estimate of the path wanders: a way once chosen is kept while it makes it, even
+    if the other keeps more, and left only when it does not and the other does better by
+    SENSE_SWITCH_M."""
+    rho, v = 0.5, 1.5
+    drop = ((-0.1, 0.0), (-0.2, 0.0), 0.5, 0.65, rho, v)
+    assert escape_sense(*drop, locked=-1.0) == -1.0  # back makes it (ahead keeps more)
+    assert escape_sense(*drop, locked=1.0) == 1.0
+    assert escape_sense(*drop, room=(0.1, math.inf), locked=-1.0) == 1.0  # shut: ahead
+    assert escape_sense(*drop, room=(0.2, 0.0), locked=-1.0) == -1.0  # 3 cm: not enough
+    assert escape_sense(*drop, room=(0.2, 0.1), locked=-1.0) == 1.0  # ahead 13 cm less short
 
-    bars = [B(0, 0.1, 1.0),  # a ball: not a wall
-            B(3, 0.18, 0.72),  # behind (driving back closes it): 0.25 m
-            B(4, 0.6, 0.5), B(5, 1.1, -0.84)]  # behind, farther; ahead: 1.31 m
-    back, ahead = static_room(bars, num_spheres=2)
-    assert back == pytest.approx(0.25) and ahead == pytest.approx(1.1 / 0.84)
-    assert static_room([], 2) == (math.inf, math.inf)
+
+def _disc_box_distance(c, box):
+    x, y, yaw, hx, hy = box
+    cs, sn = math.cos(yaw), math.sin(yaw)
+    px, py = cs * (c[0] - x) + sn * (c[1] - y), -sn * (c[0] - x) + cs * (c[1] - y)
+    return math.hypot(max(abs(px) - hx, 0.0), max(abs(py) - hy, 0.0))
+
+
+def test_static_room_is_how_far_the_deck_slides_to_each_outline():
+    """Against hand-computed slides (a cylinder ahead, a box's face behind, a box's rounded
+    corner), and against marching the disc in 0.5 mm steps past random turned boxes."""
+    rho = 0.4
+    statics = [Cylinder(center_xy=[2.0, 0.0], radius=0.3),
+               Box(center=[-1.5, 0.0, 0.3], size=[0.5, 0.5, 0.6]),
+               Box(center=[0.0, 3.0, 1.5], size=[0.5, 0.5, 0.4])]  # above the deck: no outline
+    feet = StaticFootprints.from_statics(statics, deck_top_m=0.4)
+    assert len(feet.cylinders) == 1 and len(feet.boxes) == 1
+    back, ahead = feet.room(np.zeros(2), np.array([1.0, 0.0]), rho)
+    assert ahead == pytest.approx(2.0 - 0.3 - rho) and back == pytest.approx(1.5 - 0.25 - rho)
+    corner = StaticFootprints.from_statics([Box(center=[-1.5, 0.5, 0.3], size=[0.5, 0.5, 0.6])],
+                                           0.4)
+    back, ahead = corner.room(np.zeros(2), np.array([1.0, 0.0]), rho)
+    assert back == pytest.approx(1.25 - math.sqrt(rho ** 2 - 0.25 ** 2)) and ahead == math.inf
+    assert feet.room(np.array([1.5, 0.0]), np.array([1.0, 0.0]), rho)[1] == 0.0  # touching
+    assert StaticFootprints().room(np.zeros(2), np.array([0.0, 1.0]), rho) == (math.inf,) * 2
+
+    rng = np.random.default_rng(3)
+    for _ in range(20):
+        box = (float(rng.uniform(-1, 1)), float(rng.uniform(1.0, 2.0)),
+               float(rng.uniform(-math.pi, math.pi)), float(rng.uniform(0.05, 0.4)),
+               float(rng.uniform(0.05, 0.4)))
+        x, y, yaw, hx, hy = box
+        feet = StaticFootprints.from_statics(
+            [Box(center=[x, y, 0.3], size=[2 * hx, 2 * hy, 0.6], yaw=yaw)], deck_top_m=0.4)
+        heading = np.array([0.0, 1.0])
+        ahead = feet.room(np.zeros(2), heading, rho)[1]
+        t = next((k * 5e-4 for k in range(8000)
+                  if _disc_box_distance(k * 5e-4 * heading, box) <= rho), math.inf)
+        assert ahead == pytest.approx(t, abs=6e-4)
 
 
 @pytest.mark.parametrize("sense", [1.0, -1.0])
@@ -188,11 +245,15 @@ def test_a_ball_thrown_from_below_the_deck_plane_gives_its_barrier_while_it_rise
 
 def test_balls_that_come_down_late_or_are_no_balls_add_no_barrier():
     kin = _kin(0.0, 0.0, 0.0)
-    p = np.array([[0.5, 0.0, 3.0], [0.5, 0.0, 1.0], [0.5, 0.0, 0.3]])
-    v = np.zeros((3, 3))
-    a_z = np.full(3, -G)
-    radius = np.array([0.1, 0.0, 0.1])  # far up; a shaft; level with the base already
+    p = np.array([[0.5, 0.0, 3.0], [0.5, 0.0, 1.0], [0.5, 0.0, 0.3], [0.5, 0.0, 0.6]])
+    v = np.zeros((4, 3))
+    a_z = np.array([-G, -G, -G, -2.0])
+    # far up; a shaft; level with the base already; carried, sinking at 2 m/s^2 (no free
+    # fall: Exp 1's ball at arm height, its estimate's noise)
+    radius = np.array([0.1, 0.0, 0.1, 0.1])
     assert _barriers(kin, p, v, a_z, radius, DECK, 0.05, 1.0, 0.5) == []
+    a_z[3] = -G  # the same ball falling: a barrier
+    assert len(_barriers(kin, p, v, a_z, radius, DECK, 0.05, 1.0, 0.5)) == 1
 
 
 @pytest.mark.parametrize("phi", [0.3, 2.0, -2.5])
