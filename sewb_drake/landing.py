@@ -7,8 +7,9 @@ moves the base seems to help, and the base stays under the ball until the ball r
 the deck's rim. The base could have driven out from under it, had it started when the
 ball was thrown. This barrier reads where the ball will come down instead.
 
-A ball in free flight (an obstacle of kind "airborne": a pole's tip is held, and a ball on
-the ground rolls; centre p, velocity v, vertical acceleration a_z, estimated by the
+A ball in free fall (an obstacle of kind "airborne" whose estimated vertical acceleration
+is below -g/2: a pole's tip is held, a ball on the ground rolls, and one carried through
+the air does not fall; centre p, velocity v, vertical acceleration a_z, estimated by the
 predictor; W frame) follows p(tau) = p + v tau + (0, 0, a_z tau^2 / 2): horizontally a
 falling ball has no acceleration, and the filter's estimate of it is noise for its first
 0.1 s (tens of m/s^2), which would throw the landing point about by metres. Its centre
@@ -287,7 +288,8 @@ def falling_ball(obstacle: int, p: np.ndarray, v: np.ndarray, a_z: float, radius
     ball: a few floats."""
     z, vz = float(p[2]), float(v[2])
     z_L = footprint.top_m + radius + margin_m
-    if not (radius > 0.0 and math.isfinite(z) and a_z < -FREE_FALL_MIN_M_S2):
+    if not (radius > 0.0 and math.isfinite(z) and math.isfinite(a_z)
+            and a_z < -FREE_FALL_MIN_M_S2):
         return None  # not finite, or not falling: a ball flown at a height, say
     tau1 = time_to_height(z, vz, a_z, z_L, horizon_s)
     if tau1 is None:

@@ -143,7 +143,7 @@ class ControllerConfig:
     base_landing: bool = True
     landing_escape_speed: float = 1.0  # s [m/s]; below the base's top speed
     landing_horizon_s: float = 1.0  # balls landing later than this add no row [s]
-    # While a ball has a landing row the base escapes straight: |omega| <= this [rad/s].
+    # While a ball's path needs the deck to drive out of it, |omega| <= this [rad/s].
     # The barrier measures the way out along the heading; turning fast turns that way
     # itself (into a crate behind, say), which its first-order rows do not see.
     landing_turn_max: float = 0.5
