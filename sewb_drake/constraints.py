@@ -78,10 +78,6 @@ class Memory:
         return np.concatenate([self.base_side, self.arm_l_prev, self.landing_sense])
 
     @staticmethod
-    def from_vector(x: np.ndarray, num_obstacles: int) -> Memory:
-        return Memory.view(x.copy(), num_obstacles)
-
-    @staticmethod
     def view(x: np.ndarray, num_obstacles: int) -> Memory:
         """The memory whose fields are views into x (2 num_obstacles + 9): writing them
         writes x."""
@@ -133,6 +129,7 @@ _NO_BASE_CBF = Rows.empty("base_cbf")  # shared, never written to (no rows)
 _NO_LANDING = Rows.empty("base_landing")  # shared, never written to
 _TURN_ROWS = np.zeros((2, NU))  # omega >= -omega_L, -omega >= -omega_L
 _TURN_ROWS[0, 1], _TURN_ROWS[1, 1] = 1.0, -1.0
+_TURN_ROWS.flags.writeable = False
 
 
 @dc.dataclass(frozen=True)
@@ -142,8 +139,9 @@ class BaseLanding:
     its path (h_L < 0) the escape's turn rows omega >= -omega_L and -omega >= -omega_L
     (omega_L = ``landing_turn_max``).
 
-    Why the turn rows: h_L is the drive needed along the heading, and the static rows
-    measure the room along it; both are first order in omega. The least-violation brake
+    Why the turn rows: h_L is the drive needed along the heading, and the way out and its
+    room are chosen along it (landing.escape_sense); h_L and the static CBF rows are first
+    order in omega. The least-violation brake
     (every row soft, its rows weighed by urgency) spins the base at its yaw limit for the
     few per cent of a static row's violation that a turn relieves now, and half a second
     of that swings the way out into the obstacle behind (Exp 2: the crate). With |omega|

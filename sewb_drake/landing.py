@@ -68,12 +68,12 @@ import numba
 import numpy as np
 
 from sewb_drake.kinematics import Kinematics
-from sewb_drake.obstacles import Box, Cylinder
+from sewb_drake.obstacles import GRAVITY, Box, Cylinder
 from sewb_drake.robot import NU
 
 _EPS_M = 1e-6
 _W_FLOOR_FRACTION = 0.2  # the band's half-width floors at this fraction of rho in dh/domega
-FREE_FALL_MIN_M_S2 = 0.5 * 9.81  # a ball is falling if it accelerates down at least this
+FREE_FALL_MIN_M_S2 = 0.5 * GRAVITY  # a ball is falling if it accelerates down at least this
 SENSE_SWITCH_M = 0.05  # escape_sense turns when the other way keeps this much more clearance [m]
 ESCAPE_SAMPLES = 13  # points along the path where escape_clearance reads it
 
@@ -300,16 +300,18 @@ def falling_ball(obstacle: int, p: np.ndarray, v: np.ndarray, a_z: float, radius
 
 def landing_barriers(kin: Kinematics, balls: typing.Sequence[FallingBall],
                      footprint: BaseFootprint, margin_m: float, escape_speed: float,
-                     v_max: float, room: tuple[float, float] = (math.inf, math.inf),
+                     v_max: float, statics: StaticFootprints | None = None,
                      senses: np.ndarray | None = None) -> list[LandingBarrier]:
-    """One barrier per falling ball. ``v_max`` [m/s]: the base's top speed; ``room``: see
-    :func:`escape_sense` (:meth:`StaticFootprints.room`); ``senses`` (by obstacle index):
-    each ball's way, last tick's in (0: none yet), this tick's out."""
+    """One barrier per falling ball. ``v_max`` [m/s]: the base's top speed; ``statics``:
+    the map, for the room each way (:func:`escape_sense`; None: no obstacle); ``senses``
+    (by obstacle index): each ball's way, last tick's in (0: none yet), this tick's out."""
     out: list[LandingBarrier] = []
     heading = kin.heading[:2]
     perp = np.array([-heading[1], heading[0]])
     c = kin.p_axle[:2] + footprint.offset_m * heading
     o = footprint.offset_m
+    room = ((math.inf, math.inf) if statics is None or not balls
+            else statics.room(c, heading, footprint.radius_m + margin_m))
     for ball in balls:
         tau1, tau2 = ball.tau_deck, ball.tau_floor
         rho = footprint.radius_m + ball.radius + margin_m

@@ -106,8 +106,7 @@ class SewbPolicy:
         # tick: each family once on a robot at rest with nothing near, and the checks.
         self.rows(Tick(Kinematics.make(np.zeros(NQ), np.zeros(3), np.zeros((6, NU))),
                        Barriers([], None), np.zeros(NU),
-                       Memory.from_vector(np.zeros(Memory.size(num_obstacles)),
-                                          num_obstacles)))
+                       Memory.view(np.zeros(Memory.size(num_obstacles)), num_obstacles)))
         _violation(self.problem.A, self.problem.lower, self.problem.lb, self.problem.ub,
                    self._x, 0, self._margin, self._x.copy())
         _count_active(self._margin[:0], self._row_family, self.problem.lb, self.problem.ub,

@@ -341,11 +341,8 @@ class SewbController(LeafSystem):
                 senses[k] = 0.0
         if not balls:  # most ticks
             return []
-        c_deck = kin.p_axle[:2] + self._footprint.offset_m * kin.heading[:2]
-        room = self._statics.room(c_deck, kin.heading[:2],
-                                  self._footprint.radius_m + c.safety_margin_m)
         return landing_barriers(kin, balls, self._footprint, c.safety_margin_m,
-                                c.landing_escape_speed, self._v_max, room, senses)
+                                c.landing_escape_speed, self._v_max, self._statics, senses)
 
     @property
     def policy(self) -> SewbPolicy:
