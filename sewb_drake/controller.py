@@ -59,7 +59,7 @@ def MakeController(scenario: Scenario, profiler: TickProfiler | None = None) -> 
     rate = scenario.controller.rate_hz
     positions = builder.AddNamedSystem("model.positions", ModelPositions(world=world))
     task = builder.AddNamedSystem("task", TaskSequencer(task=scenario.task, kinematics=kin,
-                                                        rate_hz=rate))
+                                                        rate_hz=rate, profiler=profiler))
     nominal = builder.AddNamedSystem("nominal", NominalController(
         config=scenario.nominal, limits=limits, kinematics=kin))
     sewb = builder.AddNamedSystem("sewb", SewbController(

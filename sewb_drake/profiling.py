@@ -6,28 +6,34 @@ import time
 
 import numpy as np
 
-PARTS = ("kinematics", "distances", "gradients", "nominal", "primary_qp", "glue", "predictor")
+# SEWB's own laps, then the systems that run their own update at the same instant
+OWN_PARTS = ("kinematics", "distances", "gradients", "nominal", "primary_qp", "glue")
+OTHER_PARTS = ("task", "predictor")  # the task sequencer's and the predictor's updates
+PARTS = OWN_PARTS + OTHER_PARTS
 
 
 class TickProfiler:
     """Collects one record per control tick.
 
     The SEWB system calls ``begin(t)``, ``lap(part)`` after each part and ``end()``; the
-    predictor reports its own updates with ``add_predictor(t, ns)``, and a tick's total
-    includes the predictor update that ran at the same time.
+    task sequencer and the predictor, which have their own update events, report them with
+    ``add(part, t, ns)`` (``add_predictor``/``add_task``), and a tick's total includes the
+    updates that ran at the same instant. (The sequencer runs first and evaluates the
+    kinematics, which the SEWB tick then reads from the evaluator's cache: its lap is the
+    first evaluation's cost.)
     """
 
     def __init__(self) -> None:
         self.times: list[float] = []
         self.laps: dict[str, list[int]] = {p: [] for p in PARTS}
-        self._predictor: dict[float, int] = {}
+        self._other: dict[str, dict[float, int]] = {p: {} for p in OTHER_PARTS}
         self._current: dict[str, int] = {}
         self._t0 = 0
         self._last = 0
 
     def begin(self, t: float) -> None:
         self._t0 = self._last = time.perf_counter_ns()
-        self._current = dict.fromkeys(PARTS, 0)
+        self._current = dict.fromkeys(OWN_PARTS, 0)
         self.times.append(t)
 
     def lap(self, part: str) -> None:
@@ -37,20 +43,27 @@ class TickProfiler:
 
     def end(self) -> None:
         self.lap("glue")
-        for part in PARTS:
+        for part in OWN_PARTS:
             self.laps[part].append(self._current[part])
 
+    def add(self, part: str, t: float, ns: int) -> None:
+        """The wall time ``ns`` of an update of ``part`` (one of OTHER_PARTS) at time t."""
+        self._other[part][round(t, 9)] = ns
+
     def add_predictor(self, t: float, ns: int) -> None:
-        self._predictor[round(t, 9)] = ns
+        self.add("predictor", t, ns)
+
+    def add_task(self, t: float, ns: int) -> None:
+        self.add("task", t, ns)
 
     def totals_ns(self) -> np.ndarray:
-        """Per tick: SEWB's parts plus the predictor update of the same instant [ns]."""
+        """Per tick: SEWB's parts plus the other systems' updates of the same instant [ns]."""
         if not self.times:
             return np.zeros(0)
-        pred = np.array([self._predictor.get(round(t, 9), 0) for t in self.times])
-        self.laps["predictor"] = list(pred)
-        own = np.sum([self.laps[p] for p in PARTS if p != "predictor"], axis=0)
-        return own + pred
+        for part in OTHER_PARTS:
+            other = self._other[part]
+            self.laps[part] = [other.get(round(t, 9), 0) for t in self.times]
+        return np.sum([self.laps[p] for p in PARTS], axis=0)
 
     def summary_us(self) -> dict[str, dict[str, float]]:
         """p50/p99/mean per part and for the whole tick [us]."""

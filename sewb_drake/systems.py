@@ -7,6 +7,7 @@ robot.py, generalized velocities of the plant (planar joint in W, then the arm).
 from __future__ import annotations
 
 import math
+import time
 
 import numba
 import numpy as np
@@ -88,8 +89,10 @@ class TaskSequencer(LeafSystem):
     reached so far (equal to the count of targets when the task is done).
     """
 
-    def __init__(self, *, task: TaskConfig, kinematics: KinematicsEvaluator, rate_hz: float):
+    def __init__(self, *, task: TaskConfig, kinematics: KinematicsEvaluator, rate_hz: float,
+                 profiler: TickProfiler | None = None):
         super().__init__()
+        self._profiler = profiler  # told the wall time of each update (its "task" part)
         self._targets = np.asarray(task.targets, dtype=float)
         self._tol = task.tolerance_m
         self._settle = task.settle_s
@@ -102,22 +105,29 @@ class TaskSequencer(LeafSystem):
         self.DeclareVectorOutputPort("task.index", 1, self._calc_index, {self.xd_ticket()})
 
     def _update(self, context: Context, discrete_state: DiscreteValues) -> None:
-        index, since = context.get_discrete_state(self._xd).get_value()
-        k = int(index)
+        start = time.perf_counter_ns()
+        self._sequence(context, discrete_state)
+        if self._profiler is not None:
+            self._profiler.add_task(context.get_time(), time.perf_counter_ns() - start)
+
+    def _sequence(self, context: Context, discrete_state: DiscreteValues) -> None:
+        x = discrete_state.get_mutable_vector(self._xd).get_mutable_value()  # [index, since]
+        k, since = int(x[0]), float(x[1])
         if k >= len(self._targets):
             return
         q = self._state_in.Eval(context)[:NQ]
         if not all_finite(q):
             return
-        p_WE = self._kin.ee_position(q)
+        p_WE = self._kin(q).p_WE
+        target = self._targets[k]
         t = context.get_time()
-        if np.linalg.norm(p_WE - self._targets[k]) <= self._tol:
+        if math.dist(p_WE.tolist(), target.tolist()) <= self._tol:
             since = t if since < 0 else since
             if t - since >= self._settle:
                 k, since = k + 1, -1.0  # after the last, task.target stays on it
         else:
             since = -1.0
-        discrete_state.get_mutable_vector(self._xd).set_value([k, since])
+        x[0], x[1] = k, since
 
     def _calc_target(self, context: Context, output: BasicVector) -> None:
         k = int(context.get_discrete_state(self._xd).get_value()[0])

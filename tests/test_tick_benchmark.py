@@ -20,10 +20,34 @@ def test_tick_benchmark_times_the_controller_in_the_run_and_alone(capsys):
     out = json.loads(capsys.readouterr().out)
     for key in ("in_simulation", "controller_alone"):
         result = out[key]
-        assert set(result["parts"]) >= {"kinematics", "distances", "nominal", "primary_qp"}
+        assert set(result["parts"]) >= {"kinematics", "distances", "nominal", "primary_qp",
+                                         "task", "predictor"}
+        assert result["parts"]["task"]["p50"] > 0  # the sequencer updates at every tick
         assert 0 < result["tick"]["p50"] <= result["tick"]["p99"] <= result["tick"]["max"]
         assert result["control_frequency_hz"] > 0
     alone = out["controller_alone"]
     # 0.4 s at 500 Hz, the tick at 0 included: one profiled tick per recorded instant
     assert alone["recorded"] == alone["ticks"] == 201
     assert abs(alone["simulated_s"] - 0.4) < 1e-9
+
+
+def test_profiler_adds_the_other_systems_updates_of_the_same_instant():
+    """A tick's total is SEWB's laps plus the task sequencer's and the predictor's updates
+    at the same time; an update at an instant without a tick is not counted."""
+    from sewb_drake.profiling import PARTS, TickProfiler
+
+    profiler = TickProfiler()
+    for k, t in enumerate((0.0, 0.002, 0.004)):
+        profiler.begin(t)
+        profiler.lap("distances")
+        profiler.end()
+        profiler.add_task(t, 1000 * (k + 1))
+    profiler.add_predictor(0.002, 50_000)
+    profiler.add_predictor(0.003, 10**9)  # no tick at 0.003
+    total = profiler.totals_ns()
+    own = sum(profiler.laps[p][1] for p in PARTS if p not in ("task", "predictor"))
+    assert profiler.laps["task"] == [1000, 2000, 3000]
+    assert profiler.laps["predictor"] == [0, 50_000, 0]
+    assert total[1] == own + 2000 + 50_000
+    assert total.max() < 10**9
+    assert set(profiler.summary_us()) == {"tick", *PARTS}
