@@ -74,7 +74,9 @@ class KinematicsEvaluator:
         self._origin = np.zeros(3)
         self._last: Kinematics | None = None
         self._tree = self._compiled_tree(ee_frame)
-        # point_gradients' loop compiled (or loaded from numba's cache) here, not in a tick
+        # point_gradients' loop and the cache test compiled (or loaded from numba's cache)
+        # here, not in a tick
+        _same(self._origin, self._origin)
         point_gradients(Kinematics.make(np.zeros(NQ), np.zeros(3), np.zeros((6, NU))),
                         np.zeros((0, 3)), np.zeros((0, 3)), np.zeros(0, np.int64))
 
@@ -115,7 +117,7 @@ class KinematicsEvaluator:
 
     def __call__(self, q: np.ndarray) -> Kinematics:
         last = self._last
-        if last is not None and np.array_equal(last.q, q):
+        if last is not None and _same(last.q, q):
             return last
         self._last = self._from_tree(q) if self._tree is not None else self._from_plant(q)
         return self._last
@@ -137,6 +139,17 @@ class KinematicsEvaluator:
                                                 self._origin, world, world)[:, :NQ]
         p_WE = plant.CalcPointsPositions(context, self._ee, self._origin, world)[:, 0]
         return Kinematics.make(np.array(q, dtype=float), p_WE, J_v @ input_map(q[2], self._N))
+
+
+@numba.njit(cache=True)
+def _same(a: np.ndarray, b: np.ndarray) -> bool:
+    """a == b elementwise, same length (np.array_equal's answer at a tenth of its cost)."""
+    if a.shape[0] != b.shape[0]:
+        return False
+    for i in range(a.shape[0]):
+        if a[i] != b[i]:
+            return False
+    return True
 
 
 def point_gradients(kin: Kinematics, p_W: np.ndarray, nhat_W: np.ndarray,
