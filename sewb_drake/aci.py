@@ -18,6 +18,7 @@ from __future__ import annotations
 
 import math
 
+import numba
 import numpy as np
 
 _EPS = 1e-9
@@ -30,19 +31,87 @@ def closed_form_l_star(n: np.ndarray, w: np.ndarray, l_prev: np.ndarray | None =
     When P w vanishes (w parallel to n), keeps the direction of ``l_prev`` projected onto
     n-perp, else the coordinate axis least aligned with n; None if n-perp is empty (1-D).
     """
-    if len(n) < 2:
-        return None
-    pw = w - float(n @ w) * n
-    norm = math.sqrt(float(pw @ pw))
-    if norm > _EPS * max(1.0, math.sqrt(float(w @ w))):
-        return pw / norm
-    for candidate in ([l_prev] if l_prev is not None else []) + [np.eye(len(n))[np.argmin(
-            np.abs(n))]]:
-        pc = candidate - (n @ candidate) * n
-        nc = float(np.linalg.norm(pc))
-        if nc > 1e-6:
-            return pc / nc
-    return None
+    n, w = np.asarray(n, float), np.asarray(w, float)
+    out = np.empty(len(n))
+    has_prev = l_prev is not None
+    prev = np.asarray(l_prev, float) if has_prev else out
+    return out if _l_star_into(n, w, prev, has_prev, 0, out) else None
+
+
+@numba.njit(cache=True)
+def _l_star_into(n, w, l_prev, has_prev, first, out):
+    """closed_form_l_star into ``out``; False where it is None. The fallback axis is one
+    of those from ``first`` on (the arm-only form's l* has no base inputs)."""
+    dim = n.shape[0]
+    if dim < 2:
+        return False
+    nw = ww = 0.0
+    for i in range(dim):
+        nw += n[i] * w[i]
+        ww += w[i] * w[i]
+    norm2 = 0.0
+    for i in range(dim):
+        out[i] = w[i] - nw * n[i]
+        norm2 += out[i] * out[i]
+    norm = math.sqrt(norm2)
+    if norm > _EPS * max(1.0, math.sqrt(ww)):
+        for i in range(dim):
+            out[i] /= norm
+        return True
+    # P w vanishes: l_prev projected onto n-perp, else the axis least aligned with n
+    axis = first
+    for i in range(first, dim):
+        if abs(n[i]) < abs(n[axis]):
+            axis = i
+    for attempt in range(2):
+        if attempt == 0 and not has_prev:
+            continue
+        nc = 0.0
+        for i in range(dim):
+            out[i] = l_prev[i] if attempt == 0 else (1.0 if i == axis else 0.0)
+            nc += n[i] * out[i]
+        norm2 = 0.0
+        for i in range(dim):
+            out[i] -= nc * n[i]
+            norm2 += out[i] * out[i]
+        norm = math.sqrt(norm2)
+        if norm > 1e-6:
+            for i in range(dim):
+                out[i] /= norm
+            return True
+    return False
+
+
+@numba.njit(cache=True)
+def arm_l_star(grad, grad_predicted, u_d, zeta, kappa, base_columns, l_prev, out):
+    """The arm's l*_m into ``out`` (paper Eq. L, sub-opti, M, with the continuity term);
+    False when there is none (grad h_m vanishes). ``grad`` is grad h_m (9), ``grad_predicted``
+    grad h_m(q, xi_hat), ``u_d`` the nominal; ``base_columns`` False zeroes the base's two
+    inputs of both (the paper's arm-only form); ``l_prev`` the previous l*_m, zeros when
+    there is none."""
+    nu = grad.shape[0]
+    start = 0 if base_columns else 2
+    norm2 = 0.0
+    for i in range(start, nu):
+        norm2 += grad[i] * grad[i]
+    norm = math.sqrt(norm2)
+    if norm < 1e-6:
+        return False
+    n = np.zeros(nu)
+    w = np.zeros(nu)
+    ww = 0.0
+    has_prev = False
+    for i in range(start, nu):
+        n[i] = grad[i] / norm
+        w[i] = zeta * grad_predicted[i] + (1.0 - zeta) * u_d[i]
+        ww += w[i] * w[i]
+    for i in range(nu):
+        has_prev |= l_prev[i] != 0.0
+    if has_prev and kappa > 0:  # M(l) + kappa |w| l . l*_prev
+        scale = kappa * math.sqrt(ww)
+        for i in range(nu):
+            w[i] += scale * l_prev[i]
+    return _l_star_into(n, w, l_prev, has_prev, start, out)
 
 
 def sample_directions(dim: int, count: int, seed: int = 0) -> np.ndarray:

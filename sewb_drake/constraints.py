@@ -26,6 +26,7 @@ from __future__ import annotations
 
 import dataclasses as dc
 import math
+import typing
 
 import numba
 import numpy as np
@@ -41,8 +42,10 @@ RELEASE_MARGIN_M = 0.05  # the base side lock is released at h_b > d_b + this [m
 URGENCY_FLOOR_M = 0.02  # distances below this weigh as this in the braking fallback [m]
 
 
-@dc.dataclass(frozen=True)
-class Rows:
+class Rows(typing.NamedTuple):
+    """A family's rows G u >= h (a named tuple: several are made per tick, and a tuple is
+    made in half the time of a frozen dataclass)."""
+
     G: np.ndarray  # (k, 9)
     h: np.ndarray  # (k,)
     family: str
@@ -217,9 +220,9 @@ class BaseAci:
             rows.append(row)
             rhs.append(T)
         if len(engaged) < len(sides):  # the sense is held only while engaged
-            held = sides[engaged].copy()
-            sides[:] = 0.0
-            sides[engaged] = held
+            for k in sides.nonzero()[0].tolist():
+                if k not in engaged:
+                    sides[k] = 0.0
         if not rows:
             return _NO_BASE_ACI
         return Rows(np.array(rows), np.array(rhs), "base_aci")
@@ -291,26 +294,32 @@ class ArmAci:
         if arm is None or arm.h >= c.d_m:
             memory.arm_l_prev[:] = 0.0
             return _NO_ARM_ACI
+        if c.l_star == "sampling":
+            l_m = self._sampled(tick)
+        else:  # closed form, in one compiled call
+            l_m = np.empty((1, NU))
+            if not aci.arm_l_star(arm.grad, arm.grad_predicted, tick.u_d, c.zeta,
+                                  c.continuity_kappa, c.arm_aci_inputs != "arm_only",
+                                  memory.arm_l_prev, l_m[0]):
+                l_m = None
+        if l_m is None:
+            return _NO_ARM_ACI
+        memory.arm_l_prev[:] = l_m[0]
+        T = c.aci_gain_arm * (c.d_m - arm.h)
+        return Rows(l_m, np.array([T]), "arm_aci")
+
+    def _sampled(self, tick: Tick) -> np.ndarray | None:
+        """The paper's l*_m over a finite set of directions (1 x 9), or None."""
+        c, arm = self.config, tick.barriers.arm
         g = _arm_mask(c.arm_aci_inputs, arm.grad)
         norm = math.sqrt(float(g @ g))
         if norm < _GRAD_EPS:
-            return _NO_ARM_ACI
-        n = g / norm
+            return None
         w = _arm_mask(c.arm_aci_inputs, c.zeta * arm.grad_predicted + (1 - c.zeta) * tick.u_d)
-        l_prev = memory.arm_l_prev if memory.arm_l_prev.any() else None
-        if c.l_star == "sampling":
-            dirs = self.directions if self.directions is not None else aci.sample_directions(
-                NU, c.l_star_samples)
-            l_m = aci.sampled_l_star(n, w, _mask_rows(c.arm_aci_inputs, dirs))
-        else:
-            if l_prev is not None and c.continuity_kappa > 0:
-                w = w + c.continuity_kappa * math.sqrt(float(w @ w)) * l_prev
-            l_m = aci.closed_form_l_star(n, w, l_prev)
-        if l_m is None:
-            return _NO_ARM_ACI
-        memory.arm_l_prev[:] = l_m
-        T = c.aci_gain_arm * (c.d_m - arm.h)
-        return Rows(l_m[None, :], np.array([T]), "arm_aci")
+        dirs = self.directions if self.directions is not None else aci.sample_directions(
+            NU, c.l_star_samples)
+        l_m = aci.sampled_l_star(g / norm, w, _mask_rows(c.arm_aci_inputs, dirs))
+        return None if l_m is None else l_m[None, :]
 
 
 _NO_ARM_ACI = Rows.empty("arm_aci")  # shared, never written to (no rows)

@@ -7,6 +7,7 @@ import numpy as np
 import pytest
 
 from sewb_drake.aci import (
+    arm_l_star,
     base_l_star,
     circulation_sense,
     closed_form_l_star,
@@ -98,6 +99,52 @@ def test_closed_form_l_star_ignores_l_prev_when_not_degenerate():
 
 def test_closed_form_l_star_in_one_dimension_is_none():
     assert closed_form_l_star(np.array([1.0]), np.array([2.0])) is None
+
+
+def _arm_l_star_reference(grad, grad_predicted, u_d, zeta, kappa, base_columns, l_prev):
+    """ArmAci's l*_m written out with numpy (the paper's M with the continuity term)."""
+    mask = np.ones(9)
+    if not base_columns:
+        mask[:2] = 0.0
+    g = grad * mask
+    if np.linalg.norm(g) < 1e-6:
+        return None
+    n = g / np.linalg.norm(g)
+    w = (zeta * grad_predicted + (1 - zeta) * u_d) * mask
+    prev = l_prev if l_prev.any() else None
+    if prev is not None and kappa > 0:
+        w = w + kappa * np.linalg.norm(w) * prev
+    if base_columns:
+        return closed_form_l_star(n, w, prev)
+    arm = closed_form_l_star(n[2:], w[2:], None if prev is None else prev[2:])  # in R^7
+    return None if arm is None else np.r_[0.0, 0.0, arm]
+
+
+@pytest.mark.parametrize("base_columns", [True, False])
+@pytest.mark.parametrize("kappa", [0.0, 0.5])
+@pytest.mark.parametrize("seed", range(4))
+def test_arm_l_star_is_the_closed_form_of_the_arm_aci(base_columns, kappa, seed):
+    """The compiled l*_m (one call per tick) against the same math in numpy: masked
+    inputs, the continuity term, and the degenerate w parallel to n (l_prev kept)."""
+    rng = np.random.default_rng(seed)
+    grad, grad_predicted, u_d = rng.normal(size=(3, 9))
+    l_prev = np.zeros(9) if seed % 2 else _unit(rng.normal(size=9) * np.r_[
+        float(base_columns), float(base_columns), np.ones(7)])
+    cases = [(grad, grad_predicted, u_d)]
+    cases.append((grad, grad, grad))  # w parallel to n: the previous l* (or an axis)
+    for g, gp, ud in cases:
+        out = np.full(9, np.nan)
+        ok = arm_l_star(g, gp, ud, 0.7, kappa, base_columns, l_prev, out)
+        ref = _arm_l_star_reference(g, gp, ud, 0.7, kappa, base_columns, l_prev)
+        assert ok == (ref is not None)
+        np.testing.assert_allclose(out, ref, atol=1e-12)
+        if not base_columns:
+            assert out[0] == out[1] == 0.0
+    # no gradient: no direction, and ``out`` untouched
+    out = np.full(9, 7.0)
+    assert not arm_l_star(np.zeros(9), grad_predicted, u_d, 0.7, kappa, base_columns,
+                          l_prev, out)
+    assert np.all(out == 7.0)
 
 
 # --------------------------------------------------------------------------- sampled
