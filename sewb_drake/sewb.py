@@ -96,6 +96,7 @@ class SewbPolicy:
         self._soft = SoftBrakeSolver(nx, self.problem.num_rows)
         self._urgency = np.ones(self.problem.num_rows)  # row weights of the soft brake
         self._num_used = 0  # rows used by the last build_qp, from row 0
+        self._layout: tuple = ()  # (family, rows) per block of the last build_qp
         self._family_names: list[str] = []  # family index -> name, as the rows come
         self._family_index: dict[str, int] = {}
         self._row_family = np.zeros(self.problem.num_rows, np.int64)  # family index per row
@@ -117,27 +118,40 @@ class SewbPolicy:
         return [f.compute_qp_inequalities(tick) for f in self.families]
 
     def build_qp(self, tick: Tick, blocks: list[Rows], skip: tuple[str, ...] = ()) -> QpProblem:
+        """The blocks' rows from row 0 on, those of the families in ``skip`` left out; rows
+        past them unused (lower = -inf). Each soft row gets its own slack column."""
         p = self.problem
         u_ref = tick.u_d
         if self.config.double_cbf:  # the baseline's shaped reference (double_cbf.py)
             u_ref = shape_nominal(tick, self.config)
-        p.f[:NU] = -2.0 * u_ref
-        p.clear_rows()
-        p.ub[NU:] = 0.0
-        k, s = 0, NU
-        for block in blocks:
-            r = len(block.h)
-            if r == 0 or block.family in skip:
-                continue
-            p.A[k:k + r, :NU] = block.G
-            p.lower[k:k + r] = block.h
-            if self._num_slack and block.family in SOFT_FAMILIES:
-                for i in range(r):
-                    p.A[k + i, s] = 1.0
-                    p.ub[s] = INF
-                    s += 1
-            self._row_family[k:k + r] = self._index_of(block.family)
-            k += r
+        np.multiply(u_ref, -2.0, out=p.f[:NU])
+        used = [b for b in blocks if len(b.h) and b.family not in skip]
+        k = sum(len(b.h) for b in used)
+        A, lower, was = p.A, p.lower, self._num_used
+        if was > k:  # rows the last problem used and this one does not
+            A[k:was] = 0.0
+            lower[k:was] = -INF
+        if used:  # two copies for every block (the rows' upper bounds stay +inf)
+            np.concatenate([b.G for b in used], out=A[:k, :NU])
+            np.concatenate([b.h for b in used], out=lower[:k])
+        if self._num_slack:
+            A[:max(k, was), NU:] = 0.0
+            p.ub[NU:] = 0.0
+            row, s = 0, NU
+            for b in used:
+                if b.family in SOFT_FAMILIES:
+                    for i in range(len(b.h)):
+                        A[row + i, s] = 1.0
+                        p.ub[s] = INF
+                        s += 1
+                row += len(b.h)
+        layout = tuple((b.family, len(b.h)) for b in used)
+        if layout != self._layout:  # the rows' families, rewritten when they changed
+            row = 0
+            for family, r in layout:
+                self._row_family[row:row + r] = self._index_of(family)
+                row += r
+            self._layout = layout
         self._num_used = k
         return p
 
