@@ -200,8 +200,12 @@ class SewbPolicy:
                 x, margin = self._solve_checked(p)
             except NoSolutionFound as e:
                 status = e.status
-                self.last_failure = (e, dc.replace(p, **{f.name: getattr(p, f.name).copy()
-                                                         for f in dc.fields(p)}))
+                # Kept without its traceback: the traceback's frames reach the Drake update
+                # that called the policy, and would keep its Context and DiscreteValues
+                # wrappers alive past the simulator that owns them (a use after free: a
+                # later controller built in the same process crashed).
+                self.last_failure = (e.with_traceback(None), dc.replace(
+                    p, **{f.name: getattr(p, f.name).copy() for f in dc.fields(p)}))
                 continue
             return Outcome(x[:NU], fallback, self._solver.last_status,
                            self._active(p, x, margin), self._num_used, float(x[NU:].sum()))

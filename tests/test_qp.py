@@ -328,6 +328,11 @@ def test_policy_falls_back_when_the_full_qp_is_infeasible(kin_eval):
     np.testing.assert_allclose(out.u, np.r_[-1.5, np.zeros(NU - 1)], atol=1e-6)
     assert np.all(np.isfinite(out.u)) and np.all(np.abs(out.u) <= LIMITS.u_max + 1e-12)
     assert policy.last_failure is not None
+    # kept for diagnosis without the frames that raised it: in a diagram those reach the
+    # Drake update's Context, which must not outlive its simulator
+    error, problem = policy.last_failure
+    assert error.__traceback__ is None and error.__context__ is None
+    assert problem is not policy.problem
 
 
 def _squeezed_tick(kin):
