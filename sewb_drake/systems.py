@@ -98,10 +98,12 @@ class TaskSequencer(LeafSystem):
         self._settle = task.settle_s
         self._kin = kinematics
         self._state_in = self.DeclareVectorInputPort("mm.state_measured", STATE_SIZE)
-        # state: [index, time entered tolerance (-1: outside)]
+        # state: [index, time entered tolerance (-1: outside)], and the current target as a
+        # group of its own, output as it is (no Python in the nominal's read of it)
         self._xd = self.DeclareDiscreteState(np.array([0.0, -1.0]))
+        self._target = self.DeclareDiscreteState(self._targets[0].copy())
         self.DeclarePeriodicDiscreteUpdateEvent(1.0 / rate_hz, 0.0, self._update)
-        self.DeclareVectorOutputPort("task.target", 3, self._calc_target, {self.xd_ticket()})
+        self.DeclareStateOutputPort("task.target", self._target)
         self.DeclareVectorOutputPort("task.index", 1, self._calc_index, {self.xd_ticket()})
 
     def _update(self, context: Context, discrete_state: DiscreteValues) -> None:
@@ -127,11 +129,9 @@ class TaskSequencer(LeafSystem):
                 k, since = k + 1, -1.0  # after the last, task.target stays on it
         else:
             since = -1.0
+        if k != int(x[0]) and k < len(self._targets):  # after the last, it stays on it
+            discrete_state.get_mutable_vector(self._target).SetFromVector(self._targets[k])
         x[0], x[1] = k, since
-
-    def _calc_target(self, context: Context, output: BasicVector) -> None:
-        k = int(context.get_discrete_state(self._xd).get_value()[0])
-        output.SetFromVector(self._targets[min(k, len(self._targets) - 1)])
 
     def _calc_index(self, context: Context, output: BasicVector) -> None:
         output.SetFromVector(context.get_discrete_state(self._xd).get_value()[:1])
@@ -323,15 +323,15 @@ class SewbController(LeafSystem):
         self._target_in = self.DeclareVectorInputPort("task.target", 3)
         self._estimate_in = self.DeclareVectorInputPort("obstacles.estimate", 9 * n_spheres)
         _plausible(np.zeros(STATE_SIZE), MAX_PLAUSIBLE_Q)  # compiled here, not in a tick
-        self._memory_size = Memory.size(self._num_obstacles)
-        x0 = np.zeros(NU + self._memory_size + len(STATUS_FIELDS))
-        self._xd = self.DeclareDiscreteState(x0)
+        # Three discrete state groups: the command (held between ticks), the memory
+        # (Memory.view) and the status; the command and the status are output as they are.
+        self._u_state = self.DeclareDiscreteState(NU)
+        self._memory_state = self.DeclareDiscreteState(Memory.size(self._num_obstacles))
+        self._status_state = self.DeclareDiscreteState(len(STATUS_FIELDS))
         rate = config.mpc_rate_hz if config.method == "mpc" else config.rate_hz
         self.DeclarePeriodicDiscreteUpdateEvent(1.0 / rate, 0.0, self._update)
-        self.DeclareVectorOutputPort("mm.velocity_commanded", NU, self._calc_u,
-                                     {self.xd_ticket()})
-        self.DeclareVectorOutputPort("sewb.status", len(STATUS_FIELDS), self._calc_status,
-                                     {self.xd_ticket()})
+        self.DeclareStateOutputPort("mm.velocity_commanded", self._u_state)
+        self.DeclareStateOutputPort("sewb.status", self._status_state)
 
     def _landing(self, kin, p: np.ndarray, pred: np.ndarray, senses: np.ndarray) -> list:
         """The landing barriers of the balls that come down on the deck plane within the
@@ -362,14 +362,13 @@ class SewbController(LeafSystem):
         prof = self._profiler
         if prof is not None:
             prof.begin(context.get_time())
-        x = context.get_discrete_state(self._xd).get_value()
-        # The new state starts as the old; the tick writes the memory and the status into
-        # it in place (Memory.view), then the command.
-        out = discrete_state.get_mutable_vector(self._xd).get_mutable_value()
-        out[:] = x
-        m = self._memory_size
-        memory = Memory.view(out[NU:NU + m], self._num_obstacles)
-        out[:NU] = self._tick(context, memory, out[NU + m:], prof)
+        # The update's state starts as the current one; the tick writes the memory and the
+        # status in place (Memory.view), then the command.
+        memory = Memory.view(discrete_state.get_mutable_vector(
+            self._memory_state).get_mutable_value(), self._num_obstacles)
+        status = discrete_state.get_mutable_vector(self._status_state).get_mutable_value()
+        u = self._tick(context, memory, status, prof)
+        discrete_state.get_mutable_vector(self._u_state).SetFromVector(u)
         if prof is not None:
             prof.end()
 
@@ -432,13 +431,6 @@ class SewbController(LeafSystem):
         if not all_finite(u):  # cannot happen after the policy's checks; belt and braces
             u = np.zeros(NU)
         return u
-
-    def _calc_u(self, context: Context, output: BasicVector) -> None:
-        output.SetFromVector(context.get_discrete_state(self._xd).get_value()[:NU])
-
-    def _calc_status(self, context: Context, output: BasicVector) -> None:
-        output.SetFromVector(context.get_discrete_state(self._xd).get_value()[
-            NU + self._memory_size:])
 
 
 def _no_lap(part: str) -> None:
