@@ -103,6 +103,7 @@ class SewbPolicy:
         self._margin = np.zeros(self.problem.num_rows)
         self._x = np.zeros(nx)
         self._counts = np.zeros(0, np.int64)
+        self._directional = np.zeros(0, bool)  # per family index: dropped by the fallbacks
         # Compiled loops compile (or load from numba's cache) here, not in the first control
         # tick: each family once on a robot at rest with nothing near, and the checks.
         self.rows(Tick(Kinematics.make(np.zeros(NQ), np.zeros(3), np.zeros((6, NU))),
@@ -112,6 +113,8 @@ class SewbPolicy:
                    self._x, 0, self._margin, self._x.copy())
         _count_active(self._margin[:0], self._row_family, self.problem.lb, self.problem.ub,
                       self._x, self._counts)
+        _out_of_reach(self.problem.A, self.problem.lower, self.problem.lb, self.problem.ub, 0,
+                      self._row_family, np.zeros(1, bool), FEASIBILITY_TOL)
         self.last_failure: tuple[NoSolutionFound, QpProblem] | None = None  # for diagnosis
 
     def rows(self, tick: Tick) -> list[Rows]:
@@ -161,6 +164,7 @@ class SewbPolicy:
             index = self._family_index[family] = len(self._family_names)
             self._family_names.append(family)
             self._counts = np.zeros(len(self._family_names), np.int64)
+            self._directional = np.array([f in SOFT_FAMILIES for f in self._family_names])
         return index
 
     def _row_urgency(self, blocks: list[Rows], skip: tuple[str, ...]) -> np.ndarray | None:
@@ -191,24 +195,30 @@ class SewbPolicy:
     def __call__(self, tick: Tick) -> Outcome:
         blocks = self.rows(tick)
         status = ""
-        for fallback, skip in ((Fallback.NONE, ()), (Fallback.NO_ARM_ACI, ARM_DIRECTIONAL),
-                               (Fallback.CBF_ONLY, ARM_DIRECTIONAL + BASE_DIRECTIONAL)):
-            if skip and not any(b.family in skip and len(b.h) for b in blocks):
-                continue  # nothing to drop: the same QP again would fail again
-            p = self.build_qp(tick, blocks, skip)
-            try:
-                x, margin = self._solve_checked(p)
-            except NoSolutionFound as e:
-                status = e.status
-                # Kept without its traceback: the traceback's frames reach the Drake update
-                # that called the policy, and would keep its Context and DiscreteValues
-                # wrappers alive past the simulator that owns them (a use after free: a
-                # later controller built in the same process crashed).
-                self.last_failure = (e.with_traceback(None), dc.replace(
-                    p, **{f.name: getattr(p, f.name).copy() for f in dc.fields(p)}))
-                continue
-            return Outcome(x[:NU], fallback, self._solver.last_status,
-                           self._active(p, x, margin), self._num_used, float(x[NU:].sum()))
+        p = self.build_qp(tick, blocks)
+        row = _out_of_reach(p.A, p.lower, p.lb, p.ub, self._num_used, self._row_family,
+                            self._directional, FEASIBILITY_TOL)
+        if row >= 0:  # a row every QP below keeps that no command within the bounds meets
+            family = self._family_names[self._row_family[row]]
+            self._keep_failure(NoSolutionFound("bounds", f"row {row} ({family}) out of reach"),
+                               p)
+        else:
+            for fallback, skip in ((Fallback.NONE, ()),
+                                   (Fallback.NO_ARM_ACI, ARM_DIRECTIONAL),
+                                   (Fallback.CBF_ONLY, ARM_DIRECTIONAL + BASE_DIRECTIONAL)):
+                if skip and not any(b.family in skip and len(b.h) for b in blocks):
+                    continue  # nothing to drop: the same QP again would fail again
+                if skip:
+                    p = self.build_qp(tick, blocks, skip)
+                try:
+                    x, margin = self._solve_checked(p)
+                except NoSolutionFound as e:
+                    status = e.status
+                    self._keep_failure(e, p)
+                    continue
+                return Outcome(x[:NU], fallback, self._solver.last_status,
+                               self._active(p, x, margin), self._num_used,
+                               float(x[NU:].sum()))
         skip = ARM_DIRECTIONAL + BASE_DIRECTIONAL
         p = self.build_qp(tick, blocks, skip)
         try:
@@ -218,6 +228,15 @@ class SewbPolicy:
         except NoSolutionFound as e:
             status = e.status
         return Outcome(np.zeros(NU), Fallback.STOP, status, {}, self._num_used)
+
+    def _keep_failure(self, error: NoSolutionFound, p: QpProblem) -> None:
+        """The last failure and a copy of its problem, for diagnosis. The error is kept
+        without its traceback: its frames reach the Drake update that called the policy,
+        and would keep that update's Context and DiscreteValues wrappers alive past the
+        simulator that owns them (a use after free: a later controller built in the same
+        process crashed)."""
+        self.last_failure = (error.with_traceback(None), dc.replace(
+            p, **{f.name: getattr(p, f.name).copy() for f in dc.fields(p)}))
 
     def _active(self, p: QpProblem, x: np.ndarray, margin: np.ndarray) -> dict[str, int]:
         """Rows at their bound per family (a soft ACI row counts while it is relaxed too)."""
@@ -261,3 +280,27 @@ def _count_active(margin, family, lb, ub, x, counts):
         if x[j] <= lb[j] + 1e-7 or x[j] >= ub[j] - 1e-7:
             bounds += 1
     return bounds
+
+
+@numba.njit(cache=True)
+def _out_of_reach(A, lower, lb, ub, n, family, directional, tol):
+    """The first of the n used rows G u >= h of a family the fallbacks keep (not
+    ``directional``) that no u within the bounds meets, short by more than the feasibility
+    check forgives (tol (1 + max |h|) for each unit of |G|_1, and one more); -1 when there
+    is none. Then the full QP and every fallback with the same rows fails: the policy goes
+    to the soft brake without solving them."""
+    scale = 0.0
+    for i in range(n):
+        scale = max(scale, abs(lower[i]))
+    slack = tol * (1.0 + scale)
+    for i in range(n):
+        if directional[family[i]]:
+            continue
+        best = g1 = 0.0
+        for j in range(NU):
+            g = A[i, j]
+            best += g * ub[j] if g > 0.0 else g * lb[j]
+            g1 += abs(g)
+        if best < lower[i] - slack * (1.0 + g1):
+            return i
+    return -1

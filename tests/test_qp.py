@@ -335,6 +335,38 @@ def test_policy_falls_back_when_the_full_qp_is_infeasible(kin_eval):
     assert problem is not policy.problem
 
 
+def test_policy_goes_to_the_brake_without_solving_when_a_cbf_row_is_out_of_reach(kin_eval):
+    """A CBF row that no command within the velocity bounds meets makes the full QP and
+    both fallbacks fail: the policy goes to the soft brake without solving them, with the
+    command it gave after three failed solves."""
+    kin = kin_eval(_q_home())
+    grad = np.zeros(NU)
+    grad[0] = -1.0
+
+    def tick(h):
+        base = BaseBarrier(obstacle=0, h=h, grad=grad, grad_predicted=grad.copy(),
+                           nhat_W=np.array([-1.0, 0.0, 0.0]), p_WO=np.array([0.5, 0.0, 0.2]),
+                           v_obstacle=np.zeros(3))
+        u_d = np.zeros(NU)
+        u_d[0] = 1.0
+        return Tick(kin=kin, barriers=Barriers([base], None), u_d=u_d,
+                    memory=Memory(np.zeros(1), np.zeros(NU)))
+
+    policy = SewbPolicy(config=CONFIG, limits=LIMITS, num_obstacles=1)
+    solves = []
+    inner = policy._solver.solve
+    policy._solver.solve = lambda p: solves.append(1) or inner(p)
+    alpha = CONFIG.cbf_alpha
+    out = policy(tick(-2.0))  # -u_0 >= 2 alpha needs u_0 <= -4 (alpha = 2): |u_0| <= 1.5
+    assert out.fallback == Fallback.SOFT_BRAKE and not solves
+    assert "out of reach" in policy.last_failure[0].status
+    np.testing.assert_allclose(out.u, np.r_[-1.5, np.zeros(NU - 1)], atol=1e-6)
+    # within reach (u_0 = -1.5 meets it, just): solved, no fallback
+    out = policy(tick(-1.5 / alpha + 1e-3))
+    assert out.fallback == Fallback.NONE and solves
+    assert out.u[0] <= -1.5 + 2e-3 * alpha
+
+
 def _squeezed_tick(kin):
     """A ball closing on the base from ahead (only backing off keeps its row: v <= -0.5)
     while a pole closes on the arm from behind (only driving forward keeps its row:
