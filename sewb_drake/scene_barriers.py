@@ -16,6 +16,7 @@ The sorting is one compiled loop; the barriers are small objects, one per obstac
 from __future__ import annotations
 
 import dataclasses as dc
+import typing
 
 import numba
 import numpy as np
@@ -31,8 +32,9 @@ _ZERO_U = np.zeros(NU)
 _ZERO_U.flags.writeable = False
 
 
-@dc.dataclass
-class BaseBarrier:
+class BaseBarrier(typing.NamedTuple):
+    """One obstacle's barrier at the base (a named tuple: several are made per tick)."""
+
     obstacle: int
     h: float  # h_b [m]
     grad: np.ndarray  # (9,) grad h_b w.r.t. u
@@ -42,8 +44,9 @@ class BaseBarrier:
     v_obstacle: np.ndarray  # (3,) obstacle velocity estimate [m/s]
 
 
-@dc.dataclass
-class ArmBarrier:
+class ArmBarrier(typing.NamedTuple):
+    """h_m and what the arm's rows read of it."""
+
     h: float  # h_m [m^2]
     grad: np.ndarray  # (9,)
     grad_predicted: np.ndarray  # (9,)

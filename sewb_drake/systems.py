@@ -64,13 +64,40 @@ STATUS_FIELDS = (
     "aci_relaxation",  # sum of the soft ACI rows' slacks this tick
 )
 STATUS = {name: i for i, name in enumerate(STATUS_FIELDS)}
-_QP_FAILURES, _FALLBACKS, _BAD_INPUTS = (STATUS[k] for k in ("qp_failures", "fallbacks",
-                                                             "bad_inputs"))
 
 
-def _status_row(**fields: float) -> tuple:
-    """The status vector from every field of STATUS_FIELDS by name, in its order."""
-    return tuple(fields[name] for name in STATUS_FIELDS)
+@numba.njit("void(f8[:], f8, f8, f8, f8, f8, f8, f8, f8, f8[:], f8[:], f8, f8, f8)",
+            cache=True)  # one signature: ints and floats alike, no compile in a tick
+def _write_status(status, solved, fallback, active_rows, num_rows, h_b_min, h_m,
+                  arm_distance_min, nominal_ok, base_side, arm_l_prev, active_cbf, active_aci,
+                  aci_relaxation):
+    """The tick's status into ``status`` (laid out as STATUS_FIELDS, checked below): the
+    counters grow by one when the tick fell back; the ACI rows are counted from the memory
+    (a base sense held per engaged obstacle, a previous l*_m while the arm's row is on)."""
+    failed = 0.0 if fallback == 0 else 1.0
+    base_rows = 0.0
+    for k in range(base_side.shape[0]):
+        base_rows += base_side[k] != 0.0
+    arm_rows = 0.0
+    for k in range(arm_l_prev.shape[0]):
+        if arm_l_prev[k] != 0.0:
+            arm_rows = 1.0
+    status[0], status[1], status[2], status[3] = solved, fallback, active_rows, num_rows
+    status[4] += failed  # qp_failures
+    status[5] += failed  # fallbacks
+    status[6], status[7], status[8], status[9] = h_b_min, h_m, arm_distance_min, nominal_ok
+    # status[10], bad_inputs, counts the ticks refused before the policy ran
+    status[11], status[12] = base_rows, arm_rows
+    status[13], status[14], status[15] = active_cbf, active_aci, aci_relaxation
+
+
+assert STATUS_FIELDS[4:6] == ("qp_failures", "fallbacks") and STATUS_FIELDS[10] == "bad_inputs"
+assert _write_status.py_func.__code__.co_varnames[1:10] == (
+    "solved", "fallback", "active_rows", "num_rows", "h_b_min", "h_m", "arm_distance_min",
+    "nominal_ok", "base_side") and STATUS_FIELDS[:10] == (
+    "solved", "fallback", "active_rows", "num_rows", "qp_failures", "fallbacks", "h_b_min",
+    "h_m", "arm_distance_min", "nominal_ok") and STATUS_FIELDS[11:] == (
+    "base_aci_rows", "arm_aci_rows", "active_cbf", "active_aci", "aci_relaxation")
 
 
 class TaskSequencer(LeafSystem):
@@ -411,22 +438,17 @@ class SewbController(LeafSystem):
             lap("nominal")
             outcome = self._policy(Tick(kin, bars, u_d, memory))
             lap("primary_qp")
-        failed = float(outcome.fallback != Fallback.NONE)
         active, arm = outcome.active, bars.arm
-        status[:] = _status_row(
-            solved=1.0 - failed, fallback=int(outcome.fallback),
-            active_rows=sum(active.values()), num_rows=outcome.num_rows,
-            qp_failures=status[_QP_FAILURES] + failed, fallbacks=status[_FALLBACKS] + failed,
-            h_b_min=min((b.h for b in bars.base), default=self._cutoff),
-            h_m=arm.h if arm is not None else 1e3,
-            arm_distance_min=arm.min_distance if arm is not None else self._cutoff,
-            nominal_ok=nominal_ok,
-            bad_inputs=status[_BAD_INPUTS],
-            base_aci_rows=float(np.count_nonzero(memory.base_side)),
-            arm_aci_rows=float(memory.arm_l_prev.any()),
-            active_cbf=active.get("base_cbf", 0) + active.get("arm_cbf", 0),
-            active_aci=active.get("base_aci", 0) + active.get("arm_aci", 0),
-            aci_relaxation=outcome.aci_relaxation)
+        base = bars.base
+        _write_status(
+            status, float(outcome.fallback == Fallback.NONE), int(outcome.fallback),
+            sum(active.values()), outcome.num_rows,
+            min(b.h for b in base) if base else self._cutoff,
+            arm.h if arm is not None else 1e3,
+            arm.min_distance if arm is not None else self._cutoff,
+            nominal_ok, memory.base_side, memory.arm_l_prev,
+            active.get("base_cbf", 0) + active.get("arm_cbf", 0),
+            active.get("base_aci", 0) + active.get("arm_aci", 0), outcome.aci_relaxation)
         u = outcome.u
         if not all_finite(u):  # cannot happen after the policy's checks; belt and braces
             u = np.zeros(NU)

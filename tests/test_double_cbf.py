@@ -38,7 +38,7 @@ def test_no_shaping_outside_the_proximity_region():
     u_d = np.r_[1.0, 0.0, np.zeros(7)]
     tick = Tick(kin, Barriers([far], None, [far]), u_d, Memory(np.zeros(1), np.zeros(NU)))
     np.testing.assert_array_equal(shape_nominal(tick, CONFIG), u_d)
-    near = dc.replace(far, h=0.1)
+    near = far._replace(h=0.1)
     tick = Tick(kin, Barriers([near], None, [near]), u_d, Memory(np.zeros(1), np.zeros(NU)))
     shaped = shape_nominal(tick, CONFIG)
     assert shaped[1] != 0.0 and shaped[0] == u_d[0]  # turned, not slowed
