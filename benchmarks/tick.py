@@ -11,7 +11,10 @@ frequency. The numbers are wall time on a shared machine: compare runs made toge
 ``--alone`` also times the controller diagram by itself, as it runs on a robot: the
 simulation's controller inputs (measured state, measured obstacles) are recorded at every
 control instant and played back into a fresh controller with no simulator between its
-ticks; its commands are not fed back (they are the recorded run's).
+ticks; its commands are not fed back (they are the recorded run's). It also prints the
+control period: the wall time of advancing the controller diagram by one control instant,
+every system's update and Drake's event dispatch included (what a robot's loop waits
+for).
 """
 
 from __future__ import annotations
@@ -21,6 +24,8 @@ import json
 import sys
 import time
 from pathlib import Path
+
+import numpy as np
 
 sys.path.insert(0, str(Path(__file__).resolve().parent.parent))
 
@@ -54,13 +59,19 @@ def controller_alone(scenario, duration_s: float) -> dict:
     replay_context = replay.get_mutable_context()
     replay.Initialize()
     wall = time.perf_counter()
+    period_ns = []
     for t, values in recorded:
         for port, value in zip(ports, values, strict=True):
             port.FixValue(replay_context, value)
+        start = time.perf_counter_ns()
         replay.AdvanceTo(t + 0.5 * dt)  # the tick at t, with its inputs
+        period_ns.append(time.perf_counter_ns() - start)
     summary = profiler.summary_us()
     tick = summary.pop("tick")
+    period = np.array(period_ns[1:], float) / 1e3  # the first also initializes
     return {"tick": tick, "parts": summary, "control_frequency_hz": 1e6 / tick["mean"],
+            "period": {"p50": float(np.percentile(period, 50)),
+                       "p99": float(np.percentile(period, 99)), "mean": float(period.mean())},
             "simulated_s": recorded[-1][0], "wall_time_s": time.perf_counter() - wall,
             "ticks": len(profiler.times), "recorded": len(recorded)}
 
@@ -73,6 +84,10 @@ def _print(title: str, result: dict) -> None:
     t = result["tick"]
     print(f"{'tick':<12}{t['p50']:>10.1f}{t['p99']:>10.1f}{t['mean']:>11.1f}")
     print(f"control frequency (1 / mean tick): {result['control_frequency_hz']:.0f} Hz")
+    if "period" in result:
+        p = result["period"]
+        print(f"control period, every event of the controller diagram and Drake's dispatch: "
+              f"p50 {p['p50']:.1f}, p99 {p['p99']:.1f}, mean {p['mean']:.1f} us")
 
 
 def main(argv: list[str] | None = None) -> int:

@@ -26,6 +26,7 @@ def test_tick_benchmark_times_the_controller_in_the_run_and_alone(capsys):
         assert 0 < result["tick"]["p50"] <= result["tick"]["p99"] <= result["tick"]["max"]
         assert result["control_frequency_hz"] > 0
     alone = out["controller_alone"]
+    assert 0 < alone["period"]["p50"] <= alone["period"]["p99"]
     # 0.4 s at 500 Hz, the tick at 0 included: one profiled tick per recorded instant
     assert alone["recorded"] == alone["ticks"] == 201
     assert abs(alone["simulated_s"] - 0.4) < 1e-9
