@@ -328,9 +328,31 @@ def test_policy_falls_back_when_the_full_qp_is_infeasible(kin_eval):
     np.testing.assert_allclose(out.u, np.r_[-1.5, np.zeros(NU - 1)], atol=1e-6)
     assert np.all(np.isfinite(out.u)) and np.all(np.abs(out.u) <= LIMITS.u_max + 1e-12)
     assert policy.last_failure is not None
-    # kept for diagnosis without the frames that raised it: in a diagram those reach the
-    # Drake update's Context, which must not outlive its simulator
+
+
+def test_policy_keeps_a_failed_solve_without_its_frames(kin_eval):
+    """Two CBF rows each within reach and not together (u_0 >= 1 and u_0 <= -1): the
+    solves fail, and the failure is kept for diagnosis without the frames that raised it.
+    In a diagram those frames reach the Drake update's Context and DiscreteValues, whose
+    wrappers must not outlive the simulator (kept, a later controller built in the same
+    process crashed)."""
+    kin = kin_eval(_q_home())
+    alpha = CONFIG.cbf_alpha
+    bars = []
+    for k, sign in enumerate((1.0, -1.0)):
+        grad = np.zeros(NU)
+        grad[0] = sign  # sign u_0 >= -alpha h = 1
+        bars.append(BaseBarrier(obstacle=k, h=-1.0 / alpha, grad=grad,
+                                grad_predicted=grad.copy(), nhat_W=np.array([sign, 0, 0.0]),
+                                p_WO=np.array([-sign, 0.0, 0.2]), v_obstacle=np.zeros(3)))
+    tick = Tick(kin=kin, barriers=Barriers(bars, None), u_d=np.zeros(NU),
+                memory=Memory(np.zeros(2), np.zeros(NU)))
+    policy = SewbPolicy(config=CONFIG, limits=LIMITS, num_obstacles=2)
+    out = policy(tick)
+    assert out.fallback == Fallback.SOFT_BRAKE
+    assert abs(out.u[0]) < 1e-6  # the two violations balanced
     error, problem = policy.last_failure
+    assert "out of reach" not in error.status  # a solve failed, it was not the bounds
     assert error.__traceback__ is None and error.__context__ is None
     assert problem is not policy.problem
 
