@@ -50,7 +50,7 @@ from sewb_drake.kinematics import Kinematics
 from sewb_drake.qp import INF, QpProblem, SoftBrakeSolver, make_solver
 from sewb_drake.robot import NQ, NU, RobotLimits
 from sewb_drake.scenario import ControllerConfig
-from sewb_drake.scene_barriers import Barriers
+from sewb_drake.scene_barriers import ArmBarrier, Barriers
 
 FEASIBILITY_TOL = 1e-6
 SOFT_FAMILIES = BASE_DIRECTIONAL + ARM_DIRECTIONAL  # soft with ControllerConfig.aci_soft_weight
@@ -105,10 +105,14 @@ class SewbPolicy:
         self._counts = np.zeros(0, np.int64)
         self._directional = np.zeros(0, bool)  # per family index: dropped by the fallbacks
         # Compiled loops compile (or load from numba's cache) here, not in the first control
-        # tick: each family once on a robot at rest with nothing near, and the checks.
-        self.rows(Tick(Kinematics.make(np.zeros(NQ), np.zeros(3), np.zeros((6, NU))),
-                       Barriers([], None), np.zeros(NU),
-                       Memory.view(np.zeros(Memory.size(num_obstacles)), num_obstacles)))
+        # tick: each family once on a robot at rest, with nothing near and with the arm
+        # inside its ACI's distance (the arm's l*), and the checks.
+        at_rest = Kinematics.make(np.zeros(NQ), np.zeros(3), np.zeros((6, NU)))
+        arm = ArmBarrier(h=0.0, grad=np.ones(NU), grad_predicted=np.ones(NU), dh_dt=0.0,
+                         min_distance=0.1)
+        for bars in (Barriers([], None), Barriers([], arm)):
+            self.rows(Tick(at_rest, bars, np.zeros(NU),
+                           Memory.view(np.zeros(Memory.size(num_obstacles)), num_obstacles)))
         _violation(self.problem.A, self.problem.lower, self.problem.lb, self.problem.ub,
                    self._x, 0, self._margin, self._x.copy())
         _count_active(self._margin[:0], self._row_family, self.problem.lb, self.problem.ub,

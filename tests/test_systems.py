@@ -447,3 +447,42 @@ def test_fallback_ticks_are_counted_by_kind():
     _, m = simulate(scenario, duration_s=1.0)
     assert set(m["fallback_ticks"]) <= {f.name.lower() for f in Fallback if f}
     assert all(isinstance(v, int) and v > 0 for v in m["fallback_ticks"].values())
+
+
+_NO_COMPILE_IN_A_RUN = """
+import importlib, pkgutil, sys
+import numba
+import sewb_drake
+from sewb_drake.run import build_diagram, simulate
+from sewb_drake.scenario import load_scenario, with_controller
+
+def dispatchers():
+    out = {}
+    for info in pkgutil.iter_modules(sewb_drake.__path__):
+        module = importlib.import_module("sewb_drake." + info.name)
+        for name, value in vars(module).items():
+            if isinstance(value, numba.core.registry.CPUDispatcher):
+                out[module.__name__ + "." + name] = value
+    return out
+
+scenario = with_controller(load_scenario(sys.argv[1]), "sewb")
+assembled = build_diagram(scenario)
+before = {k: len(v.signatures) for k, v in dispatchers().items()}
+simulate(scenario, assembled=assembled, duration_s=float(sys.argv[2]))
+grew = sorted(k for k, v in dispatchers().items() if len(v.signatures) != before.get(k, 0))
+print("compiled in the run:", grew)
+sys.exit(1 if grew else 0)
+"""
+
+
+def test_no_compiled_loop_compiles_during_a_run():
+    """Every compiled loop gets its one specialization (compiled, or loaded from numba's
+    cache, a stall of milliseconds to seconds) when the controller is built, not in a
+    control tick: in a fresh process, 1.5 s of Exp 1 (the arm's ACI on from 1.1 s, the
+    fallback from 1.4 s) adds none."""
+    import subprocess
+    import sys
+
+    done = subprocess.run([sys.executable, "-c", _NO_COMPILE_IN_A_RUN, str(EXP1), "1.5"],
+                          capture_output=True, text=True, timeout=300, cwd=ROOT)
+    assert done.returncode == 0, done.stdout + done.stderr[-2000:]
