@@ -34,7 +34,7 @@ def closed_form_l_star(n: np.ndarray, w: np.ndarray, l_prev: np.ndarray | None =
     n, w = np.asarray(n, float), np.asarray(w, float)
     out = np.empty(len(n))
     has_prev = l_prev is not None
-    prev = np.asarray(l_prev, float) if has_prev else out
+    prev = np.asarray(l_prev, float) if has_prev else out  # (not read without one)
     return out if _l_star_into(n, w, prev, has_prev, 0, out) else None
 
 

@@ -289,10 +289,10 @@ def _count_active(margin, family, lb, ub, x, counts):
 @numba.njit(cache=True)
 def _out_of_reach(A, lower, lb, ub, n, family, directional, tol):
     """The first of the n used rows G u >= h of a family the fallbacks keep (not
-    ``directional``) that no u within the bounds meets, short by more than the feasibility
-    check forgives (tol (1 + max |h|) for each unit of |G|_1, and one more); -1 when there
-    is none. Then the full QP and every fallback with the same rows fails: the policy goes
-    to the soft brake without solving them."""
+    ``directional``) that no u within the bounds [lb, ub] meets: its largest G u falls
+    short of h by more than tol (1 + max |h|) (1 + |G|_1), more than the answer check
+    forgives; -1 when there is none. Then the full QP and every fallback with the same
+    rows fail: the policy goes to the soft brake without solving them."""
     scale = 0.0
     for i in range(n):
         scale = max(scale, abs(lower[i]))

@@ -66,14 +66,25 @@ STATUS_FIELDS = (
 STATUS = {name: i for i, name in enumerate(STATUS_FIELDS)}
 
 
+# The fields by name, for the compiled writer (a field renamed in STATUS_FIELDS and not
+# here fails at import).
+(_SOLVED, _FALLBACK, _ACTIVE_ROWS, _NUM_ROWS, _QP_FAILURES, _FALLBACKS, _H_B_MIN, _H_M,
+ _ARM_DISTANCE_MIN, _NOMINAL_OK, _BAD_INPUTS, _BASE_ACI_ROWS, _ARM_ACI_ROWS, _ACTIVE_CBF,
+ _ACTIVE_ACI, _ACI_RELAXATION) = (STATUS[k] for k in (
+    "solved", "fallback", "active_rows", "num_rows", "qp_failures", "fallbacks", "h_b_min",
+    "h_m", "arm_distance_min", "nominal_ok", "bad_inputs", "base_aci_rows", "arm_aci_rows",
+    "active_cbf", "active_aci", "aci_relaxation"))
+
+
 @numba.njit("void(f8[:], f8, f8, f8, f8, f8, f8, f8, f8, f8[:], f8[:], f8, f8, f8)",
             cache=True)  # one signature: ints and floats alike, no compile in a tick
 def _write_status(status, solved, fallback, active_rows, num_rows, h_b_min, h_m,
                   arm_distance_min, nominal_ok, base_side, arm_l_prev, active_cbf, active_aci,
                   aci_relaxation):
-    """The tick's status into ``status`` (laid out as STATUS_FIELDS, checked below): the
-    counters grow by one when the tick fell back; the ACI rows are counted from the memory
-    (a base sense held per engaged obstacle, a previous l*_m while the arm's row is on)."""
+    """The tick's status into ``status`` (STATUS_FIELDS): the counters grow by one when the
+    tick fell back; the ACI rows are counted from the memory (a base sense held per engaged
+    obstacle, a previous l*_m while the arm's row is on). ``bad_inputs`` is left as it is
+    (it counts the ticks refused before the policy ran)."""
     failed = 0.0 if fallback == 0 else 1.0
     base_rows = 0.0
     for k in range(base_side.shape[0]):
@@ -82,22 +93,15 @@ def _write_status(status, solved, fallback, active_rows, num_rows, h_b_min, h_m,
     for k in range(arm_l_prev.shape[0]):
         if arm_l_prev[k] != 0.0:
             arm_rows = 1.0
-    status[0], status[1], status[2], status[3] = solved, fallback, active_rows, num_rows
-    status[4] += failed  # qp_failures
-    status[5] += failed  # fallbacks
-    status[6], status[7], status[8], status[9] = h_b_min, h_m, arm_distance_min, nominal_ok
-    # status[10], bad_inputs, counts the ticks refused before the policy ran
-    status[11], status[12] = base_rows, arm_rows
-    status[13], status[14], status[15] = active_cbf, active_aci, aci_relaxation
-
-
-assert STATUS_FIELDS[4:6] == ("qp_failures", "fallbacks") and STATUS_FIELDS[10] == "bad_inputs"
-assert _write_status.py_func.__code__.co_varnames[1:10] == (
-    "solved", "fallback", "active_rows", "num_rows", "h_b_min", "h_m", "arm_distance_min",
-    "nominal_ok", "base_side") and STATUS_FIELDS[:10] == (
-    "solved", "fallback", "active_rows", "num_rows", "qp_failures", "fallbacks", "h_b_min",
-    "h_m", "arm_distance_min", "nominal_ok") and STATUS_FIELDS[11:] == (
-    "base_aci_rows", "arm_aci_rows", "active_cbf", "active_aci", "aci_relaxation")
+    status[_SOLVED], status[_FALLBACK] = solved, fallback
+    status[_ACTIVE_ROWS], status[_NUM_ROWS] = active_rows, num_rows
+    status[_QP_FAILURES] += failed
+    status[_FALLBACKS] += failed
+    status[_H_B_MIN], status[_H_M], status[_ARM_DISTANCE_MIN] = h_b_min, h_m, arm_distance_min
+    status[_NOMINAL_OK] = nominal_ok
+    status[_BASE_ACI_ROWS], status[_ARM_ACI_ROWS] = base_rows, arm_rows
+    status[_ACTIVE_CBF], status[_ACTIVE_ACI] = active_cbf, active_aci
+    status[_ACI_RELAXATION] = aci_relaxation
 
 
 class TaskSequencer(LeafSystem):
@@ -406,9 +410,9 @@ class SewbController(LeafSystem):
         state = self._state_in.Eval(context)
         q = state[:NQ]
         if not _plausible(state, MAX_PLAUSIBLE_Q):
-            status[STATUS["bad_inputs"]] += 1
-            status[STATUS["fallback"]] = Fallback.STOP
-            status[STATUS["fallbacks"]] += 1
+            status[_BAD_INPUTS] += 1
+            status[_FALLBACK] = Fallback.STOP
+            status[_FALLBACKS] += 1
             return np.zeros(NU)
         kin = self._kin(q)
         lap("kinematics")
