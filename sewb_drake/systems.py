@@ -18,7 +18,6 @@ from pydrake.systems.framework import (
     Context,
     DiscreteValues,
     LeafSystem,
-    ValueProducer,
 )
 
 from sewb_drake.constraints import Memory, Tick, cutoff_distance
@@ -194,20 +193,18 @@ class NominalController(LeafSystem):
         self._kin = kinematics
         self._state_in = self.DeclareVectorInputPort("mm.state_measured", STATE_SIZE)
         self._target_in = self.DeclareVectorInputPort("task.target", 3)
-        self._cache = self.DeclareCacheEntry(
-            "u_d", ValueProducer(allocate=lambda: AbstractValue.Make(np.zeros(NU + 1)),
-                                 calc=self._calc),
-            prerequisites_of_calc={self.all_input_ports_ticket()})
-        self.DeclareVectorOutputPort("nominal.velocity", NU, self._out_u,
-                                     {self._cache.ticket()})
-        self.DeclareVectorOutputPort("nominal.ok", 1, self._out_ok, {self._cache.ticket()})
-        self.DeclareVectorOutputPort("nominal.command", NU + 1, self._out_command,
-                                     {self._cache.ticket()})
+        # The command is computed in its port's calc (Drake keeps the port's value until an
+        # input changes); the other two read it.
+        inputs = {self.all_input_ports_ticket()}
+        self._command = self.DeclareVectorOutputPort("nominal.command", NU + 1, self._calc,
+                                                     inputs)
+        self.DeclareVectorOutputPort("nominal.velocity", NU, self._out_u, inputs)
+        self.DeclareVectorOutputPort("nominal.ok", 1, self._out_ok, inputs)
 
-    def _calc(self, context: Context, value: AbstractValue) -> None:
+    def _calc(self, context: Context, output: BasicVector) -> None:
         q = self._state_in.Eval(context)[:NQ]
         target = self._target_in.Eval(context)
-        out = value.get_mutable_value()  # (u_d, ok), written in place
+        out = output.get_mutable_value()  # (u_d, ok), written in place
         if all_finite(q) and all_finite(target):
             u_d, ok = self._nominal(self._kin(q), target)
             out[:NU], out[NU] = u_d, float(ok)
@@ -215,13 +212,10 @@ class NominalController(LeafSystem):
             out[:] = 0.0
 
     def _out_u(self, context: Context, output: BasicVector) -> None:
-        output.SetFromVector(self._cache.Eval(context)[:NU])
+        output.SetFromVector(self._command.Eval(context)[:NU])
 
     def _out_ok(self, context: Context, output: BasicVector) -> None:
-        output.SetFromVector(self._cache.Eval(context)[NU:])
-
-    def _out_command(self, context: Context, output: BasicVector) -> None:
-        output.SetFromVector(self._cache.Eval(context))
+        output.SetFromVector(self._command.Eval(context)[NU:])
 
 
 class ModelPositions(LeafSystem):

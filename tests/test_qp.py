@@ -10,7 +10,7 @@ from sewb_drake.barriers import arm_barrier, softmin_margin
 from sewb_drake.constraints import Memory, Tick, max_rows
 from sewb_drake.errors import NoSolutionFound
 from sewb_drake.kinematics import point_gradients
-from sewb_drake.qp import INF, DaqpSolver, DrakeSolver, QpProblem, make_solver
+from sewb_drake.qp import INF, DaqpSolver, DrakeSolver, QpProblem, all_finite, make_solver
 from sewb_drake.robot import NU, RobotLimits
 from sewb_drake.scenario import HOME_ARM_Q, ControllerConfig, RobotConfig
 from sewb_drake.scene_barriers import ArmBarrier, Barriers, BaseBarrier, evaluate_barriers
@@ -445,3 +445,18 @@ def test_soft_brake_row_weights_scale_the_violation_not_the_rows():
     p.lower[:] = [1.0, -3.0]  # x >= 1 and x <= 3: feasible, the least |x| is 1 (less
     # about 1 / rho: |x|^2 is traded against the slack's rho s^2)
     assert soft.solve(p, np.array([3.0, 1.0]))[0] == pytest.approx(1.0, abs=1e-4)
+
+
+@pytest.mark.parametrize("bad", [np.nan, np.inf, -np.inf])
+def test_all_finite_finds_any_non_finite_entry(bad):
+    """The compiled check of float vectors (contiguous or strided) and the sum of the
+    rest agree on what is finite."""
+    x = np.arange(12.0)
+    assert all_finite(x) and all_finite(x[::3]) and all_finite(x.reshape(4, 3))
+    assert all_finite(np.zeros(0)) and all_finite(np.arange(5))
+    for i in (0, 5, 11):
+        y = x.copy()
+        y[i] = bad
+        assert not all_finite(y)
+        assert not all_finite(y.reshape(4, 3))
+        assert all_finite(y[1::3]) == (i % 3 != 1)
