@@ -28,6 +28,7 @@ from __future__ import annotations
 
 import csv
 import dataclasses as dc
+import gc
 import json
 import logging
 import math
@@ -239,6 +240,7 @@ def run_hardware(scenario: Scenario, out_dir: Path | None = None,
     simulator.set_monitor(done)
     end = scenario.time_limit_s if duration_s is None else min(duration_s, scenario.time_limit_s)
     previous = signal.signal(signal.SIGINT, on_sigint)
+    gc.collect()  # the garbage of building collected now, not inside a control tick
     wall = time.perf_counter()
     try:
         simulator.Initialize()

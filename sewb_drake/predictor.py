@@ -407,8 +407,10 @@ class ObstaclePredictor(LeafSystem):
                                          cached)
         self.DeclareVectorOutputPort("obstacles.valid", n, self._slice_output(9 * n, n),
                                      cached)
-        self.DeclareVectorOutputPort("obstacles.estimate", 9 * n, self._slice_output(0, 9 * n),
-                                     cached)
+        # The SEWB system reads this one every tick: extrapolated straight into the port's
+        # value, without the cache entry and a copy out of it.
+        self._valid_scratch = np.zeros(n)
+        self.DeclareVectorOutputPort("obstacles.estimate", 9 * n, self._calc_stacked, prereq)
         self.DeclareVectorOutputPort(
             "predictor.status", _NUM_COUNTERS, self._calc_status, {self.xd_ticket()}
         )
@@ -416,8 +418,9 @@ class ObstaclePredictor(LeafSystem):
         # a read-only state, as an output's calc sees it.
         xd = np.zeros(self._state_size)
         xd.flags.writeable = False
+        value = np.zeros(10 * n)
         _extrapolate(xd, 0.0, n, self._t_update_index, self._stale, self._horizon,
-                     np.zeros(10 * n))
+                     value[:9 * n], value[9 * n:])
         inverse_3x3(np.eye(3))
 
 
@@ -507,8 +510,16 @@ class ObstaclePredictor(LeafSystem):
     def _calc_estimate(self, context: Context, value: AbstractValue) -> None:
         """Position, velocity, prediction and validity at the context time, in one pass."""
         xd = context.get_discrete_state(self._state_index).get_value()
+        out, n = value.get_mutable_value(), self._n
+        _extrapolate(xd, context.get_time(), n, self._t_update_index, self._stale,
+                     self._horizon, out[:9 * n], out[9 * n:])
+
+    def _calc_stacked(self, context: Context, output: BasicVector) -> None:
+        """``obstacles.estimate``: position, velocity and prediction (9N) at the context
+        time, into the port's value."""
+        xd = context.get_discrete_state(self._state_index).get_value()
         _extrapolate(xd, context.get_time(), self._n, self._t_update_index, self._stale,
-                     self._horizon, value.get_mutable_value())
+                     self._horizon, output.get_mutable_value(), self._valid_scratch)
 
     def _slice_output(self, start: int, size: int):
         def calc(context: Context, output: BasicVector) -> None:
@@ -544,20 +555,20 @@ def inverse_3x3(S: np.ndarray) -> np.ndarray:
 
 
 @numba.njit(cache=True)
-def _extrapolate(xd, t, n, t_update_index, stale, horizon, out):
+def _extrapolate(xd, t, n, t_update_index, stale, horizon, out, valid):
     """The closed-form CA extrapolation of every track from its last update to time t
-    [s], into ``out`` (10 N): positions p + v tau + a tau^2 / 2 (3 N), velocities v + a tau
-    (3 N), predictions at tau + horizon (3 N), valid (N). A track is invalid when not
-    initialized or stale (last accepted measurement more than ``stale`` [s] before t;
-    the update clears "initialized" when a track is dropped): its position and
-    prediction are INVALID_POSITION, its velocity zero."""
+    [s], into ``out`` (9 N): positions p + v tau + a tau^2 / 2 (3 N), velocities v + a tau
+    (3 N), predictions at tau + horizon (3 N); and into ``valid`` (N) 1 or 0. A track is
+    invalid when not initialized or stale (last accepted measurement more than ``stale``
+    [s] before t; the update clears "initialized" when a track is dropped): its position
+    and prediction are INVALID_POSITION, its velocity zero."""
     tau = max(0.0, t - xd[t_update_index])
     ahead = tau + horizon
     c_now, c_ahead = 0.5 * tau * tau, 0.5 * ahead * ahead
     for i in range(n):
         b = TRACK_STATE_SIZE * i
         invalid = t - xd[b + _T_LAST_ACCEPT] > stale or xd[b + _INITIALIZED] < 0.5
-        out[9 * n + i] = 0.0 if invalid else 1.0
+        valid[i] = 0.0 if invalid else 1.0
         for k in range(3):
             p, v, a = xd[b + k], xd[b + 3 + k], xd[b + 6 + k]
             j = 3 * i + k

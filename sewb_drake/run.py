@@ -10,6 +10,7 @@ from __future__ import annotations
 
 import csv
 import dataclasses as dc
+import gc
 import json
 import logging
 import math
@@ -116,6 +117,9 @@ def simulate(scenario: Scenario, assembled: Assembled | None = None,
         return EventStatus.DidNothing()
 
     simulator.set_monitor(done)
+    # The garbage of building (and of earlier runs in this process) collected now, not by
+    # a full collection inside a control tick (73 ms in the first tick of a third run).
+    gc.collect()
     simulator.Initialize()
     end = scenario.time_limit_s if duration_s is None else min(duration_s, scenario.time_limit_s)
     wall = time.perf_counter()
