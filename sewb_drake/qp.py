@@ -81,7 +81,10 @@ class DaqpSolver:
 
     One DAQP workspace (``daqp.Model``) per solver, set up by the first solve and updated
     in place by the next ones: no allocation per solve. Each solve starts from the rows'
-    own senses (no warm start), so its answer does not depend on the previous problem.
+    own senses (no warm start), so its answer does not depend on the previous problem:
+    that is why every update passes ``sense``, unchanged or not. Without it DAQP starts
+    from the last solve's working set, and on Exp 1's recorded primary QPs (failing ones
+    among them) its answers then differ from the fresh ones, by up to 5e8.
     """
 
     name = "daqp"
