@@ -77,9 +77,6 @@ class Memory:
     def size(num_obstacles: int) -> int:
         return 2 * num_obstacles + NU
 
-    def to_vector(self) -> np.ndarray:
-        return np.concatenate([self.base_side, self.arm_l_prev, self.landing_sense])
-
     @staticmethod
     def view(x: np.ndarray, num_obstacles: int) -> Memory:
         """The memory whose fields are views into x (2 num_obstacles + 9): writing them

@@ -507,19 +507,20 @@ class ObstaclePredictor(LeafSystem):
         xd[self._t_update_index] = t
 
     # ------------------------------------------------------------------- outputs
+    def _extrapolate_at(self, context: Context, out: np.ndarray, valid: np.ndarray) -> None:
+        """Position, velocity and prediction (9N) into ``out``, validity (N) into
+        ``valid``, at the context time, in one pass."""
+        _extrapolate(context.get_discrete_state(self._state_index).get_value(),
+                     context.get_time(), self._n, self._t_update_index, self._stale,
+                     self._horizon, out, valid)
+
     def _calc_estimate(self, context: Context, value: AbstractValue) -> None:
-        """Position, velocity, prediction and validity at the context time, in one pass."""
-        xd = context.get_discrete_state(self._state_index).get_value()
-        out, n = value.get_mutable_value(), self._n
-        _extrapolate(xd, context.get_time(), n, self._t_update_index, self._stale,
-                     self._horizon, out[:9 * n], out[9 * n:])
+        out, n = value.get_mutable_value(), self._n  # the four outputs' rows, see above
+        self._extrapolate_at(context, out[:9 * n], out[9 * n:])
 
     def _calc_stacked(self, context: Context, output: BasicVector) -> None:
-        """``obstacles.estimate``: position, velocity and prediction (9N) at the context
-        time, into the port's value."""
-        xd = context.get_discrete_state(self._state_index).get_value()
-        _extrapolate(xd, context.get_time(), self._n, self._t_update_index, self._stale,
-                     self._horizon, output.get_mutable_value(), self._valid_scratch)
+        """``obstacles.estimate`` straight into the port's value."""
+        self._extrapolate_at(context, output.get_mutable_value(), self._valid_scratch)
 
     def _slice_output(self, start: int, size: int):
         def calc(context: Context, output: BasicVector) -> None:

@@ -150,7 +150,7 @@ class TaskSequencer(LeafSystem):
         q = self._state_in.Eval(context)[:NQ]
         if not all_finite(q):
             return
-        p_WE = self._kin(q).p_WE
+        p_WE = self._kin.ee_position(q)
         target = self._targets[k]
         t = context.get_time()
         if math.dist(p_WE.tolist(), target.tolist()) <= self._tol:
