@@ -28,6 +28,7 @@ from pydrake.solvers import (
     SolverOptions,
 )
 
+from sewb_drake import daqp_c
 from sewb_drake.errors import NoSolutionFound
 
 INF = 1e30  # DAQP's infinity
@@ -77,66 +78,109 @@ class QpProblem:
 
 
 class DaqpSolver:
-    """DAQP on the problem's own arrays (dense, dual active set).
+    """DAQP on copies of the problem's arrays (dense, dual active set).
 
-    One DAQP workspace (``daqp.Model``) per solver, set up by the first solve and updated
-    in place by the next ones: no allocation per solve. Each solve starts from the rows'
-    own senses (no warm start), so its answer does not depend on the previous problem:
-    that is why every update passes ``sense``, unchanged or not. Without it DAQP starts
-    from the last solve's working set, and on Exp 1's recorded primary QPs (failing ones
-    among them) its answers then differ from the fresh ones, by up to 5e8.
+    One DAQP workspace per solver, set up by the first solve and updated in place by the
+    next ones: no allocation per solve but the answer's copy. With the pinned daqp
+    version the workspace is DAQP's C struct, updated and solved in one compiled call
+    (:mod:`sewb_drake.daqp_c`); with any other version it is a ``daqp.Model``, the same C
+    calls through DAQP's Python wrapper (about 7 µs more a solve).
+
+    Each solve starts from the rows' own senses (no warm start), so its answer does not
+    depend on the previous problem: that is why every update passes the senses,
+    unchanged or not. Without them DAQP starts from the last solve's working set, and on
+    Exp 1's recorded primary QPs (failing ones among them) its answers then differ from
+    the fresh ones, by up to 5e8.
     """
 
     name = "daqp"
 
-    def __init__(self, n: int, m: int):
-        self._bu = np.empty(n + m)
-        self._bl = np.empty(n + m)
-        self._sense = np.zeros(n + m, dtype=np.int32)
-        self._H = np.full((n, n), np.nan)  # the H the workspace holds
-        self._model = daqp.Model()
-        self._set_up = False
+    def __init__(self, n: int, m: int, direct: bool | None = None):
+        """``direct``: the C path (default: when :func:`daqp_c.available`); False forces
+        ``daqp.Model``."""
+        self._w = daqp_c.Workspace(n, m)
+        self._w.H[:] = np.nan  # no H held yet: the first problem's is new
+        self._direct = daqp_c.available() if direct is None else direct
+        if self._direct and not daqp_c.available():
+            raise ValueError(f"DAQP's C path needs daqp {daqp_c.LAYOUT_VERSION}, whose "
+                             f"struct layout it declares; installed: "
+                             f"{daqp_c.installed_version()}")
+        self._model = None if self._direct else daqp.Model()
+        self._model_set_up = False
         self.last_status = ""
         # compiled (or loaded from numba's cache) here, not in the first control tick
-        _daqp_bounds(np.eye(n), np.zeros(n), np.zeros(n), np.zeros(m), np.zeros(m),
-                     np.eye(n), self._bu, self._bl, self._sense)
+        w = self._w
+        _load(np.eye(n), w.f, w.A, w.f, w.f, np.zeros(m), np.zeros(m), np.eye(n), w.f, w.A,
+              w.bu, w.bl, w.sense)
 
     def solve(self, p: QpProblem) -> np.ndarray:
-        bu, bl, sense = self._bu, self._bl, self._sense
-        flags = _daqp_bounds(p.H, p.lb, p.ub, p.lower, p.upper, self._H, bu, bl, sense)
+        w = self._w
+        flags = _load(p.H, p.f, p.A, p.lb, p.ub, p.lower, p.upper, w.H, w.f, w.A, w.bu, w.bl,
+                      w.sense)
         if flags & _CROSSED:
             raise NoSolutionFound(self.name, "crossed bounds")
-        if not self._set_up:
-            flag, _ = self._model.setup(p.H, p.f, p.A, bu, bl, sense)
-            self._set_up = flag >= 0
-        elif flags & _NEW_H:  # H is refactored only when it changed
-            flag = self._model.update(H=p.H, f=p.f, A=p.A, bupper=bu, blower=bl, sense=sense)
+        if self._direct:
+            exitflag = self._solve_direct(flags & _NEW_H)
         else:
-            flag = self._model.update(f=p.f, A=p.A, bupper=bu, blower=bl, sense=sense)
-        if flag < 0:
-            self._set_up = False  # set up afresh next time
-            self.last_status = f"setup {flag}"
-            raise NoSolutionFound(self.name, self.last_status)
-        x, _, exitflag, _ = self._model.solve()
+            exitflag = self._solve_model(flags & _NEW_H)
         self.last_status = str(exitflag)
-        if exitflag < 1 or not all_finite(x):
-            raise NoSolutionFound(self.name, str(exitflag))
-        return np.asarray(x)
+        if exitflag < 1 or not all_finite(w.x):
+            raise NoSolutionFound(self.name, self.last_status)
+        return w.x.copy()
+
+    def _solve_direct(self, new_h: int) -> int:
+        w, mask = self._w, _UPDATE_ALL_BUT_H | (daqp_c.UPDATE_H if new_h else 0)
+        if not w.is_set_up:
+            flag = w.setup()
+            if flag < 0:
+                self._setup_failed(flag)
+            mask = 0  # the set-up read every array
+        flag, exitflag = daqp_c.update_and_solve(mask, w.workspace, w.problem, w.result)
+        if flag < 0:
+            w.release()  # set up afresh next time
+            self._setup_failed(flag)
+        return exitflag
+
+    def _solve_model(self, new_h: int) -> int:
+        w, model = self._w, self._model
+        if not self._model_set_up:
+            flag, _ = model.setup(w.H, w.f, w.A, w.bu, w.bl, w.sense)
+            self._model_set_up = flag >= 0
+        elif new_h:  # H is refactored only when it changed
+            flag = model.update(H=w.H, f=w.f, A=w.A, bupper=w.bu, blower=w.bl, sense=w.sense)
+        else:
+            flag = model.update(f=w.f, A=w.A, bupper=w.bu, blower=w.bl, sense=w.sense)
+        if flag < 0:
+            self._model_set_up = False  # set up afresh next time
+            self._setup_failed(flag)
+        x, _, exitflag, _ = model.solve()
+        w.x[:] = x
+        return exitflag
+
+    def _setup_failed(self, flag: int):
+        self._w.H[:] = np.nan  # the next set-up factorizes whatever H comes
+        self.last_status = f"setup {flag}"
+        raise NoSolutionFound(self.name, self.last_status)
 
 
 _CROSSED, _NEW_H = 1, 2
+_UPDATE_ALL_BUT_H = (daqp_c.UPDATE_A | daqp_c.UPDATE_F | daqp_c.UPDATE_BOUNDS
+                     | daqp_c.UPDATE_SENSE)
 
 
 @numba.njit(cache=True)
-def _daqp_bounds(H, lb, ub, lower, upper, H_held, bu, bl, sense):
-    """DAQP's bounds (variables first, then rows) and senses (5: an equality row) into
-    ``bu``, ``bl`` and ``sense``; ``H`` copied into ``H_held`` when it differs. Returns the
-    flags _CROSSED (a lower bound above its upper) and _NEW_H."""
+def _load(H, f, A, lb, ub, lower, upper, H_held, f_held, A_held, bu, bl, sense):
+    """The problem into DAQP's arrays: ``f`` and ``A`` copied; the bounds (variables
+    first, then rows) into ``bu`` and ``bl``; the senses (5: an equality row) into
+    ``sense``; ``H`` into ``H_held`` when it differs. Returns the flags _CROSSED (a lower
+    bound above its upper) and _NEW_H."""
     n, flags = lb.shape[0], 0
     for i in range(n):
+        f_held[i] = f[i]
         bu[i], bl[i] = ub[i], lb[i]
         if lb[i] > ub[i]:
             flags |= _CROSSED
+    A_held[:, :] = A
     for i in range(lower.shape[0]):
         bu[n + i], bl[n + i] = upper[i], lower[i]
         sense[n + i] = 5 if upper[i] <= lower[i] else 0

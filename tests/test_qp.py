@@ -2,10 +2,13 @@
 including the primary QP as SewbPolicy builds it."""
 
 import dataclasses as dc
+import tomllib
+from pathlib import Path
 
 import numpy as np
 import pytest
 
+from sewb_drake import daqp_c
 from sewb_drake.barriers import arm_barrier, softmin_margin
 from sewb_drake.constraints import Memory, Tick, max_rows
 from sewb_drake.errors import NoSolutionFound
@@ -17,6 +20,7 @@ from sewb_drake.scene_barriers import ArmBarrier, Barriers, BaseBarrier, evaluat
 from sewb_drake.sewb import Fallback, SewbPolicy
 from sewb_drake.world_model import ARM, BASE, PairSet
 
+PYPROJECT = Path(__file__).resolve().parent.parent / "pyproject.toml"
 SOLVERS = ("daqp", "clarabel", "osqp")
 AGREE = 1e-5
 
@@ -177,6 +181,61 @@ def test_daqp_crossed_row_bounds_raise():
     with pytest.raises(NoSolutionFound):
         x = DaqpSolver(3, 1).solve(p)
         assert p.violation(x) > 0  # reached only when nothing was raised
+
+
+def test_daqp_c_path_is_used_with_the_pinned_daqp():
+    pinned = [d for d in tomllib.loads(PYPROJECT.read_text())["project"]["dependencies"]
+              if d.startswith("daqp")]
+    assert pinned == [f"daqp=={daqp_c.LAYOUT_VERSION}"]
+    assert daqp_c.installed_version() == daqp_c.LAYOUT_VERSION
+    assert daqp_c.available()  # the layout check on a small problem passed
+    assert DaqpSolver(3, 1)._direct
+
+
+def _solve_or_status(solver, p):
+    try:
+        return solver.solve(p)
+    except NoSolutionFound as e:
+        return str(e)
+
+
+def test_daqp_c_path_answers_bitwise_as_the_wrapper():
+    """A sequence through one workspace each: feasible and infeasible problems, equality
+    rows, H changed now and then, a non-convex H that fails the factorization and a set-up
+    afresh after it. The C path and daqp.Model give the same answers, bit for bit."""
+    rng = np.random.default_rng(11)
+    direct, wrapper = DaqpSolver(9, 20), DaqpSolver(9, 20, direct=False)
+    failures = 0
+    for k in range(300):
+        p, x0 = _random_feasible(rng)
+        if k % 9 == 0:
+            p.H = np.diag(rng.uniform(0.5, 3.0, 9))
+        if k % 5 == 0:  # an equality row through the feasible point
+            p.lower[3] = p.upper[3] = float(p.A[3] @ x0)
+        if k % 13 == 0:  # a row no point within the bounds meets
+            p.A[4] = 0.0
+            p.A[4, 0] = 1.0
+            p.lower[4], p.upper[4] = p.ub[0] + 1.0, INF
+        if k in (50, 51):
+            p.H = -np.eye(9)
+        a, b = _solve_or_status(direct, p), _solve_or_status(wrapper, p)
+        if isinstance(a, str):
+            failures += 1
+            assert a == b
+        else:
+            assert a.tobytes() == b.tobytes()
+            assert direct.last_status == wrapper.last_status == "1"
+    assert failures >= 300 // 13 + 2  # the unreachable rows and the non-convex H
+
+
+def test_daqp_answer_is_a_copy():
+    p, _ = _random_feasible(np.random.default_rng(3))
+    solver = DaqpSolver(9, 20)
+    x = solver.solve(p)
+    x_again = x.copy()
+    p.f[:] = -p.f
+    solver.solve(p)
+    np.testing.assert_array_equal(x, x_again)  # the next solve did not write into it
 
 
 def test_drake_solver_loads_numbers_into_its_program():
