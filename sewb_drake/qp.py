@@ -282,13 +282,16 @@ def solve_checked(solver, p: QpProblem, tol: float = 1e-6) -> np.ndarray:
 
 
 def all_finite(x: np.ndarray) -> bool:
-    """True when no entry of x is NaN or infinite. A float vector is checked in one
-    compiled loop (a seventh of a numpy reduction's cost, seven times a tick); anything
-    else by its sum (a finite sum beyond 1.8e308 also reads as non-finite, on the safe
-    side)."""
-    if x.ndim == 1 and x.dtype == np.float64:
-        return _all_finite_vector(x)
+    """True when no entry of x is NaN or infinite. A float array is checked in one
+    compiled loop (a seventh of a numpy reduction's cost, about ten times a tick), flat;
+    anything else by its sum (a finite sum beyond 1.8e308 also reads as non-finite, on the
+    safe side)."""
+    if x.dtype is _FLOAT64:
+        return _all_finite_vector(x if x.ndim == 1 else x.ravel())
     return math.isfinite(float(np.add.reduce(x, axis=None)))
+
+
+_FLOAT64 = np.dtype(np.float64)  # a singleton: ``is`` is the cheap test
 
 
 @numba.njit(cache=True)

@@ -508,8 +508,8 @@ def test_soft_brake_row_weights_scale_the_violation_not_the_rows():
 
 @pytest.mark.parametrize("bad", [np.nan, np.inf, -np.inf])
 def test_all_finite_finds_any_non_finite_entry(bad):
-    """The compiled check of float vectors (contiguous or strided) and the sum of the
-    rest agree on what is finite."""
+    """The compiled check of float arrays (contiguous or strided, flat or not) and the
+    sum of the rest agree on what is finite."""
     x = np.arange(12.0)
     assert all_finite(x) and all_finite(x[::3]) and all_finite(x.reshape(4, 3))
     assert all_finite(np.zeros(0)) and all_finite(np.arange(5))
@@ -518,4 +518,6 @@ def test_all_finite_finds_any_non_finite_entry(bad):
         y[i] = bad
         assert not all_finite(y)
         assert not all_finite(y.reshape(4, 3))
+        assert not all_finite(y.reshape(4, 3).T)  # not contiguous: raveled as a copy
+        assert not all_finite(y.astype(np.float32))  # not float64: by the sum
         assert all_finite(y[1::3]) == (i % 3 != 1)
