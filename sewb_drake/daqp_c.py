@@ -35,6 +35,7 @@ from __future__ import annotations
 
 import ctypes
 import importlib.metadata
+import logging
 import weakref
 
 import daqp
@@ -168,8 +169,11 @@ _CHECKED: list[bool] = []
 def available() -> bool:
     """True when DAQP's C API is called directly: the pinned version is installed and its
     layout check passed (made once per process)."""
-    if _LIB is None:
-        return False
     if not _CHECKED:
-        _CHECKED.append(_layout_holds())
+        _CHECKED.append(_LIB is not None and _layout_holds())
+        if not _CHECKED[0]:
+            logging.getLogger(__name__).warning(
+                "daqp %s installed; DAQP's C path is declared for daqp %s%s: the QPs are "
+                "solved through daqp.Model (a few µs more a solve)", installed_version(),
+                LAYOUT_VERSION, "" if _LIB is None else " and its layout check failed")
     return _CHECKED[0]

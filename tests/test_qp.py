@@ -2,6 +2,8 @@
 including the primary QP as SewbPolicy builds it."""
 
 import dataclasses as dc
+import subprocess
+import sys
 import tomllib
 from pathlib import Path
 
@@ -190,6 +192,30 @@ def test_daqp_c_path_is_used_with_the_pinned_daqp():
     assert daqp_c.installed_version() == daqp_c.LAYOUT_VERSION
     assert daqp_c.available()  # the layout check on a small problem passed
     assert DaqpSolver(3, 1)._direct
+
+
+def test_daqp_c_path_off_with_another_daqp_version(monkeypatch, caplog):
+    """Another daqp version: no C path, a warning naming both versions, and the solver
+    answers through daqp.Model; asking for the C path then is an error naming them."""
+    monkeypatch.setattr(daqp_c, "_LIB", None)
+    monkeypatch.setattr(daqp_c, "_CHECKED", [])
+    monkeypatch.setattr(daqp_c, "installed_version", lambda: "9.9.9")
+    with caplog.at_level("WARNING", logger="sewb_drake.daqp_c"):
+        assert not daqp_c.available()
+    assert "9.9.9" in caplog.text and daqp_c.LAYOUT_VERSION in caplog.text
+    solver = DaqpSolver(9, 20)
+    assert not solver._direct
+    p, _ = _random_feasible(np.random.default_rng(5))
+    assert p.violation(solver.solve(p)) <= 1e-9
+    with pytest.raises(ValueError, match="9.9.9"):
+        DaqpSolver(9, 20, direct=True)
+
+
+def test_daqp_call_benchmark_prints_both_paths():
+    out = subprocess.run([sys.executable, str(PYPROJECT.parent / "benchmarks" / "daqp_call.py"),
+                          "--problems", "5", "--repeats", "1"],
+                         capture_output=True, text=True, timeout=120, check=True).stdout
+    assert "daqp.Model" in out and "C path" in out and " x)" in out
 
 
 def _solve_or_status(solver, p):
