@@ -132,8 +132,13 @@ class SewbPolicy:
         if self.config.double_cbf:  # the baseline's shaped reference (double_cbf.py)
             u_ref = shape_nominal(tick, self.config)
         np.multiply(u_ref, -2.0, out=p.f[:NU])
-        used = [b for b in blocks if len(b.h) and b.family not in skip]
-        k = sum(len(b.h) for b in used)
+        used, layout, k = [], [], 0  # one pass: the blocks used, their layout, their rows
+        for b in blocks:
+            r = len(b.h)
+            if r and b.family not in skip:
+                used.append(b)
+                layout.append((b.family, r))
+                k += r
         A, lower, was = p.A, p.lower, self._num_used
         if was > k:  # rows the last problem used and this one does not
             A[k:was] = 0.0
@@ -141,26 +146,30 @@ class SewbPolicy:
         if used:  # two copies for every block (the rows' upper bounds stay +inf)
             np.concatenate([b.G for b in used], out=A[:k, :NU])
             np.concatenate([b.h for b in used], out=lower[:k])
-        if self._num_slack:
-            A[:max(k, was), NU:] = 0.0
-            p.ub[NU:] = 0.0
-            row, s = 0, NU
-            for b in used:
-                if b.family in SOFT_FAMILIES:
-                    for i in range(len(b.h)):
-                        A[row + i, s] = 1.0
-                        p.ub[s] = INF
-                        s += 1
-                row += len(b.h)
-        layout = tuple((b.family, len(b.h)) for b in used)
-        if layout != self._layout:  # the rows' families, rewritten when they changed
-            row = 0
-            for family, r in layout:
-                self._row_family[row:row + r] = self._index_of(family)
-                row += r
-            self._layout = layout
+        layout = tuple(layout)
+        if layout != self._layout:  # the rows' families and slack columns, when they changed
+            self._write_layout(layout, max(k, was))
         self._num_used = k
         return p
+
+    def _write_layout(self, layout: tuple, rows: int) -> None:
+        """Each row's family index and, with soft directional rows, the slack columns
+        (one per soft row, in row order; the others' columns zero): both follow from the
+        layout alone, and nothing else writes them."""
+        p = self.problem
+        row, s = 0, NU
+        if self._num_slack:
+            p.A[:rows, NU:] = 0.0
+            p.ub[NU:] = 0.0
+        for family, r in layout:
+            self._row_family[row:row + r] = self._index_of(family)
+            if self._num_slack and family in SOFT_FAMILIES:
+                for i in range(r):
+                    p.A[row + i, s] = 1.0
+                    p.ub[s] = INF
+                    s += 1
+            row += r
+        self._layout = layout
 
     def _index_of(self, family: str) -> int:
         index = self._family_index.get(family)
