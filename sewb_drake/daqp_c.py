@@ -36,6 +36,7 @@ from __future__ import annotations
 import ctypes
 import importlib.metadata
 import logging
+import math
 import weakref
 
 import daqp
@@ -84,16 +85,20 @@ def _address(typingctx, array):
 
 
 @numba.njit(cache=True)
-def update_and_solve(mask, workspace, problem, result):
+def update_and_solve(mask, workspace, problem, result, x):
     """``daqp_update_ldp(mask)`` (none when ``mask`` is 0: just set up), then
     ``daqp_solve`` when the update succeeded. Returns (the update's flag, negative when a
-    factorization failed; DAQP's exit flag, 0 when it did not solve)."""
+    factorization failed; DAQP's exit flag, 0 when it did not solve; whether every entry
+    of the answer ``x`` (the workspace's) is finite)."""
     if mask != 0:
         flag = _update_ldp(mask, _address(workspace), _address(problem))
         if flag < 0:
-            return flag, 0
+            return flag, 0, False
     _solve(_address(result), _address(workspace))
-    return 0, result.view(np.int32)[8]
+    finite = True
+    for i in range(x.shape[0]):
+        finite &= math.isfinite(x[i])
+    return 0, result.view(np.int32)[8], finite
 
 
 class Workspace:
@@ -154,8 +159,8 @@ def _layout_holds() -> bool:
     w.sense[:] = [0, 0, 0, 0, 5]
     if w.setup() < 0:
         return False
-    _, exitflag = update_and_solve(UPDATE_BOUNDS | UPDATE_SENSE, w.workspace, w.problem,
-                                   w.result)
+    _, exitflag, _ = update_and_solve(UPDATE_BOUNDS | UPDATE_SENSE, w.workspace, w.problem,
+                                      w.result, w.x)
     model = daqp.Model()
     model.setup(w.H.copy(), w.f.copy(), w.A.copy(), w.bu.copy(), w.bl.copy(), w.sense.copy())
     x_ref, _, exitflag_ref, _ = model.solve()

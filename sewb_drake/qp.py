@@ -120,26 +120,28 @@ class DaqpSolver:
         if flags & _CROSSED:
             raise NoSolutionFound(self.name, "crossed bounds")
         if self._direct:
-            exitflag = self._solve_direct(flags & _NEW_H)
+            exitflag, finite = self._solve_direct(flags & _NEW_H)
         else:
             exitflag = self._solve_model(flags & _NEW_H)
+            finite = all_finite(w.x)
         self.last_status = str(exitflag)
-        if exitflag < 1 or not all_finite(w.x):
+        if exitflag < 1 or not finite:
             raise NoSolutionFound(self.name, self.last_status)
         return w.x.copy()
 
-    def _solve_direct(self, new_h: int) -> int:
+    def _solve_direct(self, new_h: int) -> tuple[int, bool]:
         w, mask = self._w, _UPDATE_ALL_BUT_H | (daqp_c.UPDATE_H if new_h else 0)
         if not w.is_set_up:
             flag = w.setup()
             if flag < 0:
                 self._setup_failed(flag)
             mask = 0  # the set-up read every array
-        flag, exitflag = daqp_c.update_and_solve(mask, w.workspace, w.problem, w.result)
+        flag, exitflag, finite = daqp_c.update_and_solve(mask, w.workspace, w.problem,
+                                                         w.result, w.x)
         if flag < 0:
             w.release()  # set up afresh next time
             self._setup_failed(flag)
-        return exitflag
+        return exitflag, finite
 
     def _solve_model(self, new_h: int) -> int:
         w, model = self._w, self._model

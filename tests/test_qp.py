@@ -254,6 +254,17 @@ def test_daqp_c_path_answers_bitwise_as_the_wrapper():
     assert failures >= 300 // 13 + 2  # the unreachable rows and the non-convex H
 
 
+@pytest.mark.parametrize("direct", [True, False])
+def test_daqp_non_finite_answer_raises(direct):
+    """A NaN in f: DAQP exits with 1 (solved) and a NaN answer; the solver raises."""
+    p = QpProblem.allocate(3, 1)
+    p.H = 2.0 * np.eye(3)
+    p.A[0, 0], p.lower[0] = 1.0, -1.0
+    p.f[:] = [np.nan, 0.0, 0.0]
+    with pytest.raises(NoSolutionFound, match="status 1"):
+        DaqpSolver(3, 1, direct=direct).solve(p)
+
+
 def test_daqp_answer_is_a_copy():
     p, _ = _random_feasible(np.random.default_rng(3))
     solver = DaqpSolver(9, 20)
