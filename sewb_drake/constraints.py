@@ -112,11 +112,11 @@ class BaseCbf:
         rows, rhs, urgency = [], [], []
         alpha, time_varying = self.config.cbf_alpha, self.config.time_varying
         for b in tick.barriers.base:
-            if float(b.grad @ b.grad) < _GRAD_EPS**2:
+            if float(b.grad.dot(b.grad)) < _GRAD_EPS**2:
                 continue
             h = -alpha * b.h
             if time_varying:
-                h += float(b.nhat_W @ b.v_obstacle)
+                h += float(b.nhat_W.dot(b.v_obstacle))
             rows.append(b.grad)
             rhs.append(h)
             urgency.append(1.0 / max(b.h, URGENCY_FLOOR_M))
@@ -265,7 +265,7 @@ class ArmCbf:
         if arm is None:
             return _NO_ARM_CBF
         g = _arm_mask(self.config.arm_cbf_inputs, arm.grad)
-        if float(g @ g) < _GRAD_EPS**2:
+        if float(g.dot(g)) < _GRAD_EPS**2:
             return _NO_ARM_CBF
         h = -self.config.cbf_alpha * arm.h
         if self.config.time_varying:
