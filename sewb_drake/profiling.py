@@ -10,6 +10,7 @@ import numpy as np
 OWN_PARTS = ("kinematics", "distances", "gradients", "nominal", "primary_qp", "glue")
 OTHER_PARTS = ("task", "predictor")  # the task sequencer's and the predictor's updates
 PARTS = OWN_PARTS + OTHER_PARTS
+_now = time.perf_counter_ns  # the clock of the laps [ns]
 
 
 class TickProfiler:
@@ -27,24 +28,26 @@ class TickProfiler:
         self.times: list[float] = []
         self.laps: dict[str, list[int]] = {p: [] for p in PARTS}
         self._other: dict[str, dict[float, int]] = {p: {} for p in OTHER_PARTS}
-        self._current: dict[str, int] = {}
-        self._t0 = 0
-        self._last = 0
+        self._marks: list[tuple[str, int]] = []  # this tick's (part, time of its lap end)
 
     def begin(self, t: float) -> None:
-        self._t0 = self._last = time.perf_counter_ns()
-        self._current = dict.fromkeys(OWN_PARTS, 0)
+        self._marks = [("", _now())]
         self.times.append(t)
 
     def lap(self, part: str) -> None:
-        now = time.perf_counter_ns()
-        self._current[part] += now - self._last
-        self._last = now
+        """The time since the last lap (or ``begin``) is ``part``'s (added to it, when a
+        part laps twice). Only a mark here; ``end`` sums them (the profiler's own cost in
+        the tick stays small)."""
+        self._marks.append((part, _now()))
 
     def end(self) -> None:
         self.lap("glue")
+        current = dict.fromkeys(OWN_PARTS, 0)
+        marks = self._marks
+        for (_, before), (part, now) in zip(marks[:-1], marks[1:], strict=True):
+            current[part] += now - before
         for part in OWN_PARTS:
-            self.laps[part].append(self._current[part])
+            self.laps[part].append(current[part])
 
     def add(self, part: str, t: float, ns: int) -> None:
         """The wall time ``ns`` of an update of ``part`` (one of OTHER_PARTS) at time t."""

@@ -52,3 +52,20 @@ def test_profiler_adds_the_other_systems_updates_of_the_same_instant():
     assert total[1] == own + 2000 + 50_000
     assert total.max() < 10**9
     assert set(profiler.summary_us()) == {"tick", *PARTS}
+
+
+def test_profiler_laps_split_the_tick_by_part(monkeypatch):
+    """Each lap is the time since the one before (or begin); a part that laps twice gets
+    both; what follows the last lap is glue; a part that did not lap is 0."""
+    from sewb_drake import profiling
+
+    clock = iter([100, 110, 125, 130, 140])
+    monkeypatch.setattr(profiling, "_now", lambda: next(clock))
+    profiler = profiling.TickProfiler()
+    profiler.begin(0.0)
+    for part in ("kinematics", "distances", "kinematics"):
+        profiler.lap(part)
+    profiler.end()
+    laps = {p: v[0] for p, v in profiler.laps.items() if v}
+    assert laps == {"kinematics": 15, "distances": 15, "glue": 10, "gradients": 0,
+                    "nominal": 0, "primary_qp": 0}
