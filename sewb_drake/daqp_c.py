@@ -1,17 +1,18 @@
 """DAQP's C API called from compiled code: one workspace, updated and solved in one call.
 
-``daqp.Model`` (DAQP's Python wrapper) costs about 7 µs a solve in Python argument
-handling and result copies, around a solve of 1-3 µs on the controller's problems; two
-solves a tick. This module calls the same C functions the wrapper calls
-(``setup_daqp`` once, then ``daqp_update_ldp`` and ``daqp_solve`` per solve) from a numba
-function, on arrays the solver owns.
+``daqp.Model`` (DAQP's Python wrapper) spends 3-6 µs a solve on Python argument handling
+and result copies, around a solve of 1-3 µs on the controller's problems
+(``benchmarks/daqp_call.py``); two solves a tick. This module calls the same C functions
+the wrapper calls (``setup_daqp`` once, then ``daqp_update_ldp`` and ``daqp_solve`` per
+solve) from a numba function, on arrays the solver owns.
 
 Calling C directly needs the layout of DAQP's structs, which is not part of its Python
 package. It is written down below for the daqp version this project pins
 (:data:`LAYOUT_VERSION`); with any other version :func:`available` is False and
 :class:`sewb_drake.qp.DaqpSolver` uses ``daqp.Model`` instead. The layout is checked
 against ``daqp.Model`` on a small problem when the module is first used, and in
-``tests/test_qp.py`` on recorded problems (bitwise the same answers).
+``tests/test_qp.py`` on a sequence of 300 problems through one workspace each (bitwise
+the same answers).
 
 Layouts (x86-64, ``c_float`` = double), from DAQP's ``types.h`` and ``api.h``:
 
@@ -126,8 +127,9 @@ class Workspace:
     def setup(self) -> int:
         """DAQP's set-up on the arrays as they are (H factorized); >= 0 on success."""
         self.release()
+        setup_time = np.zeros(1)  # DAQP writes it: held here until the call returns
         flag = _LIB.setup_daqp(self.problem.ctypes.data, self.workspace.ctypes.data,
-                               np.zeros(1).ctypes.data)
+                               setup_time.ctypes.data)
         self.is_set_up = flag >= 0
         self._finalizer.detach()
         self._finalizer = weakref.finalize(self, _release, self.workspace, [self.is_set_up])

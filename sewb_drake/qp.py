@@ -7,7 +7,8 @@ inspect what a tick asks for.
 
 Solvers, all with ``solve(problem) -> x`` raising :class:`NoSolutionFound`:
 
-- :class:`DaqpSolver` (default, as in the paper): reads the problem's arrays directly.
+- :class:`DaqpSolver` (default, as in the paper): the problem copied into one DAQP
+  workspace, updated and solved there.
 - :class:`DrakeSolver`: a ``MathematicalProgram`` built once for the shape (quadratic cost,
   bounding box, one linear constraint) whose coefficients are updated per solve with
   ``UpdateCoefficients``/``set_bounds``; solved by Drake's Clarabel or OSQP.
@@ -84,7 +85,7 @@ class DaqpSolver:
     next ones: no allocation per solve but the answer's copy. With the pinned daqp
     version the workspace is DAQP's C struct, updated and solved in one compiled call
     (:mod:`sewb_drake.daqp_c`); with any other version it is a ``daqp.Model``, the same C
-    calls through DAQP's Python wrapper (about 7 µs more a solve).
+    calls through DAQP's Python wrapper (a few µs more a solve).
 
     Each solve starts from the rows' own senses (no warm start), so its answer does not
     depend on the previous problem: that is why every update passes the senses,
