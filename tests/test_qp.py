@@ -371,6 +371,38 @@ def test_recorded_primary_qps_daqp_vs_clarabel(kin_eval, case, controller):
         assert np.all(np.abs(out.u) <= LIMITS.u_max)
 
 
+def test_build_qp_in_a_sequence_equals_a_fresh_build(kin_eval):
+    """build_qp rewrites the slack columns only when the rows' layout changes: through a
+    sequence of layouts (rows coming and going, fallbacks skipping the directional
+    families, the same layout twice) every problem equals a fresh policy's build of the
+    same blocks."""
+    from sewb_drake.constraints import ARM_DIRECTIONAL, BASE_DIRECTIONAL
+
+    rng = np.random.default_rng(8)
+    num_obstacles = 2
+    policy = SewbPolicy(config=CONFIG, limits=LIMITS, num_obstacles=num_obstacles)
+    assert policy._num_slack > 0  # the default: soft ACI rows, one slack column each
+    cases = ["hand_made", "hand_made", "empty", "pairs", "hand_made", "pairs", "empty"]
+    skips = [(), ARM_DIRECTIONAL, ARM_DIRECTIONAL + BASE_DIRECTIONAL]
+    for k, case in enumerate(cases):
+        kin = kin_eval(_q_home(0.2 * k, 0.1 * k, 0.4 * k))
+        bars = (Barriers(base=[], arm=None) if case == "empty" else
+                _hand_made_barriers(kin, rng) if case == "hand_made" else
+                _pair_barriers(kin, num_obstacles))
+        u_d = rng.uniform(-1.0, 1.0, NU) * LIMITS.u_max
+        for skip in skips:
+            tick = Tick(kin=kin, barriers=bars, u_d=u_d,
+                        memory=Memory(np.zeros(num_obstacles), np.zeros(NU)))
+            blocks = policy.rows(tick)
+            p = policy.build_qp(tick, blocks, skip)
+            fresh = SewbPolicy(config=CONFIG, limits=LIMITS, num_obstacles=num_obstacles)
+            q = fresh.build_qp(tick, blocks, skip)
+            for name in ("A", "lower", "upper", "lb", "ub", "f", "H"):
+                np.testing.assert_array_equal(getattr(p, name), getattr(q, name), name)
+            assert ([policy._family_names[i] for i in policy._row_family[:policy._num_used]]
+                    == [fresh._family_names[i] for i in fresh._row_family[:fresh._num_used]])
+
+
 def test_pair_barriers_values_and_time_varying_term(kin_eval):
     kin = kin_eval(_q_home())
     bars = _pair_barriers(kin, 2)
