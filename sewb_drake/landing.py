@@ -9,10 +9,12 @@ ball was thrown. This barrier reads where the ball will come down instead.
 
 A ball in free fall (an obstacle of kind "airborne" whose estimated vertical acceleration
 is below -g/2: a pole's tip is held, a ball on the ground rolls, and one carried through
-the air does not fall; centre p, velocity v, vertical acceleration a_z, estimated by the
-predictor; W frame) follows p(tau) = p + v tau + (0, 0, a_z tau^2 / 2): horizontally a
-falling ball has no acceleration, and the filter's estimate of it is noise for its first
-0.1 s (tens of m/s^2), which would throw the landing point about by metres. Its centre
+the air does not fall; centre p and velocity v estimated by the predictor; W frame)
+follows p(tau) = p + v tau - (0, 0, g tau^2 / 2): horizontally a falling ball has no
+acceleration, and the filter's estimate of it is noise for its first 0.1 s (tens of
+m/s^2), which would throw the landing point about by metres; vertically the filter's
+estimate starts from zero and settles over 0.1-0.2 s, so once it says "falling" the path
+takes g itself. Its centre
 comes down through the deck plane
 
     z_L = z_top + r + margin      (deck top of the base cylinder, ball radius, margin)
@@ -150,22 +152,37 @@ def escape_sense(l1: tuple[float, float], vl: tuple[float, float], tau1: float, 
     A way makes it if driving it at the top speed ``v_max`` [m/s], as far as ``room``
     (back, ahead) [m] lets it (how far it can drive before a static obstacle's CBF row
     stops it), keeps the deck clear of the path in time (:func:`escape_clearance` >= 0:
-    the ball is at l(tau) when the base has driven that far). For a ball that travels
-    more along the heading than across it, the retreat (the way it travels) if that
-    makes it, so that the robot's front and arm draw back from it too: driving ahead
-    under a ball that comes from ahead may clear the deck, but takes the arm into it.
-    Otherwise the way that keeps more clearance. Last tick's way (``locked``) is kept
-    while it makes it, or while the other does no SENSE_SWITCH_M better: the estimate of
-    the path wanders by a decimetre or two from tick to tick while the filter settles."""
+    the ball is at l(tau) when the base has driven that far).
+
+    A ball that comes at the robot along the heading from beyond the deck (now more than
+    rho ahead of the deck centre and travelling back, or behind it and travelling ahead):
+    the retreat, the way it travels, whether or not the deck clears its path in this
+    model, unless a static obstacle cuts that way short of clearing it (then as below).
+    This model sees the deck only: driving towards such a ball may clear the deck, but
+    takes the robot's front and arm through the ball's path above it (Exp 2 seeds 145 and
+    147: the way flipped to ahead, and the arm was hit, then the deck).
+
+    Any other ball that travels more along the heading than across it: the retreat if that
+    makes it; otherwise the way that keeps more clearance. Last tick's way (``locked``) is
+    kept while it makes it, or while the other does no SENSE_SWITCH_M better: the estimate
+    of the path wanders by a decimetre or two from tick to tick while the filter
+    settles."""
     ahead = escape_clearance(l1, vl, tau1, tau2, rho, v_max, 1.0, room[1])
     back = escape_clearance(l1, vl, tau1, tau2, rho, v_max, -1.0, room[0])
+    along = abs(vl[0]) > abs(vl[1])
+    retreat = 1.0 if vl[0] > 0.0 else -1.0
+    x_now = l1[0] - tau1 * vl[0]  # the ball's place along the heading now
+    if along and x_now * vl[0] < 0.0 and abs(x_now) > rho:  # coming at the robot
+        kept = ahead if retreat > 0 else back
+        if kept >= 0.0 or kept >= escape_clearance(l1, vl, tau1, tau2, rho, v_max, retreat,
+                                                   math.inf):  # no wall cut it short
+            return retreat
     if locked != 0.0:
         kept, other = (ahead, back) if locked > 0 else (back, ahead)
         return -locked if kept < 0.0 and other > kept + SENSE_SWITCH_M else locked
     best = 1.0 if ahead > back else -1.0
-    if abs(vl[0]) <= abs(vl[1]):  # a ball crossing the heading: no way is a retreat
+    if not along:  # a ball crossing the heading: no way is a retreat
         return best
-    retreat = 1.0 if vl[0] > 0.0 else -1.0
     return retreat if (ahead if retreat > 0 else back) >= 0.0 else best
 
 
@@ -279,10 +296,11 @@ class FallingBall:
 def falling_ball(obstacle: int, p: np.ndarray, v: np.ndarray, a_z: float, radius: float,
                  footprint: BaseFootprint, margin_m: float,
                  horizon_s: float) -> FallingBall | None:
-    """The ball (centre ``p``, velocity ``v``, vertical acceleration ``a_z``) if it
-    comes down through the deck plane within ``horizon_s`` (from above it now, or after
-    rising above it); else None (a position or acceleration that is not finite, or a
-    radius of 0, gives None too, and so does a vertical acceleration above
+    """The ball (centre ``p``, velocity ``v``, estimated vertical acceleration ``a_z``:
+    the free-fall test; its path then takes g) if it comes down through the deck plane
+    within ``horizon_s`` (from above it now, or after rising above it); else None (a
+    position or acceleration that is not finite, or a radius of 0, gives None too, and so
+    does a vertical acceleration above
     -FREE_FALL_MIN_M_S2: a ball carried through the air, like Exp 1's, is in no free
     fall, and the noise of its estimate would bring it down). The per-tick test of every
     ball: a few floats."""
@@ -291,6 +309,10 @@ def falling_ball(obstacle: int, p: np.ndarray, v: np.ndarray, a_z: float, radius
     if not (radius > 0.0 and math.isfinite(z) and math.isfinite(a_z)
             and a_z < -FREE_FALL_MIN_M_S2):
         return None  # not finite, or not falling: a ball flown at a height, say
+    # In free fall a ball accelerates down at g. The filter's estimate of it starts from 0
+    # and settles over the first 0.1-0.2 s of the flight, which put the ball's way down
+    # later and farther: its path is g's, once the estimate says it is falling.
+    a_z = -GRAVITY
     tau1 = time_to_height(z, vz, a_z, z_L, horizon_s)
     if tau1 is None:
         return None

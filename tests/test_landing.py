@@ -162,6 +162,36 @@ def test_the_escape_does_not_drive_into_a_wall_when_the_other_way_makes_it():
     assert escape_sense((-0.1, 0.0), (0.0, 0.0), 0.5, 0.65, rho, v) == 1.0
 
 
+def test_a_ball_coming_at_the_robot_is_retreated_from_though_ahead_clears_the_deck():
+    """Exp 2 seed 147's ball: 0.83 m ahead of the deck centre now, travelling back at
+    2.2 m/s, over the deck when it comes down to the deck plane (0.47 s). Backing at
+    1.5 m/s the deck model falls 9 cm short, driving ahead clears the deck by 41 cm; but
+    ahead goes through the ball's path above the deck (the front, the arm), so back, also
+    against last tick's way; ahead only when a wall behind cuts the retreat short."""
+    rho, v = 0.5, 1.5
+    ball = ((-0.2, -0.1), (-2.2, 0.0), 0.47, 0.63, rho, v)
+    assert escape_clearance(*ball, -1.0, math.inf) == pytest.approx(-0.094, abs=1e-3)
+    assert escape_clearance(*ball, 1.0, math.inf) == pytest.approx(0.411, abs=1e-3)
+    assert escape_sense(*ball) == -1.0
+    assert escape_sense(*ball, locked=1.0) == -1.0
+    assert escape_sense(*ball, room=(0.1, math.inf)) == 1.0  # the crate behind
+    assert escape_sense(*ball, room=(0.1, math.inf), locked=-1.0) == 1.0
+    # the same from behind: the retreat is ahead
+    assert escape_sense((0.2, 0.1), (2.2, 0.0), 0.47, 0.63, rho, v, locked=-1.0) == 1.0
+
+
+def test_a_falling_ball_s_path_takes_g_not_the_estimate():
+    """Once the estimate says "falling" (below -g/2), the path's times are g's: the
+    filter's estimate lags it for the first 0.1-0.2 s of the flight."""
+    p, v = np.array([0.5, 0.0, 1.2]), np.array([0.0, 0.0, 0.5])
+    with_g = falling_ball(0, p, v, -G, 0.1, DECK, 0.05, 2.0)
+    lagging = falling_ball(0, p, v, -6.0, 0.1, DECK, 0.05, 2.0)
+    assert lagging.tau_deck == with_g.tau_deck and lagging.tau_floor == with_g.tau_floor
+    z_L = DECK.top_m + 0.1 + 0.05
+    assert with_g.tau_deck == pytest.approx((0.5 + math.sqrt(0.25 + 2 * G * (1.2 - z_L))) / G)
+    assert falling_ball(0, p, v, -4.0, 0.1, DECK, 0.05, 2.0) is None  # not falling
+
+
 def test_the_escape_keeps_its_way_while_it_makes_it():
     """The estimate of the path wanders: a way once chosen is kept while it makes it, even
     if the other keeps more, and left only when it does not and the other does better by
