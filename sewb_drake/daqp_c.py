@@ -10,7 +10,8 @@ Calling C directly needs the layout of DAQP's structs, which is not part of its 
 package. It is written down below for the daqp version this project pins
 (:data:`LAYOUT_VERSION`); with any other version :func:`available` is False and
 :class:`sewb_drake.qp.DaqpSolver` uses ``daqp.Model`` instead. The layout is checked
-against ``daqp.Model`` on a small problem when the module is first used, and in
+against ``daqp.Model`` on a small problem the first time :func:`available` is asked
+(when the first solver is built), and in
 ``tests/test_qp.py`` on a sequence of 300 problems through one workspace each (bitwise
 the same answers).
 
@@ -122,7 +123,7 @@ class Workspace:
                                                      self.bl, self.sense)]
         self.result[0], self.result[1] = self.x.ctypes.data, self.lam.ctypes.data
         self.is_set_up = False
-        self._finalizer = weakref.finalize(self, _release, self.workspace, [False])
+        self._finalizer: weakref.finalize | None = None  # frees DAQP's memory once set up
 
     def setup(self) -> int:
         """DAQP's set-up on the arrays as they are (H factorized); >= 0 on success."""
@@ -131,21 +132,23 @@ class Workspace:
         flag = _LIB.setup_daqp(self.problem.ctypes.data, self.workspace.ctypes.data,
                                setup_time.ctypes.data)
         self.is_set_up = flag >= 0
-        self._finalizer.detach()
-        self._finalizer = weakref.finalize(self, _release, self.workspace, [self.is_set_up])
+        if self.is_set_up:
+            self._finalizer = weakref.finalize(self, _free, self.workspace)
         return flag
 
     def release(self) -> None:
-        """Frees what DAQP allocated; :meth:`setup` is needed again."""
-        self._finalizer()
+        """Frees what DAQP allocated and clears the workspace; :meth:`setup` is needed
+        again."""
+        if self._finalizer is not None:
+            self._finalizer()
+            self._finalizer = None
+        self.workspace[:] = 0
         self.is_set_up = False
 
 
-def _release(workspace: np.ndarray, set_up: list) -> None:
-    if set_up[0] and _LIB is not None:
-        _LIB.free_daqp_workspace(workspace.ctypes.data)
-        _LIB.free_daqp_ldp(workspace.ctypes.data)
-    workspace[:] = 0
+def _free(workspace: np.ndarray) -> None:
+    _LIB.free_daqp_workspace(workspace.ctypes.data)
+    _LIB.free_daqp_ldp(workspace.ctypes.data)
 
 
 def _layout_holds() -> bool:

@@ -110,9 +110,9 @@ class DaqpSolver:
         self._model_set_up = False
         self.last_status = ""
         # compiled (or loaded from numba's cache) here, not in the first control tick
-        w = self._w
-        _load(np.eye(n), w.f, w.A, w.f, w.f, np.zeros(m), np.zeros(m), np.eye(n), w.f, w.A,
-              w.bu, w.bl, w.sense)
+        p = QpProblem.allocate(n, m)  # a throwaway problem into throwaway arrays
+        _load(p.H, p.f, p.A, p.lb, p.ub, p.lower, p.upper, np.eye(n), np.zeros(n),
+              np.zeros((m, n)), np.zeros(n + m), np.zeros(n + m), np.zeros(n + m, np.int32))
 
     def solve(self, p: QpProblem) -> np.ndarray:
         w = self._w
