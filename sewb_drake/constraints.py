@@ -68,21 +68,29 @@ class Memory:
     # (num_obstacles,) the way the base drives out from under each ball's path (+1 ahead,
     # -1 back), 0 = none (landing.escape_sense); None: zeros
     landing_sense: np.ndarray | None = None
+    # (1,) the arc of the brake's escape (escape.py): its index + 1, 0 none; None: 0
+    escape_arc: np.ndarray | None = None
+    # (1,) consecutive ticks the soft brake has steered, this one included; None: 0
+    brake_ticks: np.ndarray | None = None
 
     def __post_init__(self):
         if self.landing_sense is None:
             self.landing_sense = np.zeros(len(self.base_side))
+        if self.escape_arc is None:
+            self.escape_arc = np.zeros(1)
+        if self.brake_ticks is None:
+            self.brake_ticks = np.zeros(1)
 
     @staticmethod
     def size(num_obstacles: int) -> int:
-        return 2 * num_obstacles + NU
+        return 2 * num_obstacles + NU + 2
 
     @staticmethod
     def view(x: np.ndarray, num_obstacles: int) -> Memory:
-        """The memory whose fields are views into x (2 num_obstacles + 9): writing them
+        """The memory whose fields are views into x (2 num_obstacles + 11): writing them
         writes x."""
-        n = num_obstacles
-        return Memory(x[:n], x[n:n + NU], x[n + NU:2 * n + NU])
+        n, k = num_obstacles, 2 * num_obstacles + NU
+        return Memory(x[:n], x[n:n + NU], x[n + NU:k], x[k:k + 1], x[k + 1:k + 2])
 
 
 @dc.dataclass
@@ -93,6 +101,9 @@ class Tick:
     barriers: Barriers
     u_d: np.ndarray  # (9,) nominal command
     memory: Memory  # read last tick's, write this tick's
+    # the obstacles' estimates (p, v, pred), each (n, 3) in W, for the brake's escape;
+    # None: not given (no escape)
+    threats: tuple | None = None
 
 
 def _arm_mask(inputs: str, g: np.ndarray) -> np.ndarray:

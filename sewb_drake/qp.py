@@ -259,19 +259,27 @@ class SoftBrakeSolver:
         self._ones = np.ones(m)
         self.last_status = ""
 
-    def solve(self, p: QpProblem, row_weight: np.ndarray | None = None) -> np.ndarray:
+    def solve(self, p: QpProblem, row_weight: np.ndarray | None = None,
+              base_box: tuple[float, float, float, float] | None = None) -> np.ndarray:
         """``row_weight`` (m,) scales rows (A and lower alike): the same constraint, its
-        violation costing that much more."""
+        violation costing that much more. ``base_box`` (v_lo, v_hi, omega_lo, omega_hi)
+        narrows the bounds of x_0 and x_1 (the base's inputs) to it, within p's."""
         n, q = self._n, self._p
         w = self._ones if row_weight is None else row_weight
         q.lb[:n], q.ub[:n] = p.lb, p.ub
+        if base_box is not None:
+            v_lo, v_hi, w_lo, w_hi = base_box
+            q.lb[0], q.ub[0] = max(q.lb[0], v_lo), min(q.ub[0], v_hi)
+            q.lb[1], q.ub[1] = max(q.lb[1], w_lo), min(q.ub[1], w_hi)
+            if not (q.lb[0] <= q.ub[0] and q.lb[1] <= q.ub[1]):  # then: stop
+                raise NoSolutionFound(self.name, f"base box {base_box} outside the bounds")
         used = p.lower > -INF / 2
         np.multiply(p.A, w[:, None], out=q.A[:, :n])
         q.lower[:] = np.where(used, p.lower * w, -INF)
         q.ub[n:] = np.where(used, INF, 0.0)  # unused rows: no slack
         x = self._inner.solve(q)
         self.last_status = self._inner.last_status
-        return np.clip(x[:n], p.lb, p.ub)
+        return np.clip(x[:n], q.lb[:n], q.ub[:n])
 
 
 def solve_checked(solver, p: QpProblem, tol: float = 1e-6) -> np.ndarray:

@@ -21,6 +21,7 @@ from sewb_drake.drivers.fci import FciDriver, validate_fci_driver
 from sewb_drake.drivers.ros import RosDriver, validate_ros_driver
 from sewb_drake.errors import ScenarioError
 from sewb_drake.obstacles import (
+    SPHERE_KINDS,
     SphereObstacle,
     StaticObstacle,
     realize_motion,
@@ -147,6 +148,17 @@ class ControllerConfig:
     # The barrier measures the way out along the heading; turning fast turns that way
     # itself (into a crate behind, say), which its first-order rows do not see.
     landing_turn_max: float = 0.5
+    # The brake's escape (sewb_drake/escape.py, not in the paper): once the soft brake has
+    # steered for escape_after_s, if a moving obstacle would hit the base where it stands
+    # within escape_horizon_s, the brake's (v, omega) is bounded to the constant-command
+    # arc that keeps the deck clearest over that horizon: at least landing_escape_speed
+    # along it, omega within landing_turn_max of the arc's.
+    brake_escape: bool = True
+    escape_horizon_s: float = 1.0  # how far ahead the arcs are scored [s]
+    escape_after_s: float = 0.05  # the brake has steered this long in a row first [s]
+    # The obstacle kinds it reads (SPHERE_KINDS): thrown and rolled balls, whose paths the
+    # predictor's constant-acceleration model follows; a hand-held pole's is a guess.
+    escape_kinds: list[str] = dc.field(default_factory=lambda: ["airborne", "ground"])
     gamma_jl: float = 0.1  # joint-limit barrier gain (Eq. jl) [1/s]
     gamma_sc: float = 0.1  # self-collision reach barrier gain (Eq. sc) [1/s]
     reach_max_m: float = 0.85  # p_max of the reach barrier [m]
@@ -346,8 +358,13 @@ def validate_scenario(s: Scenario) -> None:
     _check(0 < c.zeta < 1, "controller.zeta", c.zeta, "in (0, 1)")
     for key in ("cbf_alpha", "d_b", "d_m", "aci_gain_base", "aci_gain_arm", "softmin_z",
                 "gamma_jl", "gamma_sc", "reach_max_m", "cutoff_m", "landing_escape_speed",
-                "landing_horizon_s", "landing_turn_max"):
+                "landing_horizon_s", "landing_turn_max", "escape_horizon_s"):
         _check(_finite_pos(getattr(c, key)), f"controller.{key}", getattr(c, key), "> 0")
+    for i, kind in enumerate(c.escape_kinds):
+        _check(kind in SPHERE_KINDS, f"controller.escape_kinds[{i}]", kind,
+               f"one of {SPHERE_KINDS}")
+    _check(c.escape_after_s >= 0 and math.isfinite(c.escape_after_s),
+           "controller.escape_after_s", c.escape_after_s, ">= 0 [s]")
     _check(c.landing_escape_speed < s.robot.base_v_max, "controller.landing_escape_speed",
            c.landing_escape_speed, f"< robot.base_v_max = {s.robot.base_v_max} [m/s]")
     _check(c.distance_backend in ("scenegraph", "analytic"), "controller.distance_backend",

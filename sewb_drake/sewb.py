@@ -77,8 +77,10 @@ class Outcome:
 class SewbPolicy:
     """Builds and solves the primary QP; see the module docstring."""
 
-    def __init__(self, *, config: ControllerConfig, limits: RobotLimits, num_obstacles: int):
+    def __init__(self, *, config: ControllerConfig, limits: RobotLimits, num_obstacles: int,
+                 escape=None):
         self.config = config
+        self.escape = escape  # the brake's escape family (escape.BrakeEscape), or None
         self.limits = limits
         self.families = make_families(config, limits)
         # Variables: u (9), then one slack per possible ACI row (num_obstacles base + 1 arm)
@@ -229,13 +231,16 @@ class SewbPolicy:
                     status = e.status
                     self._keep_failure(e, p)
                     continue
+                tick.memory.brake_ticks[0] = 0.0
                 return Outcome(x[:NU], fallback, self._solver.last_status,
                                self._active(p, x, margin), self._num_used,
                                float(x[NU:].sum()))
         skip = ARM_DIRECTIONAL + BASE_DIRECTIONAL
         p = self.build_qp(tick, blocks, skip)
+        tick.memory.brake_ticks[0] += 1.0
+        arc = self.escape.bounds(tick) if self.escape is not None else None
         try:
-            x = self._soft.solve(p, self._row_urgency(blocks, skip))
+            x = self._soft.solve(p, self._row_urgency(blocks, skip), arc)
             return Outcome(x[:NU], Fallback.SOFT_BRAKE, self._soft.last_status, {},
                            self._num_used)
         except NoSolutionFound as e:

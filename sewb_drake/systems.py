@@ -21,6 +21,7 @@ from pydrake.systems.framework import (
 )
 
 from sewb_drake.constraints import Memory, Tick, cutoff_distance
+from sewb_drake.escape import BrakeEscape, EscapeModel, compile_escape
 from sewb_drake.kinematics import KinematicsEvaluator, point_gradients
 from sewb_drake.landing import (
     StaticFootprints,
@@ -61,6 +62,7 @@ STATUS_FIELDS = (
     "active_cbf",  # active CBF rows (base + arm)
     "active_aci",  # active ACI rows
     "aci_relaxation",  # sum of the soft ACI rows' slacks this tick
+    "escape_arc",  # the soft brake's escape arc this tick (escape.py): its index + 1, 0 none
 )
 STATUS = {name: i for i, name in enumerate(STATUS_FIELDS)}
 
@@ -73,6 +75,7 @@ STATUS = {name: i for i, name in enumerate(STATUS_FIELDS)}
     "solved", "fallback", "active_rows", "num_rows", "qp_failures", "fallbacks", "h_b_min",
     "h_m", "arm_distance_min", "nominal_ok", "bad_inputs", "base_aci_rows", "arm_aci_rows",
     "active_cbf", "active_aci", "aci_relaxation"))
+_ESCAPE_ARC = STATUS["escape_arc"]
 
 
 @numba.njit("void(f8[:], f8, f8, f8, f8, f8, f8, f8, f8, f8[:], f8[:], f8, f8, f8)",
@@ -337,7 +340,8 @@ class SewbController(LeafSystem):
         n_spheres = world.num_spheres
         self._num_obstacles = n_spheres + world.num_static
         self._policy = SewbPolicy(config=config, limits=limits,
-                                  num_obstacles=self._num_obstacles)
+                                  num_obstacles=self._num_obstacles,
+                                  escape=self._make_escape(config, world, limits))
         self._cutoff = cutoff_distance(config)
         self._m_arm = max(1, world.num_arm_geometries * self._num_obstacles)
         self._v_obstacles = np.zeros((self._num_obstacles, 3))
@@ -357,6 +361,30 @@ class SewbController(LeafSystem):
         self.DeclarePeriodicDiscreteUpdateEvent(1.0 / rate, 0.0, self._update)
         self.DeclareStateOutputPort("mm.velocity_commanded", self._u_state)
         self.DeclareStateOutputPort("sewb.status", self._status_state)
+
+    def _make_escape(self, config: ControllerConfig, world: WorldModel,
+                     limits: RobotLimits) -> BrakeEscape | None:
+        """The brake's escape (escape.py), if it is on, for SEWB with a deck-shaped base."""
+        read = np.array([kind in config.escape_kinds for kind in world.sphere_kinds], bool)
+        if not config.brake_escape or self._baseline is not None or not read.any():
+            return None
+        footprint = world.base_footprint()
+        if footprint is None:
+            raise ValueError("controller.brake_escape = true: needs the base's collision "
+                             "geometry to be one upright cylinder on its axis; set "
+                             "brake_escape: false for this robot model")
+        tip = np.full(world.num_spheres, -1, np.int64)
+        for k, pole in world.shafts.items():
+            tip[k] = pole
+        model = EscapeModel(footprint, StaticFootprints.from_statics(world.statics,
+                                                                     footprint.top_m),
+                            world.obstacle_radius, tip, float(limits.u_max[0]),
+                            float(limits.u_max[1]), config.safety_margin_m,
+                            config.escape_horizon_s)
+        compile_escape()
+        return BrakeEscape(model, config.landing_escape_speed, config.landing_turn_max,
+                           self._horizon, max(1, round(config.escape_after_s * config.rate_hz)),
+                           ignored=~read)
 
     def _landing(self, kin, p: np.ndarray, pred: np.ndarray, senses: np.ndarray) -> list:
         """The landing barriers of the balls that come down on the deck plane within the
@@ -434,7 +462,7 @@ class SewbController(LeafSystem):
             nominal = self._nominal_in.Eval(context)
             u_d, nominal_ok = nominal[:NU], float(nominal[NU])
             lap("nominal")
-            outcome = self._policy(Tick(kin, bars, u_d, memory))
+            outcome = self._policy(Tick(kin, bars, u_d, memory, (p, v, pred)))
             lap("primary_qp")
         active, arm = outcome.active, bars.arm
         base = bars.base
@@ -447,6 +475,8 @@ class SewbController(LeafSystem):
             nominal_ok, memory.base_side, memory.arm_l_prev,
             active.get("base_cbf", 0) + active.get("arm_cbf", 0),
             active.get("base_aci", 0) + active.get("arm_aci", 0), outcome.aci_relaxation)
+        status[_ESCAPE_ARC] = (memory.escape_arc[0] if outcome.fallback == Fallback.SOFT_BRAKE
+                               else 0.0)
         u = outcome.u
         if not all_finite(u):  # cannot happen after the policy's checks; belt and braces
             u = np.zeros(NU)

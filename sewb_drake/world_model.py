@@ -194,6 +194,8 @@ class WorldModel:
         self._sphere_bodies = []
         self._sphere_radius = np.array([0.0 if k in self.shafts else float(s.radius)
                                         for k, s in enumerate(spheres)])
+        # (num_spheres,) each obstacle's radius, a shaft's capsule's too [m]
+        self.obstacle_radius = np.array([float(s.radius) for s in spheres])
         for k, s in enumerate(spheres):
             self._sphere_bodies.append(self._add_sphere(s, f"{s.name}", s.kind,
                                                         lengths.get(k)))

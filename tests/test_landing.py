@@ -383,7 +383,7 @@ def test_the_footprint_is_read_from_the_model():
                                                    pytest.approx(z + length / 2))
 
 
-def _drop_on_deck(landing: bool):
+def _drop_on_deck(landing: bool, escape: bool = False):
     """The robot holds its EE; a ball drops from above onto the rear of its deck. The
     distance's normal points up, so moving the base does not change it to first order. The
     arm's rows act on the arm alone here (``arm_only``), so that only the base's own rows
@@ -394,15 +394,23 @@ def _drop_on_deck(landing: bool):
         "obstacles: [{name: drop, radius: 0.1, kind: airborne, motion: !Ballistic "
         "{launch_position: [-2.1, -1.5, 1.6], launch_velocity: [0.0, 0.0, 0.0], "
         "launch_time_s: 0.3, end_height_m: 0.15}}], "
-        f"controller: {{base_landing: {str(landing).lower()}, arm_cbf_inputs: arm_only}}}}"))
+        f"controller: {{base_landing: {str(landing).lower()}, arm_cbf_inputs: arm_only, "
+        f"brake_escape: {str(escape).lower()}}}}}"))
     _, metrics = simulate(with_controller(scenario, "sewb"), duration_s=1.2)
     return metrics
 
 
 def test_a_ball_dropped_onto_the_deck_is_dodged_only_with_the_landing_barrier():
+    """... or with the brake's escape (escape.py), which looks ahead too: the CBF rows
+    alone cannot move the base out from under it. With both, the landing barrier has the
+    ball (the escape leaves it alone)."""
     without, with_ = _drop_on_deck(False), _drop_on_deck(True)
     assert without["min_base_distance_m"] < 0  # the CBF rows cannot move a base sideways
     assert with_["collisions"] == 0 and with_["min_obstacle_distance_m"] > 0
+    escape_only = _drop_on_deck(False, escape=True)
+    assert escape_only["collisions"] == 0 and escape_only["min_obstacle_distance_m"] > 0
+    both = _drop_on_deck(True, escape=True)
+    assert both["min_obstacle_distance_m"] == with_["min_obstacle_distance_m"]
 
 
 def test_a_base_that_is_no_upright_cylinder_is_refused_with_the_switch_named(tmp_path):
@@ -421,4 +429,6 @@ def test_a_base_that_is_no_upright_cylinder_is_refused_with_the_switch_named(tmp
         MakeController(scenario)
     MakeController(with_controller(scenario, "neo"))  # the baselines have no landing rows
     off = dc.replace(scenario, controller=dc.replace(scenario.controller, base_landing=False))
-    MakeController(off)
+    with pytest.raises(ValueError, match="brake_escape"):  # the brake's escape reads it too
+        MakeController(off)
+    MakeController(dc.replace(off, controller=dc.replace(off.controller, brake_escape=False)))

@@ -1,0 +1,319 @@
+"""The brake's escape (sewb_drake/escape.py): its geometry against hand-computed values,
+its choice of arc, its rows, and the soft brake held to them."""
+
+import math
+
+import numpy as np
+import pytest
+
+from sewb_drake.constraints import Memory, Tick
+from sewb_drake.controller import MakeController
+from sewb_drake.escape import (
+    ARC_TURNS,
+    BrakeEscape,
+    EscapeModel,
+    _arc_clearance,
+    _point,
+    _static_distance,
+    accelerations,
+    choose_arc,
+)
+from sewb_drake.kinematics import Kinematics
+from sewb_drake.landing import SENSE_SWITCH_M, BaseFootprint, LandingBarrier, StaticFootprints
+from sewb_drake.robot import NU, RobotLimits
+from sewb_drake.scenario import ControllerConfig, RobotConfig, load_scenario, project_root
+from sewb_drake.scene_barriers import Barriers, BaseBarrier
+from sewb_drake.sewb import Fallback, SewbPolicy
+from sewb_drake.world_model import FAR_BELOW
+
+DECK = BaseFootprint(offset_m=0.1, radius_m=0.35, top_m=0.4)
+MARGIN = 0.05
+NO_STATICS = StaticFootprints()
+
+
+def _kin(x: float, y: float, phi: float) -> Kinematics:
+    return Kinematics.make(np.array([x, y, phi] + [0.0] * 7), np.zeros(3), np.zeros((6, NU)))
+
+
+def _model(radius=(0.1,), shaft_tip=(-1,), statics=NO_STATICS, horizon=1.0) -> EscapeModel:
+    return EscapeModel(DECK, statics, np.array(radius, float), np.array(shaft_tip, np.int64),
+                       v_max=1.5, omega_max=2.0, margin_m=MARGIN, horizon_s=horizon)
+
+
+def _clearances(model, kin, p, v, a=None, skip=None):
+    p, v = np.atleast_2d(np.asarray(p, float)), np.atleast_2d(np.asarray(v, float))
+    a = np.zeros_like(p) if a is None else np.atleast_2d(np.asarray(a, float))
+    out = np.empty(len(model.arcs))
+    skip = np.zeros(len(p), bool) if skip is None else skip
+    return model.clearances(kin, p, v, a, skip, out), out
+
+
+def _arc(model, v_sign, turn):
+    """The index of the arc (sign of v, omega / omega_max)."""
+    for i, (v, w) in enumerate(model.arcs):
+        if math.copysign(1.0, v) == v_sign and w == pytest.approx(turn * model.omega_max):
+            return i
+    raise AssertionError("no such arc")
+
+
+def test_a_ball_s_distance_to_the_deck_is_to_its_side_below_the_top_and_its_rim_above():
+    c = np.zeros(3)
+    # beside the cylinder at (0, 0): 1 m off the axis, 0.2 m up
+    assert _point(np.array([1.0, 0.0, 0.2]), c, c, 0.0, 0.0, 0.0, 0.35, 0.4, 0.1) == \
+        pytest.approx(1.0 - 0.35 - 0.1)
+    # above the rim: 0.3 m out, 0.4 m above the top
+    d = _point(np.array([0.65, 0.0, 0.8]), c, c, 0.0, 0.0, 0.0, 0.35, 0.4, 0.1)
+    assert d == pytest.approx(math.hypot(0.3, 0.4) - 0.1)
+    # above the deck: straight down to it
+    assert _point(np.array([0.1, 0.0, 0.9]), c, c, 0.0, 0.0, 0.0, 0.35, 0.4, 0.1) == \
+        pytest.approx(0.5 - 0.1)
+    # in time: 1 m/s towards it for 0.5 s, and a ball falls no further than the floor
+    p, v = np.array([2.0, 0.0, 0.2]), np.array([-1.0, 0.0, -3.0])
+    assert _point(p, v, c, 0.5, 0.0, 0.0, 0.35, 0.4, 0.1) == pytest.approx(1.5 - 0.45)
+    # not seen: no threat
+    nan = np.full(3, np.nan)
+    assert _point(nan, c, c, 0.1, 0.0, 0.0, 0.35, 0.4, 0.1) == math.inf
+
+
+def test_the_distance_to_the_map_is_to_the_outlines_grown_by_the_deck():
+    cylinders = np.array([[2.0, 0.0, 0.3]])
+    boxes = np.array([[0.0, 3.0, math.cos(0.3), math.sin(0.3), 0.5, 0.2]])
+    assert _static_distance(0.0, 0.0, cylinders, np.zeros((0, 6)), 0.4) == \
+        pytest.approx(2.0 - 0.3 - 0.4)
+    # the box, turned by 0.3 rad: a point on its local y axis 1 m out, and one at a corner
+    n = np.array([-math.sin(0.3), math.cos(0.3)])
+    q = np.array([0.0, 3.0]) + 1.0 * n
+    assert _static_distance(q[0], q[1], np.zeros((0, 3)), boxes, 0.4) == \
+        pytest.approx(1.0 - 0.2 - 0.4)
+    e = np.array([math.cos(0.3), math.sin(0.3)])
+    corner = np.array([0.0, 3.0]) + 0.5 * e + 0.2 * n + 0.3 * e + 0.4 * n
+    assert _static_distance(corner[0], corner[1], np.zeros((0, 3)), boxes, 0.0) == \
+        pytest.approx(0.5)
+    inside = np.array([0.0, 3.0]) + 0.1 * n  # 0.1 m inside the nearer face
+    assert _static_distance(inside[0], inside[1], np.zeros((0, 3)), boxes, 0.0) == \
+        pytest.approx(-0.1)
+    assert _static_distance(0.0, 0.0, np.zeros((0, 3)), np.zeros((0, 6)), 0.4) == math.inf
+
+
+def test_an_arc_puts_the_deck_where_the_unicycle_drives_it():
+    """A still ball 1 m from where the deck ends each arc: its clearance is then 1 m less
+    the radii, the least over the arc when the ball lies beyond the arc's end."""
+    R, r, T = DECK.radius_m, 0.1, 1.0
+    for v, w, phi0 in ((1.5, 0.0, 0.3), (-1.5, 2.0, 0.0), (1.5, -1.0, 1.0)):
+        phi = phi0 + w * T
+        if w:
+            x = v / w * (math.sin(phi) - math.sin(phi0))
+            y = -v / w * (math.cos(phi) - math.cos(phi0))
+        else:
+            x, y = v * T * math.cos(phi0), v * T * math.sin(phi0)
+        c = np.array([x + DECK.offset_m * math.cos(phi), y + DECK.offset_m * math.sin(phi)])
+        start = np.array([DECK.offset_m * math.cos(phi0), DECK.offset_m * math.sin(phi0)])
+        away = (c - start) / np.linalg.norm(c - start)
+        ball = np.array([*(c + 1.0 * away), 0.2])[None, :]
+        z = np.zeros((1, 3))
+        C = _arc_clearance(v, w, 0.0, 0.0, phi0, DECK.offset_m, R, DECK.top_m, ball, z, z,
+                           np.array([r]), np.full(1, -1, np.int64), np.zeros(1, bool),
+                           np.zeros((0, 3)), np.zeros((0, 6)), R, T, True)
+        assert C == pytest.approx(1.0 - R - r, abs=1e-9)
+
+
+def test_a_ball_coming_along_the_heading_is_escaped_backwards():
+    """A ball 1.5 m ahead of the deck centre coming back at 2 m/s at deck height: standing
+    is hit; every arc back keeps more than every arc ahead; the rows ask for reverse at s
+    with the turn within omega_L of the arc's."""
+    model = _model()
+    kin = _kin(0.0, 0.0, 0.0)
+    stay, C = _clearances(model, kin, [1.6, 0.0, 0.3], [-2.0, 0.0, 0.0])
+    assert stay < 0
+    ahead = [C[_arc(model, 1.0, k)] for k in ARC_TURNS]
+    back = [C[_arc(model, -1.0, k)] for k in ARC_TURNS]
+    assert min(back) > max(ahead)
+    arc = choose_arc(stay, C, -1)
+    assert model.arcs[arc, 0] < 0
+
+    config = ControllerConfig()
+    family = BrakeEscape(model, config.landing_escape_speed, config.landing_turn_max, 0.25)
+    memory = Memory(np.zeros(1), np.zeros(NU), brake_ticks=np.ones(1))
+    p = np.array([[1.6, 0.0, 0.3]])
+    v = np.array([[-2.0, 0.0, 0.0]])
+    tick = Tick(kin, Barriers([], None, []), np.zeros(NU), memory, (p, v, p + 0.25 * v))
+    box = family.bounds(tick)
+    assert memory.escape_arc[0] == arc + 1  # kept for the next tick
+    w, L = model.arcs[arc, 1], config.landing_turn_max
+    assert box == pytest.approx((-1.5, -config.landing_escape_speed, max(w - L, -2.0),
+                                 min(w + L, 2.0)))
+
+
+def test_no_escape_while_standing_is_clear_or_the_landing_barrier_drives_out():
+    model = _model()
+    kin = _kin(0.0, 0.0, 0.0)
+    config = ControllerConfig()
+    family = BrakeEscape(model, config.landing_escape_speed, config.landing_turn_max, 0.25)
+    # going away, or passing 1 m beside: clear standing
+    for v in ([2.0, 0.0, 0.0], [0.0, 2.0, 0.0]):
+        p = np.array([[1.6, -1.0 if v[1] else 0.0, 0.3]])
+        vv = np.array([v])
+        memory = Memory(np.zeros(1), np.zeros(NU), escape_arc=np.array([3.0]),
+                        brake_ticks=np.ones(1))
+        tick = Tick(kin, Barriers([], None, []), np.zeros(NU), memory, (p, vv, p + 0.25 * vv))
+        assert family.bounds(tick) is None
+        assert memory.escape_arc[0] == 0.0  # the lock is let go
+    # coming at it, but the landing barrier drives the deck out of that ball's path
+    p, v = np.array([[1.6, 0.0, 0.3]]), np.array([[-2.0, 0.0, 0.0]])
+    landing = LandingBarrier(0, -0.1, -0.2, 0.3, np.zeros(NU), np.zeros(2))
+    memory = Memory(np.zeros(1), np.zeros(NU), brake_ticks=np.ones(1))
+    tick = Tick(kin, Barriers([], None, [], [landing]), np.zeros(NU), memory,
+                (p, v, p + 0.25 * v))
+    assert family.bounds(tick) is None
+    # beside a wall, with no ball: standing is no threat (the wall only scores the arcs)
+    walled = _model(statics=StaticFootprints(cylinders=np.array([[0.5, 0.0, 0.1]])))
+    stay, C = _clearances(walled, kin, [[np.nan] * 3], [[np.nan] * 3])
+    assert stay == math.inf and C[_arc(walled, 1.0, 0.0)] < 0
+    # balls not thrown yet, parked far below the floor (the predictor's FAR_BELOW), under
+    # the base: not in the scene (the floor would otherwise lift them up to it)
+    parked = np.tile(FAR_BELOW, (2, 1))
+    stay, _ = _clearances(model, _kin(0.0, 0.0, 0.0), parked, np.zeros((2, 3)))
+    assert stay == math.inf
+    # a ball with a landing row that clears is left to it: the other ball alone counts
+    stay, _ = _clearances(model, kin, [[1.6, 0.0, 0.3]], [[-2.0, 0.0, 0.0]],
+                          skip=np.array([True]))
+    assert stay == math.inf
+
+
+def test_the_arc_is_kept_until_another_is_clearly_better():
+    C = np.array([0.1, 0.15, -0.3, 0.12])
+    assert choose_arc(-0.1, C, -1) == 1
+    assert choose_arc(-0.1, C, 3) == 3  # 0.15 < 0.12 + SENSE_SWITCH_M
+    C[1] = 0.12 + SENSE_SWITCH_M + 0.01
+    assert choose_arc(-0.1, C, 3) == 1
+    assert choose_arc(0.0, C, 3) == -1  # standing clear: none
+
+
+def test_a_shaft_sweeping_through_the_deck_counts_though_its_tip_passes_beside():
+    """A pole's tip passes 1 m to the side while its shaft (tip to marker) lies across the
+    deck's path: the shaft's points make standing unsafe."""
+    model = _model(radius=(0.04, 0.015), shaft_tip=(-1, 0))
+    kin = _kin(0.0, 0.0, 0.0)
+    tip, hands = [0.1, 1.2, 0.3], [0.1, -1.2, 0.3]  # the shaft crosses the deck centre
+    stay, _ = _clearances(model, kin, [tip, hands], [[0.0, 0.0, 0.0]] * 2)
+    assert stay == pytest.approx(-DECK.radius_m - 0.015 - MARGIN, abs=0.02)
+    tip_only = _model(radius=(0.04,), shaft_tip=(-1,))
+    stay_tip, _ = _clearances(tip_only, kin, [tip], [[0.0, 0.0, 0.0]])
+    assert stay_tip > 0.5
+
+
+def test_a_wall_behind_makes_the_way_ahead_the_escape():
+    """A ball coming from ahead, a wall 0.2 m behind the deck: the arcs back run into the
+    wall, so an arc ahead (turning out of the ball's path) is chosen."""
+    # the wall's face 0.2 m behind the deck's rear (deck centre 0.1, radius 0.35)
+    statics = StaticFootprints(boxes=np.array([[-0.5, 0.0, 1.0, 0.0, 0.05, 2.0]]))
+    model = _model(statics=statics)
+    kin = _kin(0.0, 0.0, 0.0)
+    stay, C = _clearances(model, kin, [2.4, 0.0, 0.3], [-2.0, 0.0, 0.0])
+    assert stay < 0
+    arc = choose_arc(stay, C, -1)
+    assert model.arcs[arc, 0] > 0 and model.arcs[arc, 1] != 0.0
+    assert max(C[_arc(model, -1.0, k)] for k in ARC_TURNS) < 0
+
+
+def test_the_acceleration_read_back_from_the_prediction_and_its_cap():
+    p = np.array([[0.0, 0.0, 1.0], [0.0, 0.0, 1.0]])
+    v = np.array([[1.0, 0.0, 0.0], [0.0, 0.0, 0.0]])
+    a_true = np.array([[0.0, 0.0, -9.81], [100.0, 0.0, 0.0]])
+    dt = 0.25
+    pred = p + v * dt + 0.5 * a_true * dt * dt
+    a = accelerations(p, v, pred, dt, np.empty_like(p))
+    np.testing.assert_allclose(a[0], a_true[0], atol=1e-12)
+    np.testing.assert_allclose(a[1], [12.0, 0.0, 0.0], atol=1e-12)  # capped
+
+
+def test_the_soft_brake_drives_the_escape_s_arc():
+    """A base CBF row that cannot hold (its obstacle closing faster than the base can
+    back off), and a ball coming along the heading: the brake's command backs at no less
+    than s, turning within omega_L of the arc's turn (without the escape the least
+    violation spins the base at its yaw limit)."""
+    config = ControllerConfig(aci_base=False, aci_arm=False)
+    limits = RobotLimits.from_config(RobotConfig())
+    model = _model()
+    escape = BrakeEscape(model, config.landing_escape_speed, config.landing_turn_max, 0.25)
+    q = np.array([0.0, 0.0, 0.0, 0.0, -0.785, 0.0, -2.356, 0.0, 1.571, 0.785])
+    kin = Kinematics.make(q, np.zeros(3), np.zeros((6, NU)))  # the arm inside its limits
+    p, v = np.array([[1.6, 0.0, 0.3]]), np.array([[-2.0, 0.0, 0.0]])
+    grad = np.zeros(NU)
+    grad[0], grad[1] = -1.0, 0.3  # backing and turning both open the distance
+    # closing at 3 m/s: the row asks grad . u >= 2.9, and 2.1 is the most the bounds give
+    base = BaseBarrier(0, 0.05, grad, grad, np.array([-1.0, 0.0, 0.0]), np.zeros(3),
+                       np.array([-3.0, 0.0, 0.0]))
+
+    def command(with_escape):
+        policy = SewbPolicy(config=config, limits=limits, num_obstacles=1,
+                            escape=escape if with_escape else None)
+        tick = Tick(kin, Barriers([base], None, [base]), np.zeros(NU),
+                    Memory(np.zeros(1), np.zeros(NU)), (p, v, p + 0.25 * v))
+        return policy(tick)
+
+    out = command(True)
+    assert out.fallback == Fallback.SOFT_BRAKE
+    stay, C = _clearances(model, kin, p, v)
+    w = model.arcs[choose_arc(stay, C, -1), 1]
+    assert out.u[0] <= -config.landing_escape_speed + 1e-6
+    assert abs(out.u[1] - w) <= config.landing_turn_max + 1e-6
+    plain = command(False)
+    assert plain.fallback == Fallback.SOFT_BRAKE
+    assert abs(plain.u[1]) == pytest.approx(limits.u_max[1])  # spins at its limit
+
+
+def test_the_escape_acts_once_the_brake_has_steered_long_enough_and_counts_anew():
+    """With after_ticks = 3 the first two brake ticks are the plain brake's; the third is
+    held to the arc. A tick the full QP solves sets the count back to zero."""
+    config = ControllerConfig(aci_base=False, aci_arm=False)
+    limits = RobotLimits.from_config(RobotConfig())
+    escape = BrakeEscape(_model(), config.landing_escape_speed, config.landing_turn_max, 0.25,
+                         after_ticks=3)
+    policy = SewbPolicy(config=config, limits=limits, num_obstacles=1, escape=escape)
+    q = np.array([0.0, 0.0, 0.0, 0.0, -0.785, 0.0, -2.356, 0.0, 1.571, 0.785])
+    kin = Kinematics.make(q, np.zeros(3), np.zeros((6, NU)))
+    p, v = np.array([[1.6, 0.0, 0.3]]), np.array([[-2.0, 0.0, 0.0]])
+    grad = np.zeros(NU)
+    grad[0], grad[1] = -1.0, 0.3
+    memory = Memory(np.zeros(1), np.zeros(NU))
+
+    def tick(closing):
+        base = BaseBarrier(0, 0.05, grad, grad, np.array([-1.0, 0.0, 0.0]), np.zeros(3),
+                           np.array([-closing, 0.0, 0.0]))
+        return policy(Tick(kin, Barriers([base], None, [base]), np.zeros(NU), memory,
+                           (p, v, p + 0.25 * v)))
+
+    first = [tick(3.0).u for _ in range(2)]
+    assert [abs(u[1]) for u in first] == pytest.approx([limits.u_max[1]] * 2)
+    assert memory.escape_arc[0] == 0
+    u = tick(3.0).u
+    assert memory.brake_ticks[0] == 3 and memory.escape_arc[0] > 0
+    v_arc, w_arc = escape.model.arcs[int(memory.escape_arc[0]) - 1]
+    assert v_arc < 0 and u[0] <= -config.landing_escape_speed + 1e-9
+    assert abs(u[1] - w_arc) <= config.landing_turn_max + 1e-9
+    assert tick(0.0).fallback == Fallback.NONE  # closing at 0: the full QP solves
+    assert memory.brake_ticks[0] == 0
+    assert abs(tick(3.0).u[1]) == pytest.approx(limits.u_max[1])  # counting again
+
+
+def test_the_escape_reads_the_kinds_it_is_given():
+    """By default it reads thrown and rolled balls: Exp 3b's poles give no escape, Exp 2's
+    balls do; with the poles' kinds added it reads the poles and their shafts."""
+    root = project_root() / "diagrams"
+    poles = load_scenario(root / "exp3b_two_poles.yaml")
+    assert MakeController(poles).sewb.policy.escape is None
+    balls = MakeController(load_scenario(root / "exp2_flying_balls.yaml")).sewb.policy.escape
+    assert balls is not None and not balls.ignored.any()
+    every = load_scenario(root / "exp3b_two_poles.yaml",
+                          overrides="controller: {escape_kinds: [pole, shaft]}")
+    escape = MakeController(every).sewb.policy.escape
+    assert escape is not None and not escape.ignored.any()
+    tips = load_scenario(root / "exp3b_two_poles.yaml",
+                         overrides="controller: {escape_kinds: [pole]}")
+    escape = MakeController(tips).sewb.policy.escape
+    kinds = [o.kind for o in tips.obstacles]
+    np.testing.assert_array_equal(escape.ignored, [k != "pole" for k in kinds])
+    off = load_scenario(root / "exp2_flying_balls.yaml",
+                        overrides="controller: {brake_escape: false}")
+    assert MakeController(off).sewb.policy.escape is None
