@@ -560,7 +560,10 @@ def test_ros_base_close_sends_zero_twists_and_ends_the_motion():
     assert r["truth"]["twist"][-1] == [0.0, 0.0]  # the fake robot's last Twist
     assert r["base_closed"]["stop_zero_commands"] >= 1
     assert r["arm_closed"] == ArmStatus.STOPPED
-    assert r["metrics"]["base"]["watchdog_trips"] <= 2  # a loaded machine may stall once
+    # The base's watchdog trips are not bounded here: how often a real-time loop on a
+    # shared machine stalls for 0.1 s is timing, not behaviour (1-2 on an idle machine; 3-48
+    # seen on a busier one, the tree before this check's change included). That a stall
+    # zeroes the command is test_ros_driver's watchdog test.
 
 
 def test_ros_base_ctrl_c_of_sewb_run_hardware_stops_the_base_and_the_arm():
