@@ -91,6 +91,12 @@ class EscapeModel:
         """C of each arc into ``out`` (A,) [m]; returns C_0, standing, of the moving
         obstacles alone (standing near a wall is no threat). ``skip`` (n,) bool: obstacles
         left out."""
+        n = len(self.radius)
+        if not (p.shape == v.shape == a.shape == (n, 3) and skip.shape == (n,)
+                and out.shape == (len(self.arcs),)):  # the compiled loop reads them unchecked
+            raise ValueError(f"EscapeModel.clearances: p, v, a {p.shape}, {v.shape}, "
+                             f"{a.shape}, skip {skip.shape}, out {out.shape}: expected "
+                             f"({n}, 3) each, ({n},) and ({len(self.arcs)},)")
         fp = self.footprint
         args = (float(kin.p_axle[0]), float(kin.p_axle[1]), kin.phi, fp.offset_m,
                 fp.radius_m, fp.top_m, p, v, a, self.radius + self.margin_m, self.shaft_tip,

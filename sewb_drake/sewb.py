@@ -72,6 +72,7 @@ class Outcome:
     active: dict[str, int]  # active rows per family
     num_rows: int
     aci_relaxation: float = 0.0  # sum of the soft ACI rows' slacks
+    escape_arc: int = 0  # the brake's escape arc that bounded the command (index + 1), 0 none
 
 
 class SewbPolicy:
@@ -242,7 +243,8 @@ class SewbPolicy:
         try:
             x = self._soft.solve(p, self._row_urgency(blocks, skip), arc)
             return Outcome(x[:NU], Fallback.SOFT_BRAKE, self._soft.last_status, {},
-                           self._num_used)
+                           self._num_used,
+                           escape_arc=int(tick.memory.escape_arc[0]) if arc is not None else 0)
         except NoSolutionFound as e:
             status = e.status
         return Outcome(np.zeros(NU), Fallback.STOP, status, {}, self._num_used)

@@ -475,8 +475,7 @@ class SewbController(LeafSystem):
             nominal_ok, memory.base_side, memory.arm_l_prev,
             active.get("base_cbf", 0) + active.get("arm_cbf", 0),
             active.get("base_aci", 0) + active.get("arm_aci", 0), outcome.aci_relaxation)
-        status[_ESCAPE_ARC] = (memory.escape_arc[0] if outcome.fallback == Fallback.SOFT_BRAKE
-                               else 0.0)
+        status[_ESCAPE_ARC] = outcome.escape_arc
         u = outcome.u
         if not all_finite(u):  # cannot happen after the policy's checks; belt and braces
             u = np.zeros(NU)

@@ -171,9 +171,12 @@ def test_no_escape_while_standing_is_clear_or_the_landing_barrier_drives_out():
     assert stay == math.inf and C[_arc(walled, 1.0, 0.0)] < 0
     # balls not thrown yet, parked far below the floor (the predictor's FAR_BELOW), under
     # the base: not in the scene (the floor would otherwise lift them up to it)
+    two = _model(radius=(0.1, 0.1), shaft_tip=(-1, -1))
     parked = np.tile(FAR_BELOW, (2, 1))
-    stay, _ = _clearances(model, _kin(0.0, 0.0, 0.0), parked, np.zeros((2, 3)))
+    stay, _ = _clearances(two, _kin(0.0, 0.0, 0.0), parked, np.zeros((2, 3)))
     assert stay == math.inf
+    with pytest.raises(ValueError, match=r"expected \(2, 3\)"):  # read unchecked: refused
+        _clearances(two, _kin(0.0, 0.0, 0.0), parked[:1], np.zeros((1, 3)))
     # a ball with a landing row that clears is left to it: the other ball alone counts
     stay, _ = _clearances(model, kin, [[1.6, 0.0, 0.3]], [[-2.0, 0.0, 0.0]],
                           skip=np.array([True]))
@@ -284,11 +287,13 @@ def test_the_escape_acts_once_the_brake_has_steered_long_enough_and_counts_anew(
         return policy(Tick(kin, Barriers([base], None, [base]), np.zeros(NU), memory,
                            (p, v, p + 0.25 * v)))
 
-    first = [tick(3.0).u for _ in range(2)]
-    assert [abs(u[1]) for u in first] == pytest.approx([limits.u_max[1]] * 2)
-    assert memory.escape_arc[0] == 0
-    u = tick(3.0).u
+    first = [tick(3.0) for _ in range(2)]
+    assert [abs(o.u[1]) for o in first] == pytest.approx([limits.u_max[1]] * 2)
+    assert memory.escape_arc[0] == 0 and [o.escape_arc for o in first] == [0, 0]
+    third = tick(3.0)
+    u = third.u
     assert memory.brake_ticks[0] == 3 and memory.escape_arc[0] > 0
+    assert third.escape_arc == memory.escape_arc[0]  # what sewb.status reports
     v_arc, w_arc = escape.model.arcs[int(memory.escape_arc[0]) - 1]
     assert v_arc < 0 and u[0] <= -config.landing_escape_speed + 1e-9
     assert abs(u[1] - w_arc) <= config.landing_turn_max + 1e-9
