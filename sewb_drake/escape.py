@@ -102,9 +102,7 @@ class EscapeModel:
                 fp.radius_m, fp.top_m, p, v, a, self.radius + self.margin_m, self.shaft_tip,
                 skip, self.statics.cylinders, self.statics.boxes, fp.radius_m + self.margin_m,
                 self.horizon_s)
-        for i in range(len(self.arcs)):
-            out[i] = _arc_clearance(self.arcs[i, 0], self.arcs[i, 1], *args, True)
-        return _arc_clearance(0.0, 0.0, *args, False)  # the moving obstacles' threat only
+        return _clearances(self.arcs, out, *args)
 
 
 def choose_arc(stay: float, clearance: np.ndarray, locked: int) -> int:
@@ -116,6 +114,19 @@ def choose_arc(stay: float, clearance: np.ndarray, locked: int) -> int:
     if locked >= 0 and not clearance[best] > clearance[locked] + SENSE_SWITCH_M:
         return locked
     return best
+
+
+@numba.njit(cache=True)
+def _clearances(arcs, out, x0, y0, phi0, offset, R, top, p, v, a, radius, shaft_tip, skip,
+                cylinders, boxes, grown, horizon):
+    """Every arc's C into ``out``, and C_0 (standing, the moving obstacles alone): one
+    compiled call, not one per arc (each call unboxes sixteen arguments)."""
+    for i in range(arcs.shape[0]):
+        out[i] = _arc_clearance(arcs[i, 0], arcs[i, 1], x0, y0, phi0, offset, R, top, p, v,
+                                a, radius, shaft_tip, skip, cylinders, boxes, grown, horizon,
+                                True)
+    return _arc_clearance(0.0, 0.0, x0, y0, phi0, offset, R, top, p, v, a, radius, shaft_tip,
+                          skip, cylinders, boxes, grown, horizon, False)
 
 
 @numba.njit(cache=True)
@@ -267,3 +278,6 @@ def compile_escape() -> None:
     _arc_clearance(1.0, 1.0, 0.0, 0.0, 0.0, 0.1, 0.3, 0.4, z, z, z, np.ones(1),
                    np.full(1, -1, np.int64), np.zeros(1, bool), np.zeros((1, 3)),
                    np.zeros((1, 6)), 0.3, 1.0, True)
+    _clearances(np.ones((1, 2)), np.zeros(1), 0.0, 0.0, 0.0, 0.1, 0.3, 0.4, z, z, z,
+                np.ones(1), np.full(1, -1, np.int64), np.zeros(1, bool), np.zeros((1, 3)),
+                np.zeros((1, 6)), 0.3, 1.0)
