@@ -426,12 +426,20 @@ def test_sewb_commands_move_the_arm_and_the_joints_follow_them():
     assert moved.max() > 0.1, moved  # SEWB drove the arm towards its target
     # Velocities: measured vs sent at the same instant (the servo lags a few ms).
     assert np.abs(dq - dq_sent).max() < 0.1, np.abs(dq - dq_sent).max(axis=0)
-    # Positions: measured vs the sent velocities integrated over the robot's cycles.
-    # franka-sim's physics may fall behind its clock on a loaded machine (it logs "x
-    # real time"), which shows as a relative error, hence 25 % of the motion + 0.02 rad.
-    travelled = np.abs(q_commanded - q_commanded[0]).max(axis=0)
-    error = np.abs(q - q_commanded).max(axis=0)
-    assert np.all(error <= 0.25 * travelled + 0.02), (error, travelled)
+    # Positions: measured vs the sent velocities integrated over the robot's cycles. On a
+    # loaded machine the two clocks part: franka-sim's physics falls behind its own (it
+    # logs "x real time"), and the client's 1 kHz callbacks, which count the cycles, come
+    # late or merge. Measured against that integral the joints have travelled 0.7 to
+    # 1.25 times as far, the same on every joint, by machine. So the check is the path's
+    # shape: each joint that moves follows its commanded motion (correlation > 0.95) and
+    # travels between half and 1.5 times as far (+ 0.02 rad).
+    measured, commanded = q - q[0], q_commanded - q_commanded[0]
+    travelled = np.abs(commanded).max(axis=0)
+    went = np.abs(measured).max(axis=0)
+    assert np.all(went <= 1.5 * travelled + 0.02), (went, travelled)
+    assert np.all(went >= 0.5 * travelled - 0.02), (went, travelled)
+    for j in np.flatnonzero(travelled > 0.05):
+        assert np.corrcoef(measured[:, j], commanded[:, j])[0, 1] > 0.95, j
     assert r["status_running"][0] in (ArmStatus.RUNNING, ArmStatus.WATCHDOG)
 
 
