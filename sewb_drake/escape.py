@@ -60,6 +60,7 @@ import numpy as np
 
 from sewb_drake.kinematics import Kinematics
 from sewb_drake.landing import SENSE_SWITCH_M, BaseFootprint, StaticFootprints
+from sewb_drake.primitive_distances import _sdf_rect
 
 ACCEL_CAP_M_S2 = 12.0  # the estimate's acceleration is capped at this [m/s^2] (g fits)
 SAMPLES = 20  # times in (0, T] where the clearance is read
@@ -80,11 +81,13 @@ class EscapeModel:
     margin_m: float  # safety margin [m]
     horizon_s: float  # T [s]
     arcs: np.ndarray = dc.field(init=False)  # (A, 2) (v, omega) of each arc
+    reach: np.ndarray = dc.field(init=False)  # (n,) each radius plus the margin [m]
 
     def __post_init__(self):
         arcs = [(sense * self.v_max, k * self.omega_max) for sense in (1.0, -1.0)
                 for k in ARC_TURNS]
         object.__setattr__(self, "arcs", np.array(arcs))
+        object.__setattr__(self, "reach", self.radius + self.margin_m)
 
     def clearances(self, kin: Kinematics, p: np.ndarray, v: np.ndarray, a: np.ndarray,
                    skip: np.ndarray, out: np.ndarray) -> float:
@@ -99,7 +102,7 @@ class EscapeModel:
                              f"({n}, 3) each, ({n},) and ({len(self.arcs)},)")
         fp = self.footprint
         args = (float(kin.p_axle[0]), float(kin.p_axle[1]), kin.phi, fp.offset_m,
-                fp.radius_m, fp.top_m, p, v, a, self.radius + self.margin_m, self.shaft_tip,
+                fp.radius_m, fp.top_m, p, v, a, self.reach, self.shaft_tip,
                 skip, self.statics.cylinders, self.statics.boxes, fp.radius_m + self.margin_m,
                 self.horizon_s)
         return _clearances(self.arcs, out, *args)
@@ -121,17 +124,18 @@ def _clearances(arcs, out, x0, y0, phi0, offset, R, top, p, v, a, radius, shaft_
                 cylinders, boxes, grown, horizon):
     """Every arc's C into ``out``, and C_0 (standing, the moving obstacles alone): one
     compiled call, not one per arc (each call unboxes sixteen arguments)."""
+    grad = np.empty(2)  # scratch of the distance to a box
     for i in range(arcs.shape[0]):
         out[i] = _arc_clearance(arcs[i, 0], arcs[i, 1], x0, y0, phi0, offset, R, top, p, v,
                                 a, radius, shaft_tip, skip, cylinders, boxes, grown, horizon,
-                                True)
+                                True, grad)
     return _arc_clearance(0.0, 0.0, x0, y0, phi0, offset, R, top, p, v, a, radius, shaft_tip,
-                          skip, cylinders, boxes, grown, horizon, False)
+                          skip, cylinders, boxes, grown, horizon, False, grad)
 
 
 @numba.njit(cache=True)
 def _arc_clearance(v_base, w_base, x0, y0, phi0, offset, R, top, p, v, a, radius, shaft_tip,
-                   skip, cylinders, boxes, grown, horizon, with_statics):
+                   skip, cylinders, boxes, grown, horizon, with_statics, grad):
     best = math.inf
     n = p.shape[0]
     for i in range(1, SAMPLES + 1):  # from the first sample on: tau = 0 is the same for all
@@ -146,7 +150,7 @@ def _arc_clearance(v_base, w_base, x0, y0, phi0, offset, R, top, p, v, a, radius
             y = y0 + v_base * tau * math.sin(phi0)
         bx, by = x + offset * math.cos(phi), y + offset * math.sin(phi)
         if with_statics:
-            best = min(best, _static_distance(bx, by, cylinders, boxes, grown))
+            best = min(best, _static_distance(bx, by, cylinders, boxes, grown, grad))
         for k in range(n):
             if skip[k]:
                 continue
@@ -194,21 +198,18 @@ def _point(p, v, a, tau, bx, by, R, top, r):
 
 
 @numba.njit(cache=True)
-def _static_distance(bx, by, cylinders, boxes, grown):
+def _static_distance(bx, by, cylinders, boxes, grown, grad):
     """Signed distance [m] of the point (bx, by) to the nearest outline grown by ``grown``
-    (upright cylinders (x, y, r), boxes (x, y, cos, sin, hx, hy); inf if none)."""
+    (upright cylinders (x, y, r), boxes (x, y, cos, sin, hx, hy); inf if none). ``grad``
+    (2,): scratch for _sdf_rect's gradient, not read."""
     best = math.inf
     for i in range(cylinders.shape[0]):
         best = min(best, math.hypot(bx - cylinders[i, 0], by - cylinders[i, 1])
                    - cylinders[i, 2] - grown)
     for i in range(boxes.shape[0]):
         x, y, cs, sn, hx, hy = boxes[i]
-        px = abs(cs * (bx - x) + sn * (by - y)) - hx
-        py = abs(-sn * (bx - x) + cs * (by - y)) - hy
-        if px > 0.0 or py > 0.0:
-            d = math.hypot(max(px, 0.0), max(py, 0.0))
-        else:
-            d = max(px, py)
+        d = _sdf_rect(cs * (bx - x) + sn * (by - y), -sn * (bx - x) + cs * (by - y), hx, hy,
+                      grad)
         best = min(best, d - grown)
     return best
 
@@ -270,14 +271,12 @@ class BrakeEscape:
                 min(w_arc + self.turn_band, w_max))
 
 
-
-
 def compile_escape() -> None:
     """Compiles (or loads from numba's cache) the compiled loops, so that no tick does."""
     z = np.zeros((1, 3))
     _arc_clearance(1.0, 1.0, 0.0, 0.0, 0.0, 0.1, 0.3, 0.4, z, z, z, np.ones(1),
                    np.full(1, -1, np.int64), np.zeros(1, bool), np.zeros((1, 3)),
-                   np.zeros((1, 6)), 0.3, 1.0, True)
+                   np.zeros((1, 6)), 0.3, 1.0, True, np.zeros(2))
     _clearances(np.ones((1, 2)), np.zeros(1), 0.0, 0.0, 0.0, 0.1, 0.3, 0.4, z, z, z,
                 np.ones(1), np.full(1, -1, np.int64), np.zeros(1, bool), np.zeros((1, 3)),
                 np.zeros((1, 6)), 0.3, 1.0)

@@ -29,6 +29,7 @@ from sewb_drake.world_model import FAR_BELOW
 DECK = BaseFootprint(offset_m=0.1, radius_m=0.35, top_m=0.4)
 MARGIN = 0.05
 NO_STATICS = StaticFootprints()
+G2 = np.zeros(2)  # _static_distance's scratch
 
 
 def _kin(x: float, y: float, phi: float) -> Kinematics:
@@ -78,21 +79,21 @@ def test_a_ball_s_distance_to_the_deck_is_to_its_side_below_the_top_and_its_rim_
 def test_the_distance_to_the_map_is_to_the_outlines_grown_by_the_deck():
     cylinders = np.array([[2.0, 0.0, 0.3]])
     boxes = np.array([[0.0, 3.0, math.cos(0.3), math.sin(0.3), 0.5, 0.2]])
-    assert _static_distance(0.0, 0.0, cylinders, np.zeros((0, 6)), 0.4) == \
+    assert _static_distance(0.0, 0.0, cylinders, np.zeros((0, 6)), 0.4, G2) == \
         pytest.approx(2.0 - 0.3 - 0.4)
     # the box, turned by 0.3 rad: a point on its local y axis 1 m out, and one at a corner
     n = np.array([-math.sin(0.3), math.cos(0.3)])
     q = np.array([0.0, 3.0]) + 1.0 * n
-    assert _static_distance(q[0], q[1], np.zeros((0, 3)), boxes, 0.4) == \
+    assert _static_distance(q[0], q[1], np.zeros((0, 3)), boxes, 0.4, G2) == \
         pytest.approx(1.0 - 0.2 - 0.4)
     e = np.array([math.cos(0.3), math.sin(0.3)])
     corner = np.array([0.0, 3.0]) + 0.5 * e + 0.2 * n + 0.3 * e + 0.4 * n
-    assert _static_distance(corner[0], corner[1], np.zeros((0, 3)), boxes, 0.0) == \
+    assert _static_distance(corner[0], corner[1], np.zeros((0, 3)), boxes, 0.0, G2) == \
         pytest.approx(0.5)
     inside = np.array([0.0, 3.0]) + 0.1 * n  # 0.1 m inside the nearer face
-    assert _static_distance(inside[0], inside[1], np.zeros((0, 3)), boxes, 0.0) == \
+    assert _static_distance(inside[0], inside[1], np.zeros((0, 3)), boxes, 0.0, G2) == \
         pytest.approx(-0.1)
-    assert _static_distance(0.0, 0.0, np.zeros((0, 3)), np.zeros((0, 6)), 0.4) == math.inf
+    assert _static_distance(0.0, 0.0, np.zeros((0, 3)), np.zeros((0, 6)), 0.4, G2) == math.inf
 
 
 def test_an_arc_puts_the_deck_where_the_unicycle_drives_it():
@@ -113,7 +114,7 @@ def test_an_arc_puts_the_deck_where_the_unicycle_drives_it():
         z = np.zeros((1, 3))
         C = _arc_clearance(v, w, 0.0, 0.0, phi0, DECK.offset_m, R, DECK.top_m, ball, z, z,
                            np.array([r]), np.full(1, -1, np.int64), np.zeros(1, bool),
-                           np.zeros((0, 3)), np.zeros((0, 6)), R, T, True)
+                           np.zeros((0, 3)), np.zeros((0, 6)), R, T, True, np.zeros(2))
         assert C == pytest.approx(1.0 - R - r, abs=1e-9)
 
 
