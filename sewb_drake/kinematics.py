@@ -125,11 +125,11 @@ class KinematicsEvaluator:
     def _from_tree(self, q: np.ndarray) -> Kinematics:
         t = self._tree
         q = np.array(q, dtype=float)  # a copy, kept by the snapshot
-        p_WE, J_u = np.empty(3), np.empty((6, NU))
-        ee_kinematics(q, t.parent, t.joint, t.q_index, t.axis, t.X_PF, t.X_MC, t.X_WF, t.X_WB,
-                      self._ee_row, self._X_BE, self._on_path, input_map(q[2], self._N),
-                      self._J_v, p_WE, J_u)
-        return Kinematics.make(q, p_WE, J_u)
+        p_WE, J_u, p_axle, heading = np.empty(3), np.empty((6, NU)), np.empty(3), np.empty(3)
+        _tree_kinematics(q, t.parent, t.joint, t.q_index, t.axis, t.X_PF, t.X_MC, t.X_WF,
+                         t.X_WB, self._ee_row, self._X_BE, self._on_path, self._N, self._J_v,
+                         p_WE, J_u, p_axle, heading)
+        return Kinematics(q, p_WE, J_u, float(q[2]), p_axle, heading)
 
     def _from_plant(self, q: np.ndarray) -> Kinematics:
         plant, context = self._plant, self._context
@@ -139,6 +139,19 @@ class KinematicsEvaluator:
                                                 self._origin, world, world)[:, :NQ]
         p_WE = plant.CalcPointsPositions(context, self._ee, self._origin, world)[:, 0]
         return Kinematics.make(np.array(q, dtype=float), p_WE, J_v @ input_map(q[2], self._N))
+
+
+@numba.njit(cache=True)
+def _tree_kinematics(q, parent, joint, q_index, axis, X_PF, X_MC, X_WF, X_WB, ee_row, X_BE,
+                     on_path, N, J_v, p_WE, J_u, p_axle, heading):
+    """ee_kinematics with N = N(phi) (robot.input_map's, written into ``N``), and the axle
+    centre and the heading of Kinematics.make: a snapshot in one compiled call."""
+    c, s = math.cos(q[2]), math.sin(q[2])
+    N[0, 0], N[1, 0], N[2, 1] = c, s, 1.0
+    ee_kinematics(q, parent, joint, q_index, axis, X_PF, X_MC, X_WF, X_WB, ee_row, X_BE,
+                  on_path, N, J_v, p_WE, J_u)
+    p_axle[0], p_axle[1], p_axle[2] = q[0], q[1], 0.0
+    heading[0], heading[1], heading[2] = c, s, 0.0
 
 
 @numba.njit(cache=True)

@@ -113,9 +113,27 @@ class DaqpSolver:
         p = QpProblem.allocate(n, m)  # a throwaway problem into throwaway arrays
         _load(p.H, p.f, p.A, p.lb, p.ub, p.lower, p.upper, np.eye(n), np.zeros(n),
               np.zeros((m, n)), np.zeros(n + m), np.zeros(n + m), np.zeros(n + m, np.int32))
+        if self._direct:  # bounds crossed: it returns before it reaches DAQP
+            p.lb[:], p.ub[:] = 1.0, 0.0
+            w = daqp_c.Workspace(n, m)
+            _load_and_solve(p.H, p.f, p.A, p.lb, p.ub, p.lower, p.upper, w.H, w.f, w.A, w.bu,
+                            w.bl, w.sense, w.workspace, w.problem, w.result, w.x)
 
     def solve(self, p: QpProblem) -> np.ndarray:
         w = self._w
+        if self._direct and w.is_set_up:  # most solves: load and solve in one compiled call
+            flags, flag, exitflag, finite = _load_and_solve(
+                p.H, p.f, p.A, p.lb, p.ub, p.lower, p.upper, w.H, w.f, w.A, w.bu, w.bl,
+                w.sense, w.workspace, w.problem, w.result, w.x)
+            if flags & _CROSSED:
+                raise NoSolutionFound(self.name, "crossed bounds")
+            if flag < 0:
+                w.release()  # set up afresh next time
+                self._setup_failed(flag)
+            self.last_status = str(exitflag)
+            if exitflag < 1 or not finite:
+                raise NoSolutionFound(self.name, self.last_status)
+            return w.x.copy()
         flags = _load(p.H, p.f, p.A, p.lb, p.ub, p.lower, p.upper, w.H, w.f, w.A, w.bu, w.bl,
                       w.sense)
         if flags & _CROSSED:
@@ -169,6 +187,19 @@ class DaqpSolver:
 _CROSSED, _NEW_H = 1, 2
 _UPDATE_ALL_BUT_H = (daqp_c.UPDATE_A | daqp_c.UPDATE_F | daqp_c.UPDATE_BOUNDS
                      | daqp_c.UPDATE_SENSE)
+
+
+@numba.njit(cache=True)
+def _load_and_solve(H, f, A, lb, ub, lower, upper, H_held, f_held, A_held, bu, bl, sense,
+                    workspace, problem, result, x):
+    """_load, then (unless the bounds crossed) daqp_c.update_and_solve on a workspace that
+    is set up: (_load's flags, the update's flag, DAQP's exit flag, x finite)."""
+    flags = _load(H, f, A, lb, ub, lower, upper, H_held, f_held, A_held, bu, bl, sense)
+    if flags & _CROSSED:
+        return flags, 0, 0, False
+    mask = _UPDATE_ALL_BUT_H | (daqp_c.UPDATE_H if flags & _NEW_H else 0)
+    flag, exitflag, finite = daqp_c.update_and_solve(mask, workspace, problem, result, x)
+    return flags, flag, exitflag, finite
 
 
 @numba.njit(cache=True)

@@ -116,6 +116,7 @@ class SewbPolicy:
         for bars in (Barriers([], None), Barriers([], arm)):
             self.rows(Tick(at_rest, bars, np.zeros(NU),
                            Memory.view(np.zeros(Memory.size(num_obstacles)), num_obstacles)))
+        _linear_cost(np.zeros(NU), np.zeros(nx))
         _violation(self.problem.A, self.problem.lower, self.problem.lb, self.problem.ub,
                    self._x, 0, self._margin, self._x.copy())
         _count_active(self._margin[:0], self._row_family, self.problem.lb, self.problem.ub,
@@ -134,7 +135,7 @@ class SewbPolicy:
         u_ref = tick.u_d
         if self.config.double_cbf:  # the baseline's shaped reference (double_cbf.py)
             u_ref = shape_nominal(tick, self.config)
-        np.multiply(u_ref, -2.0, out=p.f[:NU])
+        _linear_cost(u_ref, p.f)
         used, layout, k = [], [], 0  # one pass: the blocks used, their layout, their rows
         for b in blocks:
             r = len(b.h)
@@ -198,15 +199,16 @@ class SewbPolicy:
             k += len(block.h)
         return w
 
-    def _solve_checked(self, p: QpProblem) -> tuple[np.ndarray, np.ndarray]:
-        """The solution x = (u, s) and the margin of the used rows (all rows G x >= h)."""
+    def _solve_checked(self, p: QpProblem) -> tuple[np.ndarray, np.ndarray, float]:
+        """The solution x = (u, s), the margin of the used rows (all rows G x >= h) and the
+        slacks' sum."""
         x = self._solver.solve(p)
         clipped = self._x  # rounding only when the check below passes
-        worst, scale = _violation(p.A, p.lower, p.lb, p.ub, x, self._num_used, self._margin,
-                                  clipped)
+        worst, scale, slack = _violation(p.A, p.lower, p.lb, p.ub, x, self._num_used,
+                                         self._margin, clipped)
         if worst > FEASIBILITY_TOL * (1.0 + scale):
             raise NoSolutionFound(self._solver.name, f"violation {worst:.2e}")
-        return clipped.copy(), self._margin[:self._num_used]
+        return clipped.copy(), self._margin[:self._num_used], slack
 
     def __call__(self, tick: Tick) -> Outcome:
         blocks = self.rows(tick)
@@ -227,15 +229,14 @@ class SewbPolicy:
                 if skip:
                     p = self.build_qp(tick, blocks, skip)
                 try:
-                    x, margin = self._solve_checked(p)
+                    x, margin, slack = self._solve_checked(p)
                 except NoSolutionFound as e:
                     status = e.status
                     self._keep_failure(e, p)
                     continue
                 tick.memory.brake_ticks[0] = 0.0
                 return Outcome(x[:NU], fallback, self._solver.last_status,
-                               self._active(p, x, margin), self._num_used,
-                               float(x[NU:].sum()))
+                               self._active(p, x, margin), self._num_used, slack)
         skip = ARM_DIRECTIONAL + BASE_DIRECTIONAL
         p = self.build_qp(tick, blocks, skip)
         tick.memory.brake_ticks[0] += 1.0
@@ -269,11 +270,18 @@ class SewbPolicy:
 
 
 @numba.njit(cache=True)
+def _linear_cost(u_ref, f):
+    """f[:9] = -2 u_ref: |u - u_ref|^2 = u.u - 2 u_ref.u + const (the slacks' f stays)."""
+    for i in range(NU):
+        f[i] = -2.0 * u_ref[i]
+
+
+@numba.njit(cache=True)
 def _violation(A, lower, lb, ub, x, n, margin, clipped):
     """(the largest violation by x of a used row (the first n, G x >= h) or a bound, the
-    largest |h| of the used rows); the rows' margins and x clipped to the bounds into
-    ``margin`` and ``clipped``."""
-    worst = scale = 0.0
+    largest |h| of the used rows, the sum of the clipped slacks x[NU:]); the rows' margins
+    and x clipped to the bounds into ``margin`` and ``clipped``."""
+    worst = scale = slack = 0.0
     for i in range(n):
         total = 0.0
         for j in range(x.shape[0]):
@@ -284,7 +292,9 @@ def _violation(A, lower, lb, ub, x, n, margin, clipped):
     for j in range(x.shape[0]):
         clipped[j] = min(max(x[j], lb[j]), ub[j])
         worst = max(worst, abs(x[j] - clipped[j]))
-    return worst, scale
+        if j >= NU:
+            slack += clipped[j]
+    return worst, scale, slack
 
 
 @numba.njit(cache=True)

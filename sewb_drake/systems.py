@@ -127,6 +127,7 @@ class TaskSequencer(LeafSystem):
         super().__init__()
         self._profiler = profiler  # told the wall time of each update (its "task" part)
         self._targets = np.asarray(task.targets, dtype=float)
+        self._target_points = self._targets.tolist()  # as math.dist reads them
         self._tol = task.tolerance_m
         self._settle = task.settle_s
         self._kin = kinematics
@@ -154,14 +155,15 @@ class TaskSequencer(LeafSystem):
         if not all_finite(q):
             return
         p_WE = self._kin.ee_position(q)
-        target = self._targets[k]
-        t = context.get_time()
-        if math.dist(p_WE.tolist(), target.tolist()) <= self._tol:
+        if math.dist(p_WE.tolist(), self._target_points[k]) <= self._tol:
+            t = context.get_time()
             since = t if since < 0 else since
             if t - since >= self._settle:
                 k, since = k + 1, -1.0  # after the last, task.target stays on it
         else:
             since = -1.0
+        if since == x[1] and k == x[0]:  # most ticks (the update starts from the state)
+            return
         if k != int(x[0]) and k < len(self._targets):  # after the last, it stays on it
             discrete_state.get_mutable_vector(self._target).SetFromVector(self._targets[k])
         x[0], x[1] = k, since

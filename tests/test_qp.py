@@ -227,8 +227,8 @@ def _solve_or_status(solver, p):
 
 def test_daqp_c_path_answers_bitwise_as_the_wrapper():
     """A sequence through one workspace each: feasible and infeasible problems, equality
-    rows, H changed now and then, a non-convex H that fails the factorization and a set-up
-    afresh after it. The C path and daqp.Model give the same answers, bit for bit."""
+    rows, crossed row bounds, H changed now and then, a non-convex H that fails the
+    factorization and a set-up afresh after it. The C path and daqp.Model give the same answers, bit for bit."""
     rng = np.random.default_rng(11)
     direct, wrapper = DaqpSolver(9, 20), DaqpSolver(9, 20, direct=False)
     failures = 0
@@ -244,6 +244,8 @@ def test_daqp_c_path_answers_bitwise_as_the_wrapper():
             p.lower[4], p.upper[4] = p.ub[0] + 1.0, INF
         if k in (50, 51):
             p.H = -np.eye(9)
+        if k % 17 == 0:  # crossed row bounds: refused before DAQP, the workspace kept
+            p.lower[5], p.upper[5] = 1.0, -1.0
         a, b = _solve_or_status(direct, p), _solve_or_status(wrapper, p)
         if isinstance(a, str):
             failures += 1
@@ -251,7 +253,8 @@ def test_daqp_c_path_answers_bitwise_as_the_wrapper():
         else:
             assert a.tobytes() == b.tobytes()
             assert direct.last_status == wrapper.last_status == "1"
-    assert failures >= 300 // 13 + 2  # the unreachable rows and the non-convex H
+    failing = {k for k in range(300) if k % 13 == 0 or k % 17 == 0} | {50, 51}
+    assert failures >= len(failing)  # the unreachable rows, the crossed, the non-convex H
 
 
 @pytest.mark.parametrize("direct", [True, False])
