@@ -228,7 +228,8 @@ def _solve_or_status(solver, p):
 def test_daqp_c_path_answers_bitwise_as_the_wrapper():
     """A sequence through one workspace each: feasible and infeasible problems, equality
     rows, crossed row bounds, H changed now and then, a non-convex H that fails the
-    factorization and a set-up afresh after it. The C path and daqp.Model give the same answers, bit for bit."""
+    factorization and a set-up afresh after it. The C path and daqp.Model give the same
+    answers, bit for bit."""
     rng = np.random.default_rng(11)
     direct, wrapper = DaqpSolver(9, 20), DaqpSolver(9, 20, direct=False)
     failures = 0
