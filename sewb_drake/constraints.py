@@ -72,6 +72,9 @@ class Memory:
     escape_arc: np.ndarray | None = None
     # (1,) consecutive ticks the soft brake has steered, this one included; None: 0
     brake_ticks: np.ndarray | None = None
+    # (1,) the arc the nominal's base command is set to (escape.BrakeEscape.steer): its
+    # index + 1, 0 none; None: 0
+    steer_arc: np.ndarray | None = None
 
     def __post_init__(self):
         if self.landing_sense is None:
@@ -80,17 +83,20 @@ class Memory:
             self.escape_arc = np.zeros(1)
         if self.brake_ticks is None:
             self.brake_ticks = np.zeros(1)
+        if self.steer_arc is None:
+            self.steer_arc = np.zeros(1)
 
     @staticmethod
     def size(num_obstacles: int) -> int:
-        return 2 * num_obstacles + NU + 2
+        return 2 * num_obstacles + NU + 3
 
     @staticmethod
     def view(x: np.ndarray, num_obstacles: int) -> Memory:
-        """The memory whose fields are views into x (2 num_obstacles + 11): writing them
+        """The memory whose fields are views into x (2 num_obstacles + 12): writing them
         writes x."""
         n, k = num_obstacles, 2 * num_obstacles + NU
-        return Memory(x[:n], x[n:n + NU], x[n + NU:k], x[k:k + 1], x[k + 1:k + 2])
+        return Memory(x[:n], x[n:n + NU], x[n + NU:k], x[k:k + 1], x[k + 1:k + 2],
+                      x[k + 2:k + 3])
 
 
 @dc.dataclass

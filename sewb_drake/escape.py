@@ -1,5 +1,6 @@
-"""The brake's escape (not in the paper): which arc the base drives while the soft brake
-steers against a moving obstacle at the base.
+"""The brake's escape and the nominal's steering (not in the paper): which arc the base
+drives while the soft brake steers against a moving obstacle at the base, and while a
+pole's sweep would hit it where it stands.
 
 Why: the soft brake (sewb.py) is the least violation of the CBF rows *now*. The base's
 rows are first order in omega wherever the base's part nearest the obstacle is off its
@@ -43,6 +44,19 @@ second is a guess (a stab stops at its aim, a swing turns): on Exp 3b, reading t
 too cleared seed 23 (above) and seed 99 but had seeds 0 and 65 hit, and fewer attacks
 were recovered from; so they are out by default.
 
+The nominal's steering (``escape_steer_kinds``, by default poles and their shafts) reads
+a pole as a rigid body: its marker at the hands moves at its own velocity, and the shaft
+r = tip - marker turns at omega = r x (v_tip - v_marker) / |r|^2 about it and grows at
+r_hat . (v_tip - v_marker); a stab is the pole growing, a swing the pole turning. The CBF
+rows see a swung shaft by its normal, across the sweep, and the ACI circulates about its
+nearest point: on Exp 3b they drove the base along the sweep or back into it (seeds 23,
+34, 99, -0.10 to -0.11 m). A sweep is left only outwards, past the tip's reach, and it has
+to be started about a second ahead. So every tick the base standing is scored against the
+steered obstacles (C_0, one arc's work); while C_0 < 0 the ten arcs are scored and the
+nominal's (v, omega) is set to the best one's (kept while no other is SENSE_SWITCH_M
+better), the arm's nominal untouched. The primary QP then filters that nominal as any
+other: every CBF, ACI, joint-limit and reach row still holds.
+
 A ball the landing barrier has taken (landing.py: a landing row this tick, or a way it
 keeps while the ball is in the air) is left out: the escape would otherwise take it over
 as it drops below the deck plane and its row ends, and could turn the way round in the
@@ -80,6 +94,9 @@ class EscapeModel:
     omega_max: float  # the base's top yaw rate [rad/s]
     margin_m: float  # safety margin [m]
     horizon_s: float  # T [s]
+    # (n,) bool: a pole (its shaft and its tip) read as a rigid body turning about its
+    # marker (the hands) rather than by each end's constant acceleration; None: none
+    rigid: np.ndarray | None = None
     arcs: np.ndarray = dc.field(init=False)  # (A, 2) (v, omega) of each arc
     reach: np.ndarray = dc.field(init=False)  # (n,) each radius plus the margin [m]
 
@@ -88,6 +105,8 @@ class EscapeModel:
                 for k in ARC_TURNS]
         object.__setattr__(self, "arcs", np.array(arcs))
         object.__setattr__(self, "reach", self.radius + self.margin_m)
+        if self.rigid is None:
+            object.__setattr__(self, "rigid", np.zeros(len(self.radius), bool))
 
     def clearances(self, kin: Kinematics, p: np.ndarray, v: np.ndarray, a: np.ndarray,
                    skip: np.ndarray, out: np.ndarray) -> float:
@@ -102,10 +121,26 @@ class EscapeModel:
                              f"({n}, 3) each, ({n},) and ({len(self.arcs)},)")
         fp = self.footprint
         args = (float(kin.p_axle[0]), float(kin.p_axle[1]), kin.phi, fp.offset_m,
-                fp.radius_m, fp.top_m, p, v, a, self.reach, self.shaft_tip,
+                fp.radius_m, fp.top_m, p, v, a, self.reach, self.shaft_tip, self.rigid,
                 skip, self.statics.cylinders, self.statics.boxes, fp.radius_m + self.margin_m,
                 self.horizon_s)
         return _clearances(self.arcs, out, *args)
+
+    def standing(self, kin: Kinematics, p: np.ndarray, v: np.ndarray, a: np.ndarray,
+                 skip: np.ndarray) -> float:
+        """C_0 alone (the base standing, the moving obstacles), as :meth:`clearances`
+        returns it: one arc's work instead of eleven."""
+        n = len(self.radius)
+        if not (p.shape == v.shape == a.shape == (n, 3) and skip.shape == (n,)):
+            raise ValueError(f"EscapeModel.standing: p, v, a {p.shape}, {v.shape}, "
+                             f"{a.shape}, skip {skip.shape}: expected ({n}, 3) each and "
+                             f"({n},)")
+        fp = self.footprint
+        return _arc_clearance(0.0, 0.0, float(kin.p_axle[0]), float(kin.p_axle[1]), kin.phi,
+                              fp.offset_m, fp.radius_m, fp.top_m, p, v, a, self.reach,
+                              self.shaft_tip, self.rigid, skip, self.statics.cylinders,
+                              self.statics.boxes, fp.radius_m + self.margin_m,
+                              self.horizon_s, False, np.empty(2))
 
 
 def choose_arc(stay: float, clearance: np.ndarray, locked: int) -> int:
@@ -120,22 +155,22 @@ def choose_arc(stay: float, clearance: np.ndarray, locked: int) -> int:
 
 
 @numba.njit(cache=True)
-def _clearances(arcs, out, x0, y0, phi0, offset, R, top, p, v, a, radius, shaft_tip, skip,
-                cylinders, boxes, grown, horizon):
+def _clearances(arcs, out, x0, y0, phi0, offset, R, top, p, v, a, radius, shaft_tip, rigid,
+                skip, cylinders, boxes, grown, horizon):
     """Every arc's C into ``out``, and C_0 (standing, the moving obstacles alone): one
     compiled call, not one per arc (each call unboxes sixteen arguments)."""
     grad = np.empty(2)  # scratch of the distance to a box
     for i in range(arcs.shape[0]):
         out[i] = _arc_clearance(arcs[i, 0], arcs[i, 1], x0, y0, phi0, offset, R, top, p, v,
-                                a, radius, shaft_tip, skip, cylinders, boxes, grown, horizon,
-                                True, grad)
+                                a, radius, shaft_tip, rigid, skip, cylinders, boxes, grown,
+                                horizon, True, grad)
     return _arc_clearance(0.0, 0.0, x0, y0, phi0, offset, R, top, p, v, a, radius, shaft_tip,
-                          skip, cylinders, boxes, grown, horizon, False, grad)
+                          rigid, skip, cylinders, boxes, grown, horizon, False, grad)
 
 
 @numba.njit(cache=True)
 def _arc_clearance(v_base, w_base, x0, y0, phi0, offset, R, top, p, v, a, radius, shaft_tip,
-                   skip, cylinders, boxes, grown, horizon, with_statics, grad):
+                   rigid, skip, cylinders, boxes, grown, horizon, with_statics, grad):
     best = math.inf
     n = p.shape[0]
     for i in range(1, SAMPLES + 1):  # from the first sample on: tau = 0 is the same for all
@@ -156,7 +191,12 @@ def _arc_clearance(v_base, w_base, x0, y0, phi0, offset, R, top, p, v, a, radius
                 continue
             tip = shaft_tip[k]
             if tip < 0:
-                best = min(best, _point(p[k], v[k], a[k], tau, bx, by, R, top, radius[k]))
+                if not rigid[k]:  # a rigid pole's tip is its shaft's
+                    best = min(best, _point(p[k], v[k], a[k], tau, bx, by, R, top, radius[k]))
+                continue
+            if rigid[k]:
+                best = min(best, _rigid_shaft(p[tip], v[tip], p[k], v[k], tau, bx, by, R, top,
+                                              radius[tip], radius[k]))
                 continue
             # a shaft (tip to marker): its point nearest the deck's axis on the floor plan,
             # and its two ends (a steep shaft's lower end can be nearer the deck's top)
@@ -174,6 +214,59 @@ def _arc_clearance(v_base, w_base, x0, y0, phi0, offset, R, top, p, v, a, radius
                 best = min(best, _point(pt + f * (pe - pt), vt + f * (ve - vt),
                                         at + f * (ae - at), tau, bx, by, R, top, radius[k]))
     return best
+
+
+@numba.njit(cache=True)
+def _rigid_shaft(pt, vt, pe, ve, tau, bx, by, R, top, r_tip, r_shaft):
+    """Distance [m] of a pole read as a rigid body to the deck at tau: its marker (the
+    hands) at pe + ve tau, the shaft r = pt - pe turning at omega = r x (vt - ve) / |r|^2
+    about it and growing at r_hat . (vt - ve); the tip a ball of radius r_tip, the shaft's
+    point nearest the deck's axis on the floor plan and the marker r_shaft ones."""
+    if not (pt[2] > PARKED_BELOW_M and pe[2] > PARKED_BELOW_M):
+        return math.inf
+    r0, r1, r2 = pt[0] - pe[0], pt[1] - pe[1], pt[2] - pe[2]
+    u0, u1, u2 = vt[0] - ve[0], vt[1] - ve[1], vt[2] - ve[2]
+    length2 = r0 * r0 + r1 * r1 + r2 * r2
+    if not length2 > 1e-6:
+        return math.inf
+    length = math.sqrt(length2)
+    w0 = (r1 * u2 - r2 * u1) / length2
+    w1 = (r2 * u0 - r0 * u2) / length2
+    w2 = (r0 * u1 - r1 * u0) / length2
+    grow = (r0 * u0 + r1 * u1 + r2 * u2) / length
+    w = math.sqrt(w0 * w0 + w1 * w1 + w2 * w2)
+    if w > 1e-9:  # Rodrigues: r turned by w tau about w_hat
+        k0, k1, k2 = w0 / w, w1 / w, w2 / w
+        c, sn = math.cos(w * tau), math.sin(w * tau)
+        kr = k0 * r0 + k1 * r1 + k2 * r2
+        x0 = r0 * c + (k1 * r2 - k2 * r1) * sn + k0 * kr * (1.0 - c)
+        x1 = r1 * c + (k2 * r0 - k0 * r2) * sn + k1 * kr * (1.0 - c)
+        x2 = r2 * c + (k0 * r1 - k1 * r0) * sn + k2 * kr * (1.0 - c)
+    else:
+        x0, x1, x2 = r0, r1, r2
+    scale = max(length + grow * tau, 0.0) / length
+    m0, m1, m2 = pe[0] + ve[0] * tau, pe[1] + ve[1] * tau, pe[2] + ve[2] * tau
+    e0, e1, e2 = x0 * scale, x1 * scale, x2 * scale  # marker to tip
+    best = _at(m0 + e0, m1 + e1, max(m2 + e2, r_tip), bx, by, R, top, r_tip)
+    best = min(best, _at(m0, m1, max(m2, r_shaft), bx, by, R, top, r_shaft))
+    e2d = e0 * e0 + e1 * e1
+    f = 0.0 if e2d < 1e-12 else ((bx - m0) * e0 + (by - m1) * e1) / e2d
+    f = min(max(f, 0.0), 1.0)
+    return min(best, _at(m0 + f * e0, m1 + f * e1, max(m2 + f * e2, r_shaft), bx, by, R, top,
+                         r_shaft))
+
+
+@numba.njit(cache=True)
+def _at(x, y, z, bx, by, R, top, r):
+    """Distance [m] of a ball of radius r at (x, y, z) to the upright cylinder of radius R
+    from the floor to ``top`` at (bx, by)."""
+    if not (math.isfinite(x) and math.isfinite(y) and math.isfinite(z)):
+        return math.inf
+    radial = math.hypot(x - bx, y - by) - R
+    above = z - top
+    if above <= 0.0:
+        return radial - r
+    return math.hypot(max(radial, 0.0), above) - r
 
 
 @numba.njit(cache=True)
@@ -217,15 +310,27 @@ def _static_distance(bx, by, cylinders, boxes, grown, grad):
 def accelerations(p: np.ndarray, v: np.ndarray, pred: np.ndarray, dt: float,
                   out: np.ndarray) -> np.ndarray:
     """a = 2 (pred - p - v dt) / dt^2 per row of (n, 3), its norm capped at ACCEL_CAP_M_S2,
-    into ``out``."""
-    np.subtract(pred, p, out=out)
-    out -= v * dt
-    out *= 2.0 / (dt * dt)
-    norm = np.sqrt((out * out).sum(axis=1))
-    big = norm > ACCEL_CAP_M_S2
-    if big.any():
-        out[big] *= (ACCEL_CAP_M_S2 / norm[big])[:, None]
+    into ``out`` (one compiled loop: the steering reads it every tick)."""
+    if not (p.shape == v.shape == pred.shape == out.shape and p.ndim == 2
+            and p.shape[1] == 3):
+        raise ValueError(f"accelerations: p, v, pred, out {p.shape}, {v.shape}, "
+                         f"{pred.shape}, {out.shape}: expected (n, 3) each")
+    _accelerations(p, v, pred, float(dt), out)
     return out
+
+
+@numba.njit(cache=True)
+def _accelerations(p, v, pred, dt, out):
+    scale = 2.0 / (dt * dt)
+    for k in range(p.shape[0]):
+        total = 0.0
+        for c in range(3):
+            out[k, c] = ((pred[k, c] - p[k, c]) - v[k, c] * dt) * scale
+            total += out[k, c] * out[k, c]
+        norm = math.sqrt(total)
+        if norm > ACCEL_CAP_M_S2:
+            for c in range(3):
+                out[k, c] *= ACCEL_CAP_M_S2 / norm
 
 
 @dc.dataclass(frozen=True)
@@ -239,12 +344,35 @@ class BrakeEscape:
     predictor_dt: float  # the predictor's horizon [s], to read a back from its prediction
     after_ticks: int = 1  # the brake has steered this many ticks in a row before it acts
     ignored: np.ndarray | None = None  # (n,) bool: obstacles it never reads (None: none)
+    # (n,) bool: the obstacles the nominal's steering does not read (None: no steering)
+    steer_ignored: np.ndarray | None = None
+
+    def steer(self, tick) -> int:
+        """The arc (index into the model's arcs) the base's nominal drives, while standing
+        would be hit within the horizon by an obstacle of ``escape_steer_kinds``; -1: none.
+        The arc is kept in ``tick.memory.steer_arc`` (index + 1; 0 none) until another is
+        SENSE_SWITCH_M better, as the brake's."""
+        memory = tick.memory.steer_arc
+        if self.steer_ignored is None or tick.threats is None:
+            return -1
+        p, v, pred = tick.threats
+        a = accelerations(p, v, pred, self.predictor_dt, np.empty_like(p))
+        stay = self.model.standing(tick.kin, p, v, a, self.steer_ignored)
+        arc = -1
+        if stay < 0.0:  # most ticks are clear standing: the arcs are scored only then
+            clearance = np.empty(len(self.model.arcs))
+            self.model.clearances(tick.kin, p, v, a, self.steer_ignored, clearance)
+            arc = choose_arc(stay, clearance, int(memory[0]) - 1)
+        memory[0] = arc + 1
+        return arc
 
     def bounds(self, tick) -> tuple[float, float, float, float] | None:
         """(v_lo, v_hi, omega_lo, omega_hi) [m/s, rad/s] of the arc, within the base's
         limits; None: no escape."""
         memory = tick.memory.escape_arc
         landing = tick.barriers.landing
+        if self.ignored is not None and self.ignored.all():
+            return None  # the steering's alone (brake_escape off, or none of its kinds)
         if tick.memory.brake_ticks[0] < self.after_ticks:
             return None  # the brake has only just taken over (its arc, if any, kept)
         if tick.threats is None or any(b.h_L < 0.0 for b in landing):
@@ -275,8 +403,11 @@ def compile_escape() -> None:
     """Compiles (or loads from numba's cache) the compiled loops, so that no tick does."""
     z = np.zeros((1, 3))
     _arc_clearance(1.0, 1.0, 0.0, 0.0, 0.0, 0.1, 0.3, 0.4, z, z, z, np.ones(1),
-                   np.full(1, -1, np.int64), np.zeros(1, bool), np.zeros((1, 3)),
+                   np.full(1, -1, np.int64), np.zeros(1, bool), np.zeros(1, bool),
+                   np.zeros((1, 3)),
                    np.zeros((1, 6)), 0.3, 1.0, True, np.zeros(2))
+    _accelerations(z, z, z, 0.25, np.zeros((1, 3)))
     _clearances(np.ones((1, 2)), np.zeros(1), 0.0, 0.0, 0.0, 0.1, 0.3, 0.4, z, z, z,
-                np.ones(1), np.full(1, -1, np.int64), np.zeros(1, bool), np.zeros((1, 3)),
+                np.ones(1), np.full(1, -1, np.int64), np.zeros(1, bool), np.zeros(1, bool),
+                np.zeros((1, 3)),
                 np.zeros((1, 6)), 0.3, 1.0)

@@ -37,7 +37,8 @@ TRUTH_CUTOFF_M = 3.0  # distances beyond this are reported as this [m]
 MIN_CUTOFF_M = 0.01  # the narrowest query between log rows [m] (RunMonitor.cutoff_needed)
 RECOVERY_TOLERANCE_M = 0.01  # the EE is back when within this of its target [m]
 LOGGED_STATUS = ("solved", "fallback", "active_rows", "num_rows", "h_b_min", "h_m",
-                 "active_cbf", "active_aci", "base_aci_rows", "arm_aci_rows", "escape_arc")
+                 "active_cbf", "active_aci", "base_aci_rows", "arm_aci_rows", "escape_arc",
+                 "steer_arc")
 
 
 @dc.dataclass

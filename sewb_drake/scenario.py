@@ -159,6 +159,12 @@ class ControllerConfig:
     # The obstacle kinds it reads (SPHERE_KINDS): thrown and rolled balls, whose paths the
     # predictor's constant-acceleration model follows; a hand-held pole's is a guess.
     escape_kinds: list[str] = dc.field(default_factory=lambda: ["airborne", "ground"])
+    # The nominal's steering (escape.py, not in the paper): while an obstacle of these
+    # kinds would hit the base where it stands within escape_horizon_s, the nominal's
+    # (v, omega) is the arc that keeps the deck clearest, and the QP filters it as any
+    # nominal. A pole with its shaft is read as a rigid body turning about its hands: a
+    # swing's sweep, which the CBF rows (normal to the shaft) do not see coming.
+    escape_steer_kinds: list[str] = dc.field(default_factory=lambda: ["pole", "shaft"])
     gamma_jl: float = 0.1  # joint-limit barrier gain (Eq. jl) [1/s]
     gamma_sc: float = 0.1  # self-collision reach barrier gain (Eq. sc) [1/s]
     reach_max_m: float = 0.85  # p_max of the reach barrier [m]
@@ -360,9 +366,10 @@ def validate_scenario(s: Scenario) -> None:
                 "gamma_jl", "gamma_sc", "reach_max_m", "cutoff_m", "landing_escape_speed",
                 "landing_horizon_s", "landing_turn_max", "escape_horizon_s"):
         _check(_finite_pos(getattr(c, key)), f"controller.{key}", getattr(c, key), "> 0")
-    for i, kind in enumerate(c.escape_kinds):
-        _check(kind in SPHERE_KINDS, f"controller.escape_kinds[{i}]", kind,
-               f"one of {SPHERE_KINDS}")
+    for field in ("escape_kinds", "escape_steer_kinds"):
+        for i, kind in enumerate(getattr(c, field)):
+            _check(kind in SPHERE_KINDS, f"controller.{field}[{i}]", kind,
+                   f"one of {SPHERE_KINDS}")
     _check(c.escape_after_s >= 0 and math.isfinite(c.escape_after_s),
            "controller.escape_after_s", c.escape_after_s, ">= 0 [s]")
     _check(c.landing_escape_speed < s.robot.base_v_max, "controller.landing_escape_speed",

@@ -73,6 +73,7 @@ class Outcome:
     num_rows: int
     aci_relaxation: float = 0.0  # sum of the soft ACI rows' slacks
     escape_arc: int = 0  # the brake's escape arc that bounded the command (index + 1), 0 none
+    steer_arc: int = 0  # the arc the nominal's base command was set to (index + 1), 0 none
 
 
 class SewbPolicy:
@@ -211,6 +212,18 @@ class SewbPolicy:
         return clipped.copy(), self._margin[:self._num_used], slack
 
     def __call__(self, tick: Tick) -> Outcome:
+        steer = -1
+        if self.escape is not None and self.escape.steer_ignored is not None:
+            steer = self.escape.steer(tick)  # a pole's sweep: the base's nominal an arc
+            if steer >= 0:
+                u_d = tick.u_d.copy()
+                u_d[0], u_d[1] = self.escape.model.arcs[steer]
+                tick = dc.replace(tick, u_d=u_d)
+        outcome = self._solve(tick)
+        outcome.steer_arc = steer + 1
+        return outcome
+
+    def _solve(self, tick: Tick) -> Outcome:
         blocks = self.rows(tick)
         status = ""
         p = self.build_qp(tick, blocks)

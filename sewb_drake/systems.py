@@ -63,6 +63,7 @@ STATUS_FIELDS = (
     "active_aci",  # active ACI rows
     "aci_relaxation",  # sum of the soft ACI rows' slacks this tick
     "escape_arc",  # the soft brake's escape arc this tick (escape.py): its index + 1, 0 none
+    "steer_arc",  # the arc the nominal's base command was set to (escape.py), index + 1
 )
 STATUS = {name: i for i, name in enumerate(STATUS_FIELDS)}
 
@@ -75,7 +76,7 @@ STATUS = {name: i for i, name in enumerate(STATUS_FIELDS)}
     "solved", "fallback", "active_rows", "num_rows", "qp_failures", "fallbacks", "h_b_min",
     "h_m", "arm_distance_min", "nominal_ok", "bad_inputs", "base_aci_rows", "arm_aci_rows",
     "active_cbf", "active_aci", "aci_relaxation"))
-_ESCAPE_ARC = STATUS["escape_arc"]
+_ESCAPE_ARC, _STEER_ARC = STATUS["escape_arc"], STATUS["steer_arc"]
 
 
 @numba.njit("void(f8[:], f8, f8, f8, f8, f8, f8, f8, f8, f8[:], f8[:], f8, f8, f8)",
@@ -366,27 +367,35 @@ class SewbController(LeafSystem):
 
     def _make_escape(self, config: ControllerConfig, world: WorldModel,
                      limits: RobotLimits) -> BrakeEscape | None:
-        """The brake's escape (escape.py), if it is on, for SEWB with a deck-shaped base."""
-        read = np.array([kind in config.escape_kinds for kind in world.sphere_kinds], bool)
-        if not config.brake_escape or self._baseline is not None or not read.any():
+        """The brake's escape and the nominal's steering (escape.py), if either is on and
+        has obstacles of its kinds, for SEWB with a deck-shaped base. A pole whose tip and
+        shaft are both steered by is read as a rigid body turning about its marker."""
+        kinds = world.sphere_kinds
+        read = np.array([config.brake_escape and kind in config.escape_kinds
+                         for kind in kinds], bool)
+        steer = np.array([kind in config.escape_steer_kinds for kind in kinds], bool)
+        if self._baseline is not None or not (read | steer).any():
             return None
         footprint = world.base_footprint()
         if footprint is None:
-            raise ValueError("controller.brake_escape = true: needs the base's collision "
-                             "geometry to be one upright cylinder on its axis; set "
-                             "brake_escape: false for this robot model")
+            raise ValueError("controller.brake_escape = true or escape_steer_kinds: needs the "
+                             "base's collision geometry to be one upright cylinder on its "
+                             "axis; set brake_escape: false and escape_steer_kinds: [] for "
+                             "this robot model")
         tip = np.full(world.num_spheres, -1, np.int64)
+        rigid = np.zeros(world.num_spheres, bool)
         for k, pole in world.shafts.items():
             tip[k] = pole
+            rigid[k] = rigid[pole] = steer[k] and steer[pole]
         model = EscapeModel(footprint, StaticFootprints.from_statics(world.statics,
                                                                      footprint.top_m),
                             world.obstacle_radius, tip, float(limits.u_max[0]),
                             float(limits.u_max[1]), config.safety_margin_m,
-                            config.escape_horizon_s)
+                            config.escape_horizon_s, rigid)
         compile_escape()
         return BrakeEscape(model, config.landing_escape_speed, config.landing_turn_max,
                            self._horizon, max(1, round(config.escape_after_s * config.rate_hz)),
-                           ignored=~read)
+                           ignored=~read, steer_ignored=~steer if steer.any() else None)
 
     def _landing(self, kin, p: np.ndarray, pred: np.ndarray, senses: np.ndarray) -> list:
         """The landing barriers of the balls that come down on the deck plane within the
@@ -477,7 +486,7 @@ class SewbController(LeafSystem):
             nominal_ok, memory.base_side, memory.arm_l_prev,
             active.get("base_cbf", 0) + active.get("arm_cbf", 0),
             active.get("base_aci", 0) + active.get("arm_aci", 0), outcome.aci_relaxation)
-        status[_ESCAPE_ARC] = outcome.escape_arc
+        status[_ESCAPE_ARC], status[_STEER_ARC] = outcome.escape_arc, outcome.steer_arc
         u = outcome.u
         if not all_finite(u):  # cannot happen after the policy's checks; belt and braces
             u = np.zeros(NU)

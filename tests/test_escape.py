@@ -1,6 +1,7 @@
 """The brake's escape (sewb_drake/escape.py): its geometry against hand-computed values,
 its choice of arc, its rows, and the soft brake held to them."""
 
+import dataclasses as dc
 import math
 
 import numpy as np
@@ -114,7 +115,8 @@ def test_an_arc_puts_the_deck_where_the_unicycle_drives_it():
         z = np.zeros((1, 3))
         C = _arc_clearance(v, w, 0.0, 0.0, phi0, DECK.offset_m, R, DECK.top_m, ball, z, z,
                            np.array([r]), np.full(1, -1, np.int64), np.zeros(1, bool),
-                           np.zeros((0, 3)), np.zeros((0, 6)), R, T, True, np.zeros(2))
+                           np.zeros(1, bool), np.zeros((0, 3)), np.zeros((0, 6)), R, T, True,
+                           np.zeros(2))
         assert C == pytest.approx(1.0 - R - r, abs=1e-9)
 
 
@@ -229,6 +231,8 @@ def test_the_acceleration_read_back_from_the_prediction_and_its_cap():
     a = accelerations(p, v, pred, dt, np.empty_like(p))
     np.testing.assert_allclose(a[0], a_true[0], atol=1e-12)
     np.testing.assert_allclose(a[1], [12.0, 0.0, 0.0], atol=1e-12)  # capped
+    with pytest.raises(ValueError, match="accelerations"):  # the loop reads them unchecked
+        accelerations(p, v, pred[:1], dt, np.empty_like(p))
 
 
 def test_the_soft_brake_drives_the_escape_s_arc():
@@ -304,13 +308,21 @@ def test_the_escape_acts_once_the_brake_has_steered_long_enough_and_counts_anew(
 
 
 def test_the_escape_reads_the_kinds_it_is_given():
-    """By default it reads thrown and rolled balls: Exp 3b's poles give no escape, Exp 2's
-    balls do; with the poles' kinds added it reads the poles and their shafts."""
+    """By default the brake's escape reads thrown and rolled balls and the nominal's
+    steering the poles and their shafts, each pole as a rigid body: Exp 3b's poles are
+    steered by and not braked for, Exp 2's balls braked for and not steered by; with the
+    poles' kinds added the brake reads the poles and their shafts too."""
     root = project_root() / "diagrams"
     poles = load_scenario(root / "exp3b_two_poles.yaml")
-    assert MakeController(poles).sewb.policy.escape is None
+    steering = MakeController(poles).sewb.policy.escape
+    assert steering.ignored.all() and not steering.steer_ignored.any()
+    assert steering.model.rigid.all()  # two tips, two shafts
     balls = MakeController(load_scenario(root / "exp2_flying_balls.yaml")).sewb.policy.escape
-    assert balls is not None and not balls.ignored.any()
+    assert balls is not None and not balls.ignored.any() and balls.steer_ignored is None
+    assert not balls.model.rigid.any()
+    unsteered = load_scenario(root / "exp3b_two_poles.yaml",
+                              overrides="controller: {escape_steer_kinds: []}")
+    assert MakeController(unsteered).sewb.policy.escape is None
     every = load_scenario(root / "exp3b_two_poles.yaml",
                           overrides="controller: {escape_kinds: [pole, shaft]}")
     escape = MakeController(every).sewb.policy.escape
@@ -323,3 +335,123 @@ def test_the_escape_reads_the_kinds_it_is_given():
     off = load_scenario(root / "exp2_flying_balls.yaml",
                         overrides="controller: {brake_escape: false}")
     assert MakeController(off).sewb.policy.escape is None
+
+
+# ------------------------------------------------------------ the nominal's steering
+def _rigid_model(horizon=1.0) -> EscapeModel:
+    """A pole: its tip (0, 4 cm) and its shaft (1, 1.5 cm) to the marker at the hands."""
+    return EscapeModel(DECK, NO_STATICS, np.array([0.04, 0.015]), np.array([-1, 0], np.int64),
+                       v_max=1.5, omega_max=2.0, margin_m=MARGIN, horizon_s=horizon,
+                       rigid=np.array([True, True]))
+
+
+def _swing(theta_deg: float, hands=(-1.0, -0.9), length=1.3, speed=1.5, height=0.25):
+    """A horizontal swing about the hands, counter-clockwise: (p, v) of tip and marker."""
+    th = math.radians(theta_deg)
+    hx, hy = hands
+    tip = [hx + length * math.cos(th), hy + length * math.sin(th), height]
+    v_tip = [-speed * math.sin(th), speed * math.cos(th), 0.0]
+    return np.array([tip, [hx, hy, height]]), np.array([v_tip, [0.0, 0.0, 0.0]])
+
+
+def test_a_rigid_pole_turns_about_its_hands_and_a_stab_runs_along_its_shaft():
+    """The tip of a pole turning at omega = |r x v| / |r|^2 about the still hands is at the
+    hands + R(omega tau) r; a pole pushed along its shaft grows at that speed. The deck
+    placed 1 m beyond that tip, on the line from the hands, is that far from it."""
+    from sewb_drake.escape import _rigid_shaft
+
+    R = DECK.radius_m
+    pe, ve = np.array([0.0, 0.0, 0.25]), np.zeros(3)
+    pt, vt = np.array([1.3, 0.0, 0.25]), np.array([0.0, 1.5, 0.0])
+    omega = 1.5 / 1.3
+    for tau in (0.2, 0.5, 1.0):
+        a = omega * tau
+        bx, by = 2.3 * math.cos(a), 2.3 * math.sin(a)
+        d = _rigid_shaft(pt, vt, pe, ve, tau, bx, by, R, DECK.top_m, 0.04, 0.015)
+        assert d == pytest.approx(1.0 - R - 0.04, abs=1e-9)
+    vt = np.array([1.5, 0.0, 0.0])  # a thrust along the shaft
+    for tau in (0.2, 0.5):
+        bx = 1.3 + 1.5 * tau + 1.0
+        d = _rigid_shaft(pt, vt, pe, ve, tau, bx, 0.0, R, DECK.top_m, 0.04, 0.015)
+        assert d == pytest.approx(1.0 - R - 0.04, abs=1e-9)
+    moving = _rigid_shaft(pt, vt, pe + [0.0, 0.0, -1000.0], ve, 0.5, 0.0, 0.0, R, DECK.top_m,
+                          0.04, 0.015)
+    assert moving == math.inf  # a parked marker: the pole is not in the scene
+
+
+def test_a_swing_at_the_base_is_escaped_out_of_its_sweep_not_along_it():
+    """The hands 1.35 m behind-left of the deck, the tip 50 degrees before it, sweeping
+    at 1.5 m/s: standing is hit within the horizon; read as a rigid pole, the chosen arc
+    keeps the deck clear and leaves the swept disc (ends farther from the hands than the
+    pole's reach plus the deck); read by its ends' constant velocity, standing looks clear
+    (the tip passes by on its tangent), so the CBF rows would be all there is."""
+    kin = _kin(-0.1, 0.0, 0.0)  # deck centre at the origin
+    p, v = _swing(math.degrees(math.atan2(0.9, 1.0)) - 50.0)
+    rigid = _rigid_model()
+    stay, C = _clearances(rigid, kin, p, v)
+    assert stay < 0.0
+    arc = choose_arc(stay, C, -1)
+    assert C[arc] > 0.0
+    v_arc, w_arc = rigid.arcs[arc]
+    phi = w_arc * 1.0
+    if abs(w_arc) > 1e-9:
+        x = -0.1 + v_arc / w_arc * math.sin(phi)
+        y = -v_arc / w_arc * (math.cos(phi) - 1.0)
+    else:
+        x, y = -0.1 + v_arc, 0.0
+    end = np.array([x + DECK.offset_m * math.cos(phi), y + DECK.offset_m * math.sin(phi)])
+    assert np.linalg.norm(end - p[1, :2]) > 1.3 + DECK.radius_m
+    ends = dc.replace(rigid, rigid=np.zeros(2, bool))
+    stay_ends, _ = _clearances(ends, kin, p, v)
+    assert stay_ends > stay
+
+
+def test_the_steering_sets_the_base_s_nominal_to_its_arc_and_lets_go_when_clear():
+    """With a swing coming, the policy's base command is the chosen arc's where no row
+    objects (the arm's nominal kept), ``steer_arc`` reports it and the memory keeps it;
+    with the pole far, the nominal is untouched and the command is the plain policy's."""
+    config = ControllerConfig(aci_base=False, aci_arm=False)
+    limits = RobotLimits.from_config(RobotConfig())
+    model = _rigid_model()
+    escape = BrakeEscape(model, config.landing_escape_speed, config.landing_turn_max, 0.25,
+                         ignored=np.ones(2, bool), steer_ignored=np.zeros(2, bool))
+    steered = SewbPolicy(config=config, limits=limits, num_obstacles=2, escape=escape)
+    plain = SewbPolicy(config=config, limits=limits, num_obstacles=2)
+    q = np.array([-0.1, 0.0, 0.0, 0.0, -0.785, 0.0, -2.356, 0.0, 1.571, 0.785])
+    p_WE = np.array([0.3, 0.0, 0.8])
+    J_u = np.zeros((6, NU))  # the EE carried by the base (heading +x): the reach row is 0.u
+    J_u[2, 1], J_u[3, 0], J_u[4, 1] = 1.0, 1.0, p_WE[0] - q[0]
+    kin = Kinematics.make(q, p_WE, J_u)
+    u_d = np.zeros(NU)
+    u_d[2:] = 0.1
+    p, v = _swing(math.degrees(math.atan2(0.9, 1.0)) - 50.0)
+    memory = Memory(np.zeros(2), np.zeros(NU))
+    out = steered(Tick(kin, Barriers([], None), u_d, memory, (p, v, p + 0.25 * v)))
+    assert out.steer_arc > 0 and memory.steer_arc[0] == out.steer_arc
+    np.testing.assert_allclose(out.u[:2], model.arcs[out.steer_arc - 1], atol=1e-6)
+    np.testing.assert_allclose(out.u[2:], u_d[2:], atol=1e-6)
+    far = p + [10.0, 0.0, 0.0]
+    memory = Memory(np.zeros(2), np.zeros(NU))
+    out = steered(Tick(kin, Barriers([], None), u_d, memory, (far, v, far + 0.25 * v)))
+    ref = plain(Tick(kin, Barriers([], None), u_d, Memory(np.zeros(2), np.zeros(NU)),
+                     (far, v, far + 0.25 * v)))
+    assert out.steer_arc == 0 and memory.steer_arc[0] == 0
+    np.testing.assert_array_equal(out.u, ref.u)
+
+
+@pytest.mark.parametrize("steer", [True, False])
+def test_exp3b_seed_23_s_base_swing_is_dodged_with_the_steering(tmp_path, steer):
+    """Exp 3b seed 23: the base pole swung from behind-left (the hands 1.3 m off). With
+    the steering the base drives out of the sweep and is not hit; without it, it backs
+    into the sweep and is hit (session 12: -0.114 m)."""
+    from sewb_drake.run import simulate
+
+    overrides = "controller: {escape_steer_kinds: " + ("[pole, shaft]" if steer else "[]") + "}"
+    scenario = load_scenario(project_root() / "diagrams" / "exp3b_two_poles.yaml",
+                             overrides=overrides)
+    scenario = dc.replace(scenario, random_seed=23)
+    _, metrics = simulate(scenario, duration_s=4.5)
+    if steer:
+        assert metrics["collisions"] == 0 and metrics["min_obstacle_distance_m"] > 0.0
+    else:
+        assert metrics["min_obstacle_distance_m"] < 0.0

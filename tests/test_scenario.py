@@ -75,6 +75,7 @@ def test_typo_names_the_field(overrides, field):
     ("controller: {escape_horizon_s: 0.0}", "controller.escape_horizon_s"),
     ("controller: {escape_after_s: -0.1}", "controller.escape_after_s"),
     ("controller: {escape_kinds: [airborne, ball]}", "controller.escape_kinds[1]"),
+    ("controller: {escape_steer_kinds: [pole, stick]}", "controller.escape_steer_kinds[1]"),
     ("task: {targets: [[1.0, 2.0]]}", "task.targets[0]"),
     ("task: {targets: []}", "task.targets"),
     ("controller: {solver: foo}", "controller.solver"),

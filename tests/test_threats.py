@@ -530,11 +530,13 @@ def test_short_seeded_run_of_each_scenario(name, duration):
 def test_the_monitor_s_narrow_cutoff_between_log_rows_changes_no_metric(monkeypatch):
     """Between log rows the monitor queries only as far as a running minimum can change;
     the metrics are those of the full 3 m query every tick."""
-    # seed 99: the base pole's shaft sweeps the base from 3.3 s for about a second, so the
-    # run has a collision that ends, and after the attacks both running minima are
-    # negative (a cut-off below zero then hid the end of the collision: 105 collisions)
+    # seed 99 without the nominal's steering (which dodges it): the base pole's shaft
+    # sweeps the base from 3.3 s for about a second, so the run has a collision that ends,
+    # and after the attacks both running minima are negative (a cut-off below zero then
+    # hid the end of the collision: 105 collisions)
     scenario = realize_scenario(with_controller(load_scenario(
-        DIAGRAMS / "exp3b_two_poles.yaml", overrides="random_seed: 99"), "sewb"))
+        DIAGRAMS / "exp3b_two_poles.yaml",
+        overrides="{random_seed: 99, controller: {escape_steer_kinds: []}}"), "sewb"))
     _, narrow = simulate(scenario, duration_s=7.0)
     monkeypatch.setattr(RunMonitor, "cutoff_needed", lambda self, t: TRUTH_CUTOFF_M)
     _, full = simulate(scenario, duration_s=7.0)
