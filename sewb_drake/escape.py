@@ -281,13 +281,7 @@ def _point(p, v, a, tau, bx, by, R, top, r):
     x = p[0] + v[0] * tau + a[0] * h
     y = p[1] + v[1] * tau + a[1] * h
     z = max(p[2] + v[2] * tau + a[2] * h, r)
-    if not (math.isfinite(x) and math.isfinite(y) and math.isfinite(z)):
-        return math.inf
-    radial = math.hypot(x - bx, y - by) - R
-    above = z - top
-    if above <= 0.0:
-        return radial - r
-    return math.hypot(max(radial, 0.0), above) - r
+    return _at(x, y, z, bx, by, R, top, r)
 
 
 @numba.njit(cache=True)

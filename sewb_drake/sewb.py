@@ -2,7 +2,9 @@
 
 :class:`SewbPolicy` is the controller's math without Drake systems: given the tick's
 kinematics, barriers and nominal command it fills a QP of fixed shape (built once), solves
-it, checks the answer, and falls back when it must:
+it, checks the answer, and falls back when it must. First, while a pole's sweep would hit
+the base where it stands, the nominal's (v, omega) is set to the steering's arc
+(escape.py, ``escape_steer_kinds``); the QP filters it as any nominal. Then:
 
 1. the full QP (CBF + ACI + joint limits + self collision + velocity bounds). With
    ``aci_soft_weight`` > 0 (the default) the ACI rows are soft, l.u + s >= T with s >= 0
