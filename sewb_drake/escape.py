@@ -221,7 +221,8 @@ def _rigid_shaft(pt, vt, pe, ve, tau, bx, by, R, top, r_tip, r_shaft):
     """Distance [m] of a pole read as a rigid body to the deck at tau: its marker (the
     hands) at pe + ve tau, the shaft r = pt - pe turning at omega = r x (vt - ve) / |r|^2
     about it and growing at r_hat . (vt - ve); the tip a ball of radius r_tip, the shaft's
-    point nearest the deck's axis on the floor plan and the marker r_shaft ones."""
+    point nearest the deck's axis on the floor plan and the marker r_shaft ones. inf for a
+    pole not in the scene: an end parked far below, or not finite, or its velocity."""
     if not (pt[2] > PARKED_BELOW_M and pe[2] > PARKED_BELOW_M):
         return math.inf
     r0, r1, r2 = pt[0] - pe[0], pt[1] - pe[1], pt[2] - pe[2]
@@ -235,6 +236,9 @@ def _rigid_shaft(pt, vt, pe, ve, tau, bx, by, R, top, r_tip, r_shaft):
     w2 = (r0 * u1 - r1 * u0) / length2
     grow = (r0 * u0 + r1 * u1 + r2 * u2) / length
     w = math.sqrt(w0 * w0 + w1 * w1 + w2 * w2)
+    if not (math.isfinite(w) and math.isfinite(grow) and math.isfinite(ve[0])
+            and math.isfinite(ve[1]) and math.isfinite(ve[2])):
+        return math.inf  # a velocity not known: not in the scene, as a ball's (_point)
     if w > 1e-9:  # Rodrigues: r turned by w tau about w_hat
         k0, k1, k2 = w0 / w, w1 / w, w2 / w
         c, sn = math.cos(w * tau), math.sin(w * tau)

@@ -455,3 +455,22 @@ def test_exp3b_seed_23_s_base_swing_is_dodged_with_the_steering(tmp_path, steer)
         assert metrics["collisions"] == 0 and metrics["min_obstacle_distance_m"] > 0.0
     else:
         assert metrics["min_obstacle_distance_m"] < 0.0
+
+
+def test_a_pole_not_seen_or_with_a_nan_velocity_is_no_threat_to_steer_from():
+    """Estimates a tick can bring (NaN while a track is lost, parked far below before it
+    starts): the rigid pole is out of the scene, standing is clear, no arc is steered."""
+    kin = _kin(-0.1, 0.0, 0.0)
+    model = _rigid_model()
+    p, v = _swing(math.degrees(math.atan2(0.9, 1.0)) - 50.0)
+    escape = BrakeEscape(model, 1.0, 0.5, 0.25, ignored=np.ones(2, bool),
+                         steer_ignored=np.zeros(2, bool))
+    for bad_p, bad_v in ((np.where([[False], [True]], np.nan, p), v),  # the marker lost
+                         (p, np.where([[True], [False]], np.nan, v)),  # the tip's velocity
+                         (p + FAR_BELOW, v)):  # parked
+        assert model.standing(kin, bad_p, bad_v, np.zeros_like(p), np.zeros(2, bool)) \
+            == math.inf
+        memory = Memory(np.zeros(2), np.zeros(NU))
+        tick = Tick(kin, Barriers([], None), np.zeros(NU), memory,
+                    (bad_p, bad_v, bad_p + 0.25 * bad_v))
+        assert escape.steer(tick) == -1 and memory.steer_arc[0] == 0
