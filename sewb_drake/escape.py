@@ -79,6 +79,10 @@ from sewb_drake.primitive_distances import _sdf_rect
 ACCEL_CAP_M_S2 = 12.0  # the estimate's acceleration is capped at this [m/s^2] (g fits)
 SAMPLES = 20  # times in (0, T] where the clearance is read
 ARC_TURNS = (-1.0, -0.5, 0.0, 0.5, 1.0)  # omega / omega_max of the arcs, each way
+# The steering drives its arc at the least of these fractions of its speed (the same
+# path, v and omega scaled alike) that keeps the deck this clear over the horizon [m]
+STEER_FRACTIONS = (1.0 / 3.0, 2.0 / 3.0)
+STEER_CLEAR_M = 0.1
 PARKED_BELOW_M = -10.0  # an estimate below this height is parked: not in the scene [m]
 
 
@@ -113,18 +117,24 @@ class EscapeModel:
         """C of each arc into ``out`` (A,) [m]; returns C_0, standing, of the moving
         obstacles alone (standing near a wall is no threat). ``skip`` (n,) bool: obstacles
         left out."""
+        return self.clearances_of(self.arcs, kin, p, v, a, skip, out)
+
+    def clearances_of(self, arcs: np.ndarray, kin: Kinematics, p: np.ndarray, v: np.ndarray,
+                      a: np.ndarray, skip: np.ndarray, out: np.ndarray) -> float:
+        """:meth:`clearances` of other constant commands ``arcs`` (k, 2) (v, omega)."""
         n = len(self.radius)
         if not (p.shape == v.shape == a.shape == (n, 3) and skip.shape == (n,)
-                and out.shape == (len(self.arcs),)):  # the compiled loop reads them unchecked
-            raise ValueError(f"EscapeModel.clearances: p, v, a {p.shape}, {v.shape}, "
-                             f"{a.shape}, skip {skip.shape}, out {out.shape}: expected "
-                             f"({n}, 3) each, ({n},) and ({len(self.arcs)},)")
+                and arcs.ndim == 2 and arcs.shape[1] == 2 and out.shape == (len(arcs),)):
+            raise ValueError(f"EscapeModel.clearances: arcs {arcs.shape}, p, v, a "
+                             f"{p.shape}, {v.shape}, {a.shape}, skip {skip.shape}, out "
+                             f"{out.shape}: expected (k, 2), ({n}, 3) each, ({n},) and "
+                             f"(k,)")  # the compiled loop reads them unchecked
         fp = self.footprint
         args = (float(kin.p_axle[0]), float(kin.p_axle[1]), kin.phi, fp.offset_m,
                 fp.radius_m, fp.top_m, p, v, a, self.reach, self.shaft_tip, self.rigid,
                 skip, self.statics.cylinders, self.statics.boxes, fp.radius_m + self.margin_m,
                 self.horizon_s)
-        return _clearances(self.arcs, out, *args)
+        return _clearances(arcs, out, *args)
 
     def standing(self, kin: Kinematics, p: np.ndarray, v: np.ndarray, a: np.ndarray,
                  skip: np.ndarray) -> float:
@@ -345,10 +355,14 @@ class BrakeEscape:
     # (n,) bool: the obstacles the nominal's steering does not read (None: no steering)
     steer_ignored: np.ndarray | None = None
 
-    def steer(self, tick) -> int:
-        """The arc (index into the model's arcs) the base's nominal drives, while standing
-        would be hit within the horizon by an obstacle of ``escape_steer_kinds``; -1: none.
-        The arc is kept in ``tick.memory.steer_arc`` (index + 1; 0 none) until another is
+    def steer(self, tick) -> tuple[int, float, float]:
+        """(arc, v, omega): the arc (index into the model's arcs; -1 none) the base's
+        nominal drives while standing would be hit within the horizon by an obstacle of
+        ``escape_steer_kinds``, and its command [m/s, rad/s]: the arc's, or the same path
+        at the least of STEER_FRACTIONS of its speed that keeps the deck STEER_CLEAR_M
+        clear (a full-speed arc drove the base 1.5 m out of a sweep and the EE was not
+        back before the run's end: Exp 3b, 158 attacks recovered from against 166). The
+        arc is kept in ``tick.memory.steer_arc`` (index + 1; 0 none) until another is
         SENSE_SWITCH_M better, as the brake's."""
         memory = tick.memory.steer_arc
         if self.steer_ignored is None or tick.threats is None:
@@ -362,7 +376,17 @@ class BrakeEscape:
             self.model.clearances(tick.kin, p, v, a, self.steer_ignored, clearance)
             arc = choose_arc(stay, clearance, int(memory[0]) - 1)
         memory[0] = arc + 1
-        return arc
+        if arc < 0:
+            return -1, 0.0, 0.0
+        v_arc, w_arc = self.model.arcs[arc]
+        if clearance[arc] > STEER_CLEAR_M:  # the same path slower, if it is clear too
+            slower = np.array([[f * v_arc, f * w_arc] for f in STEER_FRACTIONS])
+            out = np.empty(len(slower))
+            self.model.clearances_of(slower, tick.kin, p, v, a, self.steer_ignored, out)
+            for i in range(len(slower)):
+                if out[i] >= STEER_CLEAR_M:
+                    return arc, float(slower[i, 0]), float(slower[i, 1])
+        return arc, float(v_arc), float(w_arc)
 
     def bounds(self, tick) -> tuple[float, float, float, float] | None:
         """(v_lo, v_hi, omega_lo, omega_hi) [m/s, rad/s] of the arc, within the base's

@@ -216,10 +216,10 @@ class SewbPolicy:
     def __call__(self, tick: Tick) -> Outcome:
         steer = -1
         if self.escape is not None and self.escape.steer_ignored is not None:
-            steer = self.escape.steer(tick)  # a pole's sweep: the base's nominal an arc
+            steer, v_arc, w_arc = self.escape.steer(tick)  # a pole's sweep: an arc
             if steer >= 0:
                 u_d = tick.u_d.copy()
-                u_d[0], u_d[1] = self.escape.model.arcs[steer]
+                u_d[0], u_d[1] = v_arc, w_arc
                 tick = dc.replace(tick, u_d=u_d)
         outcome = self._solve(tick)
         outcome.steer_arc = steer + 1

@@ -11,6 +11,8 @@ from sewb_drake.constraints import Memory, Tick
 from sewb_drake.controller import MakeController
 from sewb_drake.escape import (
     ARC_TURNS,
+    STEER_CLEAR_M,
+    STEER_FRACTIONS,
     BrakeEscape,
     EscapeModel,
     _arc_clearance,
@@ -178,7 +180,7 @@ def test_no_escape_while_standing_is_clear_or_the_landing_barrier_drives_out():
     parked = np.tile(FAR_BELOW, (2, 1))
     stay, _ = _clearances(two, _kin(0.0, 0.0, 0.0), parked, np.zeros((2, 3)))
     assert stay == math.inf
-    with pytest.raises(ValueError, match=r"expected \(2, 3\)"):  # read unchecked: refused
+    with pytest.raises(ValueError, match=r"\(2, 3\) each"):  # read unchecked: refused
         _clearances(two, _kin(0.0, 0.0, 0.0), parked[:1], np.zeros((1, 3)))
     # a ball with a landing row that clears is left to it: the other ball alone counts
     stay, _ = _clearances(model, kin, [[1.6, 0.0, 0.3]], [[-2.0, 0.0, 0.0]],
@@ -426,10 +428,16 @@ def test_the_steering_sets_the_base_s_nominal_to_its_arc_and_lets_go_when_clear(
     u_d[2:] = 0.1
     p, v = _swing(math.degrees(math.atan2(0.9, 1.0)) - 50.0)
     memory = Memory(np.zeros(2), np.zeros(NU))
-    out = steered(Tick(kin, Barriers([], None), u_d, memory, (p, v, p + 0.25 * v)))
-    assert out.steer_arc > 0 and memory.steer_arc[0] == out.steer_arc
-    np.testing.assert_allclose(out.u[:2], model.arcs[out.steer_arc - 1], atol=1e-6)
+    tick = Tick(kin, Barriers([], None), u_d, memory, (p, v, p + 0.25 * v))
+    arc, v_cmd, w_cmd = escape.steer(dc.replace(tick, memory=Memory(np.zeros(2),
+                                                                    np.zeros(NU))))
+    out = steered(tick)
+    assert out.steer_arc == arc + 1 > 0 and memory.steer_arc[0] == out.steer_arc
+    np.testing.assert_allclose(out.u[:2], [v_cmd, w_cmd], atol=1e-6)
     np.testing.assert_allclose(out.u[2:], u_d[2:], atol=1e-6)
+    fraction = v_cmd / model.arcs[arc, 0]  # the arc's path, at full speed or slower
+    assert min(abs(fraction - f) for f in (*STEER_FRACTIONS, 1.0)) < 1e-12
+    assert w_cmd == pytest.approx(fraction * model.arcs[arc, 1])
     far = p + [10.0, 0.0, 0.0]
     memory = Memory(np.zeros(2), np.zeros(NU))
     out = steered(Tick(kin, Barriers([], None), u_d, memory, (far, v, far + 0.25 * v)))
@@ -473,4 +481,28 @@ def test_a_pole_not_seen_or_with_a_nan_velocity_is_no_threat_to_steer_from():
         memory = Memory(np.zeros(2), np.zeros(NU))
         tick = Tick(kin, Barriers([], None), np.zeros(NU), memory,
                     (bad_p, bad_v, bad_p + 0.25 * bad_v))
-        assert escape.steer(tick) == -1 and memory.steer_arc[0] == 0
+        assert escape.steer(tick)[0] == -1 and memory.steer_arc[0] == 0
+
+
+def test_the_steering_drives_its_arc_slower_when_that_keeps_the_deck_clear_enough():
+    """A swing still 50 degrees off at 0.9 m/s (standing is hit late in the horizon): the
+    command is the chosen arc's path at a third of its speed, whose clearance is still
+    STEER_CLEAR_M; the same swing 30 degrees off at 1.5 m/s gets the arc at full speed."""
+    kin = _kin(-0.1, 0.0, 0.0)
+    model = _rigid_model()
+    escape = BrakeEscape(model, 1.0, 0.5, 0.25, ignored=np.ones(2, bool),
+                         steer_ignored=np.zeros(2, bool))
+    results = {}
+    for name, theta, speed in (("late", -50.0, 0.9), ("close", -30.0, 1.5)):
+        p, v = _swing(math.degrees(math.atan2(0.9, 1.0)) + theta, speed=speed)
+        memory = Memory(np.zeros(2), np.zeros(NU))
+        arc, v_cmd, w_cmd = escape.steer(Tick(kin, Barriers([], None), np.zeros(NU), memory,
+                                              (p, v, p + 0.25 * v)))
+        assert arc >= 0
+        results[name] = v_cmd / model.arcs[arc, 0]
+        out = np.empty(1)
+        model.clearances_of(np.array([[v_cmd, w_cmd]]), kin, p, v, np.zeros_like(p),
+                            np.zeros(2, bool), out)
+        if results[name] < 1.0:
+            assert out[0] >= STEER_CLEAR_M
+    assert results["late"] == pytest.approx(STEER_FRACTIONS[0]) and results["close"] == 1.0
