@@ -107,8 +107,8 @@ class Tick:
     barriers: Barriers
     u_d: np.ndarray  # (9,) nominal command
     memory: Memory  # read last tick's, write this tick's
-    # the obstacles' estimates (p, v, pred), each (n, 3) in W, for the brake's escape;
-    # None: not given (no escape)
+    # the obstacles' estimates (p, v, pred), each (n, 3) in W, for the brake's escape and
+    # the nominal's steering (escape.py); None: not given (neither acts)
     threats: tuple | None = None
 
 

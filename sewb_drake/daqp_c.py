@@ -133,7 +133,8 @@ class Workspace:
                                setup_time.ctypes.data)
         self.is_set_up = flag >= 0
         if self.is_set_up:
-            self._finalizer = weakref.finalize(self, _free, self.workspace)
+            # the library that set it up frees it (not whatever _LIB is by then)
+            self._finalizer = weakref.finalize(self, _free, _LIB, self.workspace)
         return flag
 
     def release(self) -> None:
@@ -146,9 +147,9 @@ class Workspace:
         self.is_set_up = False
 
 
-def _free(workspace: np.ndarray) -> None:
-    _LIB.free_daqp_workspace(workspace.ctypes.data)
-    _LIB.free_daqp_ldp(workspace.ctypes.data)
+def _free(lib, workspace: np.ndarray) -> None:
+    lib.free_daqp_workspace(workspace.ctypes.data)
+    lib.free_daqp_ldp(workspace.ctypes.data)
 
 
 def _layout_holds() -> bool:

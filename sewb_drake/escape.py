@@ -217,9 +217,7 @@ def _arc_clearance(v_base, w_base, x0, y0, phi0, offset, R, top, p, v, a, radius
             ey = (pe[1] - pt[1]) + (ve[1] - vt[1]) * tau + (ae[1] - at[1]) * h
             tx = pt[0] + vt[0] * tau + at[0] * h
             ty = pt[1] + vt[1] * tau + at[1] * h
-            length2 = ex * ex + ey * ey
-            s = 0.0 if length2 < 1e-12 else ((bx - tx) * ex + (by - ty) * ey) / length2
-            s = min(max(s, 0.0), 1.0) if math.isfinite(s) else 0.0
+            s = _nearest_fraction(bx, by, tx, ty, ex, ey)
             for f in (0.0, s, 1.0):
                 best = min(best, _point(pt + f * (pe - pt), vt + f * (ve - vt),
                                         at + f * (ae - at), tau, bx, by, R, top, radius[k]))
@@ -263,11 +261,18 @@ def _rigid_shaft(pt, vt, pe, ve, tau, bx, by, R, top, r_tip, r_shaft):
     e0, e1, e2 = x0 * scale, x1 * scale, x2 * scale  # marker to tip
     best = _at(m0 + e0, m1 + e1, max(m2 + e2, r_tip), bx, by, R, top, r_tip)
     best = min(best, _at(m0, m1, max(m2, r_shaft), bx, by, R, top, r_shaft))
-    e2d = e0 * e0 + e1 * e1
-    f = 0.0 if e2d < 1e-12 else ((bx - m0) * e0 + (by - m1) * e1) / e2d
-    f = min(max(f, 0.0), 1.0)
+    f = _nearest_fraction(bx, by, m0, m1, e0, e1)
     return min(best, _at(m0 + f * e0, m1 + f * e1, max(m2 + f * e2, r_shaft), bx, by, R, top,
                          r_shaft))
+
+
+@numba.njit(cache=True)
+def _nearest_fraction(bx, by, ox, oy, ex, ey):
+    """f in [0, 1] of the point o + f e of a segment nearest (bx, by) on the floor plan (0
+    for a segment upright or not finite)."""
+    length2 = ex * ex + ey * ey
+    f = 0.0 if length2 < 1e-12 else ((bx - ox) * ex + (by - oy) * ey) / length2
+    return min(max(f, 0.0), 1.0) if math.isfinite(f) else 0.0
 
 
 @numba.njit(cache=True)
@@ -366,7 +371,7 @@ class BrakeEscape:
         SENSE_SWITCH_M better, as the brake's."""
         memory = tick.memory.steer_arc
         if self.steer_ignored is None or tick.threats is None:
-            return -1
+            return -1, 0.0, 0.0
         p, v, pred = tick.threats
         a = accelerations(p, v, pred, self.predictor_dt, np.empty_like(p))
         stay = self.model.standing(tick.kin, p, v, a, self.steer_ignored)
@@ -380,7 +385,7 @@ class BrakeEscape:
             return -1, 0.0, 0.0
         v_arc, w_arc = self.model.arcs[arc]
         if clearance[arc] > STEER_CLEAR_M:  # the same path slower, if it is clear too
-            slower = np.array([[f * v_arc, f * w_arc] for f in STEER_FRACTIONS])
+            slower = np.outer(STEER_FRACTIONS, self.model.arcs[arc])
             out = np.empty(len(slower))
             self.model.clearances_of(slower, tick.kin, p, v, a, self.steer_ignored, out)
             for i in range(len(slower)):

@@ -130,36 +130,31 @@ class DaqpSolver:
             if flag < 0:
                 w.release()  # set up afresh next time
                 self._setup_failed(flag)
-            self.last_status = str(exitflag)
-            if exitflag < 1 or not finite:
-                raise NoSolutionFound(self.name, self.last_status)
-            return w.x.copy()
+            return self._answer(exitflag, finite)
         flags = _load(p.H, p.f, p.A, p.lb, p.ub, p.lower, p.upper, w.H, w.f, w.A, w.bu, w.bl,
                       w.sense)
         if flags & _CROSSED:
             raise NoSolutionFound(self.name, "crossed bounds")
         if self._direct:
-            exitflag, finite = self._solve_direct(flags & _NEW_H)
-        else:
-            exitflag = self._solve_model(flags & _NEW_H)
-            finite = all_finite(w.x)
+            return self._answer(*self._set_up_and_solve())
+        exitflag = self._solve_model(flags & _NEW_H)
+        return self._answer(exitflag, all_finite(w.x))
+
+    def _answer(self, exitflag: int, finite: bool) -> np.ndarray:
         self.last_status = str(exitflag)
         if exitflag < 1 or not finite:
             raise NoSolutionFound(self.name, self.last_status)
-        return w.x.copy()
+        return self._w.x.copy()
 
-    def _solve_direct(self, new_h: int) -> tuple[int, bool]:
-        w, mask = self._w, _UPDATE_ALL_BUT_H | (daqp_c.UPDATE_H if new_h else 0)
-        if not w.is_set_up:
-            flag = w.setup()
-            if flag < 0:
-                self._setup_failed(flag)
-            mask = 0  # the set-up read every array
-        flag, exitflag, finite = daqp_c.update_and_solve(mask, w.workspace, w.problem,
-                                                         w.result, w.x)
+    def _set_up_and_solve(self) -> tuple[int, bool]:
+        """The C path's first solve, or the first after a failed one: DAQP's set-up reads
+        every array, then the solve."""
+        w = self._w
+        flag = w.setup()
         if flag < 0:
-            w.release()  # set up afresh next time
             self._setup_failed(flag)
+        # mask 0: no update, so no factorization that could fail (its flag is 0)
+        _, exitflag, finite = daqp_c.update_and_solve(0, w.workspace, w.problem, w.result, w.x)
         return exitflag, finite
 
     def _solve_model(self, new_h: int) -> int:

@@ -84,7 +84,8 @@ class SewbPolicy:
     def __init__(self, *, config: ControllerConfig, limits: RobotLimits, num_obstacles: int,
                  escape=None):
         self.config = config
-        self.escape = escape  # the brake's escape family (escape.BrakeEscape), or None
+        # the brake's escape and the nominal's steering (escape.BrakeEscape), or None
+        self.escape = escape
         self.limits = limits
         self.families = make_families(config, limits)
         # Variables: u (9), then one slack per possible ACI row (num_obstacles base + 1 arm)

@@ -445,6 +445,9 @@ def test_the_steering_sets_the_base_s_nominal_to_its_arc_and_lets_go_when_clear(
                      (far, v, far + 0.25 * v)))
     assert out.steer_arc == 0 and memory.steer_arc[0] == 0
     np.testing.assert_array_equal(out.u, ref.u)
+    unseen = steered(Tick(kin, Barriers([], None), u_d, Memory(np.zeros(2), np.zeros(NU))))
+    assert unseen.steer_arc == 0  # a tick without the estimates: no steering
+    np.testing.assert_array_equal(unseen.u, ref.u)
 
 
 @pytest.mark.parametrize("steer", [True, False])
