@@ -194,9 +194,10 @@ class RunMonitor(LeafSystem):
         p_true = np.array(self._p_true.Eval(context)).reshape(self._n, 3)
         log_row = r.ticks % self._log_every == 0
         cutoff = TRUTH_CUTOFF_M if log_row else self.cutoff_needed(t)
-        pairs = self._world.read_pairs(self._query.Eval(context), cutoff, p_true)
-        d_base = float(pairs.distance[pairs.part == BASE].min(initial=cutoff))
-        d_arm = float(pairs.distance[pairs.part == ARM].min(initial=cutoff))
+        pairs = self._world.read_distances(self._query.Eval(context), cutoff)
+        part, _, distance = pairs
+        d_base = float(distance[part == BASE].min(initial=cutoff))
+        d_arm = float(distance[part == ARM].min(initial=cutoff))
         d = min(d_base, d_arm)
         r.min_distance, r.min_base, r.min_arm = (min(r.min_distance, d),
                                                  min(r.min_base, d_base), min(r.min_arm, d_arm))
@@ -262,8 +263,9 @@ class RunMonitor(LeafSystem):
     def _update_threats(self, t: float, pairs, cutoff: float, ee_err: float,
                         present: np.ndarray) -> None:
         per_obstacle = np.full(self._n, cutoff)
-        spheres = pairs.obstacle < self._n
-        np.minimum.at(per_obstacle, pairs.obstacle[spheres], pairs.distance[spheres])
+        _, obstacle, distance = pairs
+        spheres = obstacle < self._n
+        np.minimum.at(per_obstacle, obstacle[spheres], distance[spheres])
         for k, pole in self._world.shafts.items():  # a pole is its tip and its shaft
             per_obstacle[pole] = min(per_obstacle[pole], per_obstacle[k])
         for threat in self.record.threats:

@@ -68,6 +68,7 @@ class KinematicRobot(LeafSystem):
         super().__init__()
         self._limits = limits
         self._dt = time_step
+        self._N = robot_model.input_map(0.0)  # N(phi), rewritten in place each step
         self._u_in = self.DeclareVectorInputPort("mm.velocity_commanded", NU)
         # state: q (10), v (10), rejected commands, saturated commands
         self._xd = self.DeclareDiscreteState(np.concatenate([q0, np.zeros(NQ + 2)]))
@@ -86,7 +87,7 @@ class KinematicRobot(LeafSystem):
             x[2 * NQ + 1] += 1
         u = np.clip(u, -u_max, u_max)
         q = x[:NQ].copy()
-        x[NQ:2 * NQ] = robot_model.input_map(q[2]) @ u
+        x[NQ:2 * NQ] = robot_model.input_map(q[2], self._N) @ u
         x[:NQ] = robot_model.integrate(q, u, self._dt, self._limits)
         x[NQ + 3:2 * NQ] = (x[3:NQ] - q[3:]) / self._dt  # a joint held at its limit is still
         discrete_state.get_mutable_vector(self._xd).set_value(x)

@@ -424,6 +424,24 @@ class WorldModel:
                        other[:, 2].astype(bool), d, c(robot[:, 1], np.int64),
                        p_WC, nhat_W)
 
+    def read_distances(self, query: QueryObject, cutoff: float
+                       ) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+        """(part, obstacle index, signed distance [m]) per robot-obstacle pair within
+        ``cutoff`` [m]: the same pairs and distances as :meth:`read_pairs`, without their
+        witness points and normals (what a distance monitor reads; each value read from
+        pybind costs about a microsecond)."""
+        roles = self._int_roles
+        part, obstacle, distance = [], [], []
+        for sd in query.ComputeSignedDistancePairwiseClosestPoints(cutoff):
+            role_a = roles[sd.id_A.get_value()]
+            role_b = roles[sd.id_B.get_value()]
+            robot, other = (role_a, role_b) if role_a[0] >= 0 else (role_b, role_a)
+            part.append(robot[0])
+            obstacle.append(other[1])
+            distance.append(sd.distance)
+        return (np.array(part, np.int64), np.array(obstacle, np.int64),
+                np.array(distance, float))
+
     def obstacle_poses(self, p_spheres: np.ndarray, p_predicted: np.ndarray | None
                        ) -> tuple[np.ndarray, np.ndarray]:
         """Rotations (K, 3, 3) and translations (K, 3) of the obstacle slots in W: spheres

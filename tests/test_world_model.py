@@ -364,3 +364,19 @@ def test_a_shaft_with_an_end_out_of_the_scene_is_parked(shaft_scene):
     p = np.array([[0.6, 0.0, 0.2], [0.0, 0.0, -100.0]])  # the marker is not seen
     pairs = shaft_scene.world.read_pairs(shaft_scene.query(q, p, p), 2.0, p, p)
     assert np.any(pairs.obstacle == 0) and not np.any(pairs.obstacle == 1)
+
+
+def test_read_distances_gives_read_pairs_distances():
+    """The monitor's lean read: the same pairs, parts, obstacles and distances as
+    read_pairs, on a scene with a sphere near the base and the arm and the statics."""
+    scene = Scene()
+    q = _q_robot(0.0, 0.0, 0.0)
+    p = np.array([[0.3, 0.1, 0.9]])
+    query = scene.query(q, p)
+    for cutoff in (100.0, 0.5, 1e-3):
+        pairs = scene.world.read_pairs(query, cutoff, p)
+        part, obstacle, distance = scene.world.read_distances(query, cutoff)
+        np.testing.assert_array_equal(part, pairs.part)
+        np.testing.assert_array_equal(obstacle, pairs.obstacle)
+        np.testing.assert_array_equal(distance, pairs.distance)
+    assert len(scene.world.read_distances(query, 100.0)[2]) > 3
