@@ -453,7 +453,7 @@ class ObstaclePredictor(LeafSystem):
 
     def _do_update(self, context: Context, discrete_state: DiscreteValues) -> None:
         t = context.get_time()
-        xd = discrete_state.get_mutable_vector(self._state_index).get_mutable_value()
+        xd = discrete_state.get_mutable_value(self._state_index)
         xd[:] = context.get_discrete_state(self._state_index).get_value()
         n = self._n
         if n > 0:

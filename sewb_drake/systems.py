@@ -148,7 +148,7 @@ class TaskSequencer(LeafSystem):
             self._profiler.add_task(context.get_time(), time.perf_counter_ns() - start)
 
     def _sequence(self, context: Context, discrete_state: DiscreteValues) -> None:
-        x = discrete_state.get_mutable_vector(self._xd).get_mutable_value()  # [index, since]
+        x = discrete_state.get_mutable_value(self._xd)  # [index, since]
         k, since = int(x[0]), float(x[1])
         if k >= len(self._targets):
             return
@@ -428,11 +428,11 @@ class SewbController(LeafSystem):
             prof.begin(context.get_time())
         # The update's state starts as the current one; the tick writes the memory and the
         # status in place (Memory.view), then the command.
-        memory = Memory.view(discrete_state.get_mutable_vector(
-            self._memory_state).get_mutable_value(), self._num_obstacles)
-        status = discrete_state.get_mutable_vector(self._status_state).get_mutable_value()
+        memory = Memory.view(discrete_state.get_mutable_value(self._memory_state),
+                             self._num_obstacles)
+        status = discrete_state.get_mutable_value(self._status_state)
         u = self._tick(context, memory, status, prof)
-        discrete_state.get_mutable_vector(self._u_state).SetFromVector(u)
+        discrete_state.get_mutable_value(self._u_state)[:] = u
         if prof is not None:
             prof.end()
 
