@@ -15,12 +15,19 @@ ticks; its commands are not fed back (they are the recorded run's). It also prin
 control period: the wall time of advancing the controller diagram by one control instant,
 every system's update and Drake's event dispatch included (what a robot's loop waits
 for).
+
+``--evict-mb MB`` (with ``--alone``) replays the controller once more, writing MB
+megabytes of memory between its ticks: what the work between two ticks does to the
+controller's caches. In the simulation, the simulator's own work between ticks (the
+station, the monitor's ground-truth query) does that to the tick: about 1 MB gives the
+in-simulation figures here.
 """
 
 from __future__ import annotations
 
 import argparse
 import json
+import math
 import sys
 import time
 from pathlib import Path
@@ -39,8 +46,9 @@ from sewb_drake.scenario import load_scenario, with_controller  # noqa: E402
 INPUTS = ("mm.state_measured", "obstacles.measured")
 
 
-def controller_alone(scenario, duration_s: float) -> dict:
-    """The controller's tick profile on its own, from a recorded simulation's inputs."""
+def record_inputs(scenario, duration_s: float) -> tuple:
+    """(the scenario as built, [(t, the controller's input values)] at each control
+    instant of a simulation of ``duration_s``)."""
     a = build_diagram(scenario)
     simulator = Simulator(a.diagram)
     controller = a.diagram.GetSubsystemByName("controller")
@@ -52,8 +60,19 @@ def controller_alone(scenario, duration_s: float) -> dict:
         simulator.AdvanceTo(k * dt)
         recorded.append((k * dt, [controller.GetInputPort(n).Eval(context).copy()
                                   for n in INPUTS]))
+    return a.scenario, recorded
+
+
+def controller_alone(scenario, duration_s: float, evict_mb: float = 0.0,
+                     recorded: tuple | None = None) -> dict:
+    """The controller's tick profile on its own, from a recorded simulation's inputs
+    (``record_inputs``, recorded here unless given), with ``evict_mb`` megabytes of memory
+    written between ticks (0: none)."""
+    built, recorded = recorded if recorded is not None else record_inputs(scenario, duration_s)
+    dt = 1.0 / built.controller.rate_hz
+    evict = np.zeros(int(evict_mb * 1e6) // 8) if evict_mb > 0 else None
     profiler = TickProfiler()
-    alone = MakeController(a.scenario, profiler).diagram
+    alone = MakeController(built, profiler).diagram
     replay = Simulator(alone)
     ports = [alone.GetInputPort(n) for n in INPUTS]
     replay_context = replay.get_mutable_context()
@@ -63,6 +82,8 @@ def controller_alone(scenario, duration_s: float) -> dict:
     for t, values in recorded:
         for port, value in zip(ports, values, strict=True):
             port.FixValue(replay_context, value)
+        if evict is not None:
+            evict += 1.0  # every cache line of it written
         start = time.perf_counter_ns()
         replay.AdvanceTo(t + 0.5 * dt)  # the tick at t, with its inputs
         period_ns.append(time.perf_counter_ns() - start)
@@ -73,7 +94,7 @@ def controller_alone(scenario, duration_s: float) -> dict:
             "period": {"p50": float(np.percentile(period, 50)),
                        "p99": float(np.percentile(period, 99)), "mean": float(period.mean())},
             "simulated_s": recorded[-1][0], "wall_time_s": time.perf_counter() - wall,
-            "ticks": len(profiler.times), "recorded": len(recorded)}
+            "ticks": len(profiler.times), "recorded": len(recorded), "evict_mb": evict_mb}
 
 
 def _print(title: str, result: dict) -> None:
@@ -99,8 +120,15 @@ def main(argv: list[str] | None = None) -> int:
     parser.add_argument("--set", default="", help="YAML overrides of the scenario")
     parser.add_argument("--alone", action="store_true",
                         help="also time the controller diagram alone, on recorded inputs")
+    parser.add_argument("--evict-mb", type=float, default=0.0,
+                        help="with --alone: replay once more, writing this many MB of memory "
+                             "between ticks")
     parser.add_argument("--json", action="store_true", help="print JSON instead of a table")
     args = parser.parse_args(argv)
+    if not (math.isfinite(args.evict_mb) and args.evict_mb >= 0):
+        parser.error(f"--evict-mb {args.evict_mb}: expected a size >= 0 [MB]")
+    if args.evict_mb > 0 and not args.alone:
+        parser.error("--evict-mb replays the controller alone: give --alone too")
     scenario = with_controller(load_scenario(args.scenario, overrides=args.set),
                                args.controller)
     scenario = type(scenario)(**{**scenario.__dict__, "random_seed": args.seed})
@@ -110,7 +138,12 @@ def main(argv: list[str] | None = None) -> int:
               "simulated_s": metrics["simulated_s"], "wall_time_s": metrics["wall_time_s"]}
     results = {"in_simulation": result}
     if args.alone:
-        results["controller_alone"] = controller_alone(scenario, metrics["simulated_s"])
+        recorded = record_inputs(scenario, metrics["simulated_s"])
+        results["controller_alone"] = controller_alone(scenario, metrics["simulated_s"],
+                                                       recorded=recorded)
+        if args.evict_mb > 0:
+            results["controller_alone_evicted"] = controller_alone(
+                scenario, metrics["simulated_s"], args.evict_mb, recorded)
     if args.json:
         print(json.dumps(results if args.alone else result, indent=2))
         return 0
@@ -120,6 +153,9 @@ def main(argv: list[str] | None = None) -> int:
     if args.alone:
         _print("the controller alone, on the run's recorded inputs:",
                results["controller_alone"])
+    if "controller_alone_evicted" in results:
+        _print(f"the controller alone, {args.evict_mb:g} MB of memory written between ticks:",
+               results["controller_alone_evicted"])
     return 0
 
 

@@ -137,21 +137,33 @@ class BackAndForth:
         if np.linalg.norm(b - a) < 1e-9:
             raise ScenarioError(f"{where}: a and b are the same point {self.a}; expected a segment")
 
-    def _leg(self, t: float) -> tuple[np.ndarray, np.ndarray, float]:
-        a, b = np.asarray(self.a, float), np.asarray(self.b, float)
-        length = float(np.linalg.norm(b - a))
+    def _segment(self) -> tuple[np.ndarray, np.ndarray, float, np.ndarray]:
+        """(a, b - a, |b - a|, the unit direction), made again only when a or b changed
+        (the station reads them at every step; not to be written to)."""
+        key = (*self.a, *self.b)
+        cached = self.__dict__.get("_segment_cache")
+        if cached is None or cached[0] != key:
+            a, b = np.asarray(self.a, float), np.asarray(self.b, float)
+            length = float(np.linalg.norm(b - a))
+            cached = (key, a, b - a, length, (b - a) / np.linalg.norm(b - a))
+            self.__dict__["_segment_cache"] = cached
+        return cached[1:]
+
+    def _leg(self, t: float) -> float:
+        """The leg's fraction: 0 to 1 from a to b, 1 to 2 back."""
+        _, _, length, _ = self._segment()
         period = 2 * length / self.speed
-        s = ((t + self.phase_s) % period) * self.speed
-        return a, b, s / length
+        return ((t + self.phase_s) % period) * self.speed / length
 
     def position_at(self, t: float) -> np.ndarray:
-        a, b, s = self._leg(t)
+        s = self._leg(t)
+        a, ab, _, _ = self._segment()
         frac = s if s <= 1 else 2 - s
-        return a + frac * (b - a)
+        return a + frac * ab
 
     def velocity_at(self, t: float) -> np.ndarray:
-        a, b, s = self._leg(t)
-        direction = (b - a) / np.linalg.norm(b - a)
+        s = self._leg(t)
+        _, _, _, direction = self._segment()
         return direction * self.speed * (1 if s <= 1 else -1)
 
 

@@ -270,3 +270,18 @@ def test_waypoints_path_and_end():
     period = 4.0 + math.sqrt(8.0)
     np.testing.assert_allclose(loop.position_at(period + 1.0), loop.position_at(1.0),
                                atol=1e-9)
+
+
+def test_back_and_forth_positions_and_velocities_follow_its_segment():
+    """Out along a -> b at its speed, back, and again; the segment's numbers are kept
+    between calls, and made again when a or b changes."""
+    m = BackAndForth(a=[0.0, 0.0, 1.0], b=[2.0, 0.0, 1.0], speed=1.0)
+    np.testing.assert_allclose(m.position_at(0.5), [0.5, 0.0, 1.0])
+    np.testing.assert_allclose(m.velocity_at(0.5), [1.0, 0.0, 0.0])
+    np.testing.assert_allclose(m.position_at(3.0), [1.0, 0.0, 1.0])  # on the way back
+    np.testing.assert_allclose(m.velocity_at(3.0), [-1.0, 0.0, 0.0])
+    np.testing.assert_allclose(m.position_at(4.5), [0.5, 0.0, 1.0])  # out again
+    m.b = [0.0, 4.0, 1.0]
+    np.testing.assert_allclose(m.position_at(0.5), [0.0, 0.5, 1.0])
+    np.testing.assert_allclose(m.velocity_at(5.0), [0.0, -1.0, 0.0])
+    assert m == BackAndForth(a=[0.0, 0.0, 1.0], b=[0.0, 4.0, 1.0], speed=1.0)

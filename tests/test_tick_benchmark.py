@@ -32,6 +32,27 @@ def test_tick_benchmark_times_the_controller_in_the_run_and_alone(capsys):
     assert abs(alone["simulated_s"] - 0.4) < 1e-9
 
 
+def test_tick_benchmark_replays_with_memory_written_between_ticks(capsys):
+    """--evict-mb replays the same recorded inputs once more, writing that much memory
+    between ticks; a bad size, or no --alone, is refused with the value named."""
+    import pytest
+
+    tick = _tick_module()
+    assert tick.main(["--duration", "0.2", "--alone", "--evict-mb", "0.5", "--json"]) == 0
+    out = json.loads(capsys.readouterr().out)
+    alone, evicted = out["controller_alone"], out["controller_alone_evicted"]
+    assert alone["evict_mb"] == 0.0 and evicted["evict_mb"] == 0.5
+    assert evicted["ticks"] == alone["ticks"] == evicted["recorded"] == 101
+    assert 0 < evicted["tick"]["p50"] <= evicted["tick"]["p99"]
+    for argv, expected in ((["--alone", "--evict-mb", "-1"], "--evict-mb -1.0"),
+                           (["--alone", "--evict-mb", "nan"], "--evict-mb nan"),
+                           (["--evict-mb", "1"], "give --alone too")):
+        with pytest.raises(SystemExit) as raised:
+            tick.main(["--duration", "0.1", *argv])
+        assert raised.value.code == 2
+        assert expected in capsys.readouterr().err
+
+
 def test_profiler_adds_the_other_systems_updates_of_the_same_instant():
     """A tick's total is SEWB's laps plus the task sequencer's and the predictor's updates
     at the same time; an update at an instant without a tick is not counted."""
