@@ -60,7 +60,7 @@ from sewb_drake.run import _jsonable
 from sewb_drake.scenario import Scenario, dump_scenario
 from sewb_drake.station import MakeStation
 from sewb_drake.systems import STATUS, STATUS_FIELDS, ModelPositions
-from sewb_drake.world_model import FAR_BELOW, WorldModel
+from sewb_drake.world_model import WorldModel
 
 log = logging.getLogger("sewb")
 CUTOFF_M = 3.0  # distances beyond this are reported as this [m]
@@ -122,10 +122,9 @@ class HardwareMonitor(LeafSystem):
     def _update(self, context: Context, discrete_state: DiscreteValues) -> None:
         q = np.array(self._state.Eval(context)[:NQ])
         p = np.array(self._obstacles.Eval(context)).reshape(self._n, 3)
-        seen = np.where(np.all(np.isfinite(p), axis=1)[:, None], p, FAR_BELOW)
-        pairs = self._world.read_pairs(self._query.Eval(context), CUTOFF_M, seen)
-        d_spheres = float(pairs.distance[pairs.obstacle < self._n].min(initial=CUTOFF_M))
-        d_map = float(pairs.distance[pairs.obstacle >= self._n].min(initial=CUTOFF_M))
+        _, obstacle, distance = self._world.read_distances(self._query.Eval(context), CUTOFF_M)
+        d_spheres = float(distance[obstacle < self._n].min(initial=CUTOFF_M))
+        d_map = float(distance[obstacle >= self._n].min(initial=CUTOFF_M))
         self.min_spheres, self.min_map = min(self.min_spheres, d_spheres), min(self.min_map, d_map)
         p_WE = self._kin.ee_position(q) if np.all(np.isfinite(q)) else np.full(3, np.nan)
         if self._last_ee is not None and np.all(np.isfinite(p_WE)):

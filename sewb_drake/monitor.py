@@ -194,8 +194,8 @@ class RunMonitor(LeafSystem):
         p_true = np.array(self._p_true.Eval(context)).reshape(self._n, 3)
         log_row = r.ticks % self._log_every == 0
         cutoff = TRUTH_CUTOFF_M if log_row else self.cutoff_needed(t)
-        pairs = self._world.read_distances(self._query.Eval(context), cutoff)
-        part, _, distance = pairs
+        distances = self._world.read_distances(self._query.Eval(context), cutoff)
+        part, _, distance = distances
         d_base = float(distance[part == BASE].min(initial=cutoff))
         d_arm = float(distance[part == ARM].min(initial=cutoff))
         d = min(d_base, d_arm)
@@ -210,7 +210,7 @@ class RunMonitor(LeafSystem):
         if r.threats or log_row:
             err = np.array(self._target.Eval(context)) - p_WE
         if r.threats:
-            self._update_threats(t, pairs, cutoff, float(np.linalg.norm(err)),
+            self._update_threats(t, distances, cutoff, float(np.linalg.norm(err)),
                                  ~is_absent(p_true))
         if self._last_ee is not None and r.done_time_s is None:
             r.path_length_m += float(np.linalg.norm(p_WE - self._last_ee))
@@ -260,10 +260,11 @@ class RunMonitor(LeafSystem):
                 c = max(c, th.closest_m)
         return min(TRUTH_CUTOFF_M, c)
 
-    def _update_threats(self, t: float, pairs, cutoff: float, ee_err: float,
+    def _update_threats(self, t: float, distances: tuple, cutoff: float, ee_err: float,
                         present: np.ndarray) -> None:
+        """``distances``: WorldModel.read_distances' (part, obstacle, distance)."""
         per_obstacle = np.full(self._n, cutoff)
-        _, obstacle, distance = pairs
+        _, obstacle, distance = distances
         spheres = obstacle < self._n
         np.minimum.at(per_obstacle, obstacle[spheres], distance[spheres])
         for k, pole in self._world.shafts.items():  # a pole is its tip and its shaft

@@ -84,8 +84,7 @@ class TruthDistance:
             self._to_pose.GetMyMutableContextFromRoot(self._context), self._q)
         query = self._sg.get_query_output_port().Eval(
             self._sg.GetMyContextFromRoot(self._context))
-        pairs = self._world.read_pairs(query, cutoff_m, p_spheres)
-        return float(pairs.distance.min(initial=cutoff_m))
+        return float(self._world.read_distances(query, cutoff_m)[2].min(initial=cutoff_m))
 
 
 class FakeRobot:
