@@ -417,6 +417,11 @@ class PrimitiveDistances:
         self._out_distance = np.zeros(G * K)
         self._out_p = np.zeros((G * K, 3))
         self._out_n = np.zeros((G * K, 3))
+        self._out_part = np.zeros(G * K, np.int64)
+        self._out_obstacle = np.zeros(G * K, np.int64)
+        self._out_predicted = np.zeros(G * K, bool)
+        self._out_joints = np.zeros(G * K, np.int64)
+        self._kernel_arrays: tuple | None = None
         self._slot_on = np.zeros(K, bool)
         self._X_WG = np.zeros((G, 3, 4))  # the robot geometries' poses, written per tick
         # Compiled (or loaded from numba's cache) here, not in the first control tick.
@@ -465,27 +470,70 @@ class PrimitiveDistances:
         """The pairs within ``cutoff`` [m]: the robot at positions q (10), the spheres at
         ``p_spheres`` (N x 3, W; parked ones far below) and at ``p_predicted``. A sphere
         (or a shaft) with a non-finite position is not in the scene."""
-        R, t = self._world.obstacle_poses(p_spheres, p_predicted)
-        K, tree = len(self._slot_kind), self._tree
-        used = K if p_predicted is not None else self._world.num_spheres + self._world.num_static
-        return PairSet(*_posed_pairs(
-            np.ascontiguousarray(q, dtype=float), tree.parent, tree.joint, tree.q_index,
-            tree.axis, tree.X_PF, tree.X_MC, tree.X_WF, tree.X_WB, self._geometry_body, self._X_BG,
-            self._X_WG, self._robot_kind, self._robot_radius, self._robot_half,
-            self._robot_bound, self._slot_kind, R[:K], t[:K], self._slot_size,
-            self._slot_bound, self._slot_on, used, cutoff, self._out_geometry, self._out_slot,
-            self._out_distance, self._out_p, self._out_n, self._part, self._joints,
-            self._slot_obstacle, self._slot_predicted))
+        self._world.obstacle_poses(p_spheres, p_predicted)
+        used = (len(self._slot_kind) if p_predicted is not None
+                else self._world.num_spheres + self._world.num_static)
+        return PairSet(*_posed_pairs(np.ascontiguousarray(q, dtype=float),
+                                     *self.kernel_arrays(), used, cutoff))
+
+    @property
+    def num_slots(self) -> int:
+        """Obstacle slots: spheres, statics, and the predicted spheres when there are."""
+        return len(self._slot_kind)
+
+    def output_arrays(self) -> tuple:
+        """The arrays :func:`pairs_into` writes the pairs into, in PairSet's order (part,
+        obstacle, predicted, distance, joints, p_WC, nhat_W), with room for every pair."""
+        return (self._out_part, self._out_obstacle, self._out_predicted, self._out_distance,
+                self._out_joints, self._out_p, self._out_n)
+
+    def kernel_arrays(self) -> tuple:
+        """The arrays :func:`pairs_into` takes after q, in its order (the robot's tree and
+        geometries, the obstacle slots, whose poses are the world model's own arrays that
+        ``WorldModel.obstacle_poses`` writes, and the outputs): the same objects at every
+        call."""
+        if self._kernel_arrays is None:
+            R, t = self._world.slot_pose_arrays()
+            K, tree = len(self._slot_kind), self._tree
+            self._kernel_arrays = (
+                tree.parent, tree.joint, tree.q_index, tree.axis, tree.X_PF, tree.X_MC,
+                tree.X_WF, tree.X_WB, self._geometry_body, self._X_BG, self._X_WG,
+                self._robot_kind, self._robot_radius, self._robot_half, self._robot_bound,
+                self._slot_kind, R[:K], t[:K], self._slot_size, self._slot_bound, self._slot_on,
+                self._part, self._joints, self._slot_obstacle, self._slot_predicted,
+                self._out_geometry, self._out_slot, self._out_distance, self._out_p,
+                self._out_n, self._out_part, self._out_obstacle, self._out_predicted,
+                self._out_joints)
+        return self._kernel_arrays
 
 
 @numba.njit(cache=True)
 def _posed_pairs(q, parent, joint, q_index, axis, X_PF, X_MC, X_WF, X_WB, geometry_body, X_BG,
                  X_WG, robot_kind, robot_radius, robot_half, robot_bound, slot_kind, slot_R,
-                 slot_t, slot_size, slot_bound, slot_on, used, cutoff, out_geometry, out_slot,
-                 out_distance, out_p, out_n, part, joints, slot_obstacle, slot_predicted):
-    """:meth:`PrimitiveDistances.pairs` in one call: the robot posed at q, the slots from
-    ``used`` on and those parked (below z = -50 m) or not finite left out, the pairs, and
+                 slot_t, slot_size, slot_bound, slot_on, part, joints, slot_obstacle,
+                 slot_predicted, out_geometry, out_slot, out_distance, out_p, out_n, out_part,
+                 out_obstacle, out_predicted, out_joints, used, cutoff):
+    """:meth:`PrimitiveDistances.pairs` in one call: :func:`pairs_into`, then copies of
     the PairSet's arrays (part, obstacle, predicted, distance, joints, p_WC, nhat_W)."""
+    n = pairs_into(q, parent, joint, q_index, axis, X_PF, X_MC, X_WF, X_WB, geometry_body,
+                   X_BG, X_WG, robot_kind, robot_radius, robot_half, robot_bound, slot_kind,
+                   slot_R, slot_t, slot_size, slot_bound, slot_on, part, joints, slot_obstacle,
+                   slot_predicted, out_geometry, out_slot, out_distance, out_p, out_n,
+                   out_part, out_obstacle, out_predicted, out_joints, used, cutoff)
+    return (out_part[:n].copy(), out_obstacle[:n].copy(), out_predicted[:n].copy(),
+            out_distance[:n].copy(), out_joints[:n].copy(), out_p[:n].copy(), out_n[:n].copy())
+
+
+@numba.njit(cache=True)
+def pairs_into(q, parent, joint, q_index, axis, X_PF, X_MC, X_WF, X_WB, geometry_body, X_BG,
+               X_WG, robot_kind, robot_radius, robot_half, robot_bound, slot_kind, slot_R,
+               slot_t, slot_size, slot_bound, slot_on, part, joints, slot_obstacle,
+               slot_predicted, out_geometry, out_slot, out_distance, out_p, out_n, out_part,
+               out_obstacle, out_predicted, out_joints, used, cutoff):
+    """The robot posed at q, the slots from ``used`` on and those parked (below z = -50 m)
+    or not finite left out, the pairs into the first n rows of the ``out_*`` arrays (the
+    PairSet's arrays: out_part, out_obstacle, out_predicted, out_distance, out_joints,
+    out_p = p_WC, out_n = nhat_W); returns n."""
     forward_kinematics(q, parent, joint, q_index, axis, X_PF, X_MC, X_WF, X_WB)
     for k in range(slot_t.shape[0]):
         finite = True
@@ -498,6 +546,8 @@ def _posed_pairs(q, parent, joint, q_index, axis, X_PF, X_MC, X_WF, X_WB, geomet
                              robot_half, robot_bound, slot_kind, slot_R, slot_t, slot_size,
                              slot_bound, slot_on, cutoff, out_geometry, out_slot, out_distance,
                              out_p, out_n)
-    g, k = out_geometry[:n], out_slot[:n]
-    return (part[g], slot_obstacle[k], slot_predicted[k], out_distance[:n].copy(), joints[g],
-            out_p[:n].copy(), out_n[:n].copy())
+    for i in range(n):
+        g, k = out_geometry[i], out_slot[i]
+        out_part[i], out_joints[i] = part[g], joints[g]
+        out_obstacle[i], out_predicted[i] = slot_obstacle[k], slot_predicted[k]
+    return n

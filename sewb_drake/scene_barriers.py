@@ -23,10 +23,12 @@ import numpy as np
 
 from sewb_drake import barriers
 from sewb_drake.barriers import arm_barrier_into
+from sewb_drake.kinematics import Kinematics, _gradient_rows
 from sewb_drake.landing import LandingBarrier
-from sewb_drake.robot import NU
+from sewb_drake.primitive_distances import pairs_into
+from sewb_drake.robot import NQ, NU
 from sewb_drake.scenario import ControllerConfig
-from sewb_drake.world_model import BASE, PairSet
+from sewb_drake.world_model import BASE, FAR_BELOW, PairSet, pair_velocities_into
 
 _ZERO_U = np.zeros(NU)
 _ZERO_U.flags.writeable = False
@@ -79,20 +81,29 @@ def evaluate_barriers(pairs: PairSet, grad: np.ndarray, v_pairs: np.ndarray,
     """
     if len(pairs) == 0:
         return Barriers([], None)
-    delta_s = (barriers.softmin_margin(config.softmin_z, m_arm) if config.softmin_delta is None
-               else config.softmin_delta)
     counts, index, p_WO, arm = _sort_pairs(
         pairs.part, pairs.obstacle, pairs.predicted, pairs.distance, grad, pairs.p_WC,
         pairs.nhat_W, v_pairs, num_spheres, config.safety_margin_m, config.softmin_z, m_arm,
-        delta_s)
-    margin = config.safety_margin_m
-    d = pairs.distance
+        softmin_delta(config, m_arm))
+    return _assemble(pairs.distance, grad, pairs.nhat_W, v_pairs, counts, index, p_WO, arm,
+                     config.safety_margin_m, num_spheres)
+
+
+def softmin_delta(config: ControllerConfig, m_arm: int) -> float:
+    """delta_s of h_m: the configured one, or the smallest that keeps h_m >= 0 sound."""
+    return (barriers.softmin_margin(config.softmin_z, m_arm) if config.softmin_delta is None
+            else config.softmin_delta)
+
+
+def _assemble(d, grad, nhat_W, v_pairs, counts, index, p_WO, arm, margin: float,
+              num_spheres: int) -> Barriers:
+    """The barrier objects from the sorted pairs (:func:`_sort_pairs`' outputs)."""
 
     def barrier(k: int, i: int, j: int) -> BaseBarrier:
         # A static obstacle is where it is now; a sphere whose prediction left the cut-off
         # adds nothing (j < 0).
         g_pred = grad[j] if j >= 0 else (grad[i] if k >= num_spheres else _ZERO_U)
-        return BaseBarrier(k, float(d[i]) - margin, grad[i], g_pred, pairs.nhat_W[i],
+        return BaseBarrier(k, float(d[i]) - margin, grad[i], g_pred, nhat_W[i],
                            p_WO[i], v_pairs[i])
 
     base_order, any_order, now, future, closest_now, closest_future = index.tolist()
@@ -181,6 +192,80 @@ def _sort_pairs(part, obstacle, predicted, distance, grad, p_WC, nhat_W, v_pairs
             g[j] = grad[i]
         arm_barrier_into(d, g, z, m_arm, delta_s, arm[3 + nu:], np.empty(n_future))
     return counts, index, p_WO, arm
+
+
+class PairBarriers:
+    """The analytic backend's pairs, their gradients and velocities and the barriers'
+    sorting in one compiled call: what ``PrimitiveDistances.pairs``, ``point_gradients``,
+    ``WorldModel.pair_velocities`` and :func:`evaluate_barriers` give one by one, with the
+    same numbers (the same compiled loops), into arrays it owns. The PairSet, gradients and
+    velocities it returns are views of them: valid until its next call (the tick's)."""
+
+    def __init__(self, primitives, world, config: ControllerConfig, m_arm: int):
+        self._world = world
+        self._kernel = primitives.kernel_arrays()
+        self._outputs = primitives.output_arrays()
+        rows = len(self._outputs[0])  # the most pairs there can be
+        self._grad = np.zeros((rows, NU))
+        self._v_pairs = np.zeros((rows, 3))
+        self._params = (world.num_spheres, config.safety_margin_m, config.softmin_z, m_arm,
+                        softmin_delta(config, m_arm))
+        self._margin = config.safety_margin_m
+        self._used = primitives.num_slots  # every slot, the predicted spheres' too
+        # compiled (or loaded from numba's cache) here, not in the first control tick
+        parked = np.tile(FAR_BELOW, (world.num_spheres, 1))
+        self(Kinematics.make(np.zeros(NQ), np.zeros(3), np.zeros((6, NU))), np.zeros(NQ), 0.0,
+             parked, np.zeros((world.num_spheres + world.num_static, 3)), parked)
+
+    def __call__(self, kin, q: np.ndarray, cutoff: float, p: np.ndarray,
+                 v_obstacles: np.ndarray, pred: np.ndarray
+                 ) -> tuple[PairSet, np.ndarray, np.ndarray, Barriers]:
+        """(pairs, d distance / du per pair (P x 9), the obstacle's velocity at each pair
+        (P x 3), the barriers) for the robot at q (10), the spheres at p and pred (n x 3,
+        non-finite ones out of the scene), ``v_obstacles`` per obstacle (n + statics, 3)."""
+        self._world.obstacle_poses(p, pred)
+        k = self._kernel
+        n, counts, index, p_WO, arm = _pair_barriers(
+            np.ascontiguousarray(q, dtype=float), *k, self._used, cutoff, kin.J_u, kin.p_axle,
+            kin.heading, kin.p_WE, v_obstacles, p, pred, self._world.pole_of, self._grad,
+            self._v_pairs, *self._params)
+        pairs = PairSet(*(a[:n] for a in self._outputs))
+        grad, v_pairs = self._grad[:n], self._v_pairs[:n]
+        if n == 0:
+            return pairs, grad, v_pairs, Barriers([], None)
+        return pairs, grad, v_pairs, _assemble(pairs.distance, grad, pairs.nhat_W, v_pairs,
+                                               counts, index, p_WO, arm, self._margin,
+                                               self._params[0])
+
+
+@numba.njit(cache=True)
+def _pair_barriers(q, parent, joint, q_index, axis, X_PF, X_MC, X_WF, X_WB, geometry_body,
+                   X_BG, X_WG, robot_kind, robot_radius, robot_half, robot_bound, slot_kind,
+                   slot_R, slot_t, slot_size, slot_bound, slot_on, part, joints, slot_obstacle,
+                   slot_predicted, out_geometry, out_slot, out_distance, out_p, out_n, out_part,
+                   out_obstacle, out_predicted, out_joints, used, cutoff, J_u, p_axle, heading,
+                   p_WE, v_obstacles, p_spheres, p_predicted, pole_of, grad, v_pairs,
+                   num_spheres, margin, z, m_arm, delta_s):
+    """:class:`PairBarriers`' call: pairs_into, _gradient_rows, pair_velocities_into and
+    _sort_pairs on the first n rows; returns (n, _sort_pairs' outputs), empty ones when
+    n = 0."""
+    n = pairs_into(q, parent, joint, q_index, axis, X_PF, X_MC, X_WF, X_WB, geometry_body,
+                   X_BG, X_WG, robot_kind, robot_radius, robot_half, robot_bound, slot_kind,
+                   slot_R, slot_t, slot_size, slot_bound, slot_on, part, joints, slot_obstacle,
+                   slot_predicted, out_geometry, out_slot, out_distance, out_p, out_n,
+                   out_part, out_obstacle, out_predicted, out_joints, used, cutoff)
+    if n == 0:
+        return (n, np.zeros(3, np.int64), np.zeros((6, 0), np.int64), np.zeros((0, 3)),
+                np.zeros(3 + 2 * grad.shape[1]))
+    _gradient_rows(J_u, p_axle, heading, p_WE, out_p[:n], out_n[:n], out_joints[:n],
+                   grad[:n])
+    pair_velocities_into(out_obstacle[:n], out_predicted[:n], out_p[:n], out_distance[:n],
+                         out_n[:n], v_obstacles, p_spheres, p_predicted, True, pole_of,
+                         v_pairs[:n])
+    counts, index, p_WO, arm = _sort_pairs(
+        out_part[:n], out_obstacle[:n], out_predicted[:n], out_distance[:n], grad[:n],
+        out_p[:n], out_n[:n], v_pairs[:n], num_spheres, margin, z, m_arm, delta_s)
+    return n, counts, index, p_WO, arm
 
 
 def compile_barriers(config: ControllerConfig) -> None:

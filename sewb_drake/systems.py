@@ -37,7 +37,7 @@ from sewb_drake.profiling import TickProfiler
 from sewb_drake.qp import all_finite
 from sewb_drake.robot import NQ, NU, RobotLimits
 from sewb_drake.scenario import ControllerConfig, NominalConfig, TaskConfig
-from sewb_drake.scene_barriers import compile_barriers, evaluate_barriers
+from sewb_drake.scene_barriers import PairBarriers, compile_barriers, evaluate_barriers
 from sewb_drake.sewb import Fallback, Outcome, SewbPolicy
 from sewb_drake.world_model import FAR_BELOW, WorldModel
 
@@ -336,8 +336,8 @@ class SewbController(LeafSystem):
         self._kin = kinematics
         # The analytic backend leaves model.query unevaluated: the model SceneGraph's poses
         # are not updated in the tick.
-        self._primitives = (PrimitiveDistances(world)
-                            if config.distance_backend == "analytic" else None)
+        primitives = (PrimitiveDistances(world)
+                      if config.distance_backend == "analytic" else None)
         compile_barriers(config)  # the barriers' compiled loop, here and not in a tick
         self._profiler = profiler
         n_spheres = world.num_spheres
@@ -347,6 +347,10 @@ class SewbController(LeafSystem):
                                   escape=self._make_escape(config, world, limits))
         self._cutoff = cutoff_distance(config)
         self._m_arm = max(1, world.num_arm_geometries * self._num_obstacles)
+        # with the analytic backend, the pairs, their gradients and velocities and the
+        # barriers' sorting in one compiled call (scene_barriers.PairBarriers)
+        self._pair_barriers = (PairBarriers(primitives, world, config, self._m_arm)
+                               if primitives is not None else None)
         self._v_obstacles = np.zeros((self._num_obstacles, 3))
         self._state_in = self.DeclareVectorInputPort("mm.state_measured", STATE_SIZE)
         self._query_in = self.DeclareAbstractInputPort("model.query",
@@ -451,16 +455,18 @@ class SewbController(LeafSystem):
         lap("kinematics")
         n = self._world.num_spheres
         p, v, pred = self._estimate_in.Eval(context).reshape(3, n, 3)  # one read for the three
-        if self._primitives is not None:
-            pairs = self._primitives.pairs(q, self._cutoff, p, pred)  # non-finite: left out
+        self._v_obstacles[:n] = v if all_finite(v) else np.nan_to_num(v)
+        if self._pair_barriers is not None:  # the pairs to the barriers in one compiled call
+            pairs, grad, v_pairs, bars = self._pair_barriers(kin, q, self._cutoff, p,
+                                                             self._v_obstacles, pred)
+            lap("distances")
         else:
             query = self._query_in.Eval(context)
             pairs = self._world.read_pairs(query, self._cutoff, p, pred)
-        lap("distances")
-        grad = point_gradients(kin, pairs.p_WC, pairs.nhat_W, pairs.joints)
-        self._v_obstacles[:n] = v if all_finite(v) else np.nan_to_num(v)
-        v_pairs = self._world.pair_velocities(pairs, self._v_obstacles, p, pred)
-        bars = evaluate_barriers(pairs, grad, v_pairs, self._config, self._m_arm, n)
+            lap("distances")
+            grad = point_gradients(kin, pairs.p_WC, pairs.nhat_W, pairs.joints)
+            v_pairs = self._world.pair_velocities(pairs, self._v_obstacles, p, pred)
+            bars = evaluate_barriers(pairs, grad, v_pairs, self._config, self._m_arm, n)
         if self._airborne:
             bars.landing = self._landing(kin, p, pred, memory.landing_sense)
         lap("gradients")

@@ -137,9 +137,17 @@ def _pair_velocities(obstacle, predicted, p_WC, distance, nhat_W, v_obstacles, p
                      p_predicted, with_predicted, pole_of):
     """WorldModel.pair_velocities in one loop: per pair the obstacle's velocity, along a
     shaft interpolated between its tip's and its marker's at the witness point."""
-    P = obstacle.shape[0]
-    v = np.empty((P, 3))
-    for i in range(P):
+    v = np.empty((obstacle.shape[0], 3))
+    pair_velocities_into(obstacle, predicted, p_WC, distance, nhat_W, v_obstacles, p_spheres,
+                         p_predicted, with_predicted, pole_of, v)
+    return v
+
+
+@numba.njit(cache=True)
+def pair_velocities_into(obstacle, predicted, p_WC, distance, nhat_W, v_obstacles, p_spheres,
+                         p_predicted, with_predicted, pole_of, v):
+    """:func:`_pair_velocities` into ``v`` (P x 3)."""
+    for i in range(obstacle.shape[0]):
         k = obstacle[i]
         tip = pole_of[k]
         if tip < 0:
@@ -154,7 +162,6 @@ def _pair_velocities(obstacle, predicted, p_WC, distance, nhat_W, v_obstacles, p
         s = min(max(num / max(den, 1e-12), 0.0), 1.0)
         for c in range(3):
             v[i, c] = (1.0 - s) * v_obstacles[tip, c] + s * v_obstacles[k, c]
-    return v
 
 
 def arm_joints_moving(body_name: str) -> int:
@@ -441,6 +448,16 @@ class WorldModel:
             distance.append(sd.distance)
         return (np.array(part, np.int64), np.array(obstacle, np.int64),
                 np.array(distance, float))
+
+    @property
+    def pole_of(self) -> np.ndarray:
+        """Per obstacle index its pole's (a shaft's tip), -1 for the others (read only)."""
+        return self._pole_of
+
+    def slot_pose_arrays(self) -> tuple[np.ndarray, np.ndarray]:
+        """The arrays :meth:`obstacle_poses` writes and returns (K x 3 x 3, K x 3), as
+        they are."""
+        return self._slot_R, self._slot_t
 
     def obstacle_poses(self, p_spheres: np.ndarray, p_predicted: np.ndarray | None
                        ) -> tuple[np.ndarray, np.ndarray]:

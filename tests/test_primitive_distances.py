@@ -240,3 +240,51 @@ def test_the_closed_loop_runs_as_with_scenegraph():
     assert a.shape == b.shape and len(a) > 10
     assert np.abs(a[-1, :2] - a[0, :2]).max() > 0.5  # it went somewhere
     assert np.abs(a - b).max() < 1e-4
+
+
+@pytest.mark.parametrize("seed", range(12))
+def test_pair_barriers_in_one_call_are_the_step_by_step_ones(scene, seed):
+    """scene_barriers.PairBarriers (the SEWB tick's one compiled call) gives bit for bit
+    the pairs, gradients, velocities (along the shaft too) and barriers of
+    PrimitiveDistances.pairs, point_gradients, WorldModel.pair_velocities and
+    evaluate_barriers; a sphere not seen (NaN) is out of the scene in both."""
+    from sewb_drake.kinematics import KinematicsEvaluator, point_gradients
+    from sewb_drake.scenario import ControllerConfig
+    from sewb_drake.scene_barriers import PairBarriers, evaluate_barriers
+
+    rng = np.random.default_rng(100 + seed)
+    q, p, pred = _draw(rng)
+    if seed % 3 == 0:
+        p[0] = pred[0] = np.nan  # the ball not seen
+    world, config = scene.world, ControllerConfig()
+    kin = KinematicsEvaluator(world.plant, world.robot_instance, world.ee_frame)(q)
+    v = rng.normal(size=(world.num_spheres + world.num_static, 3))
+    v[world.num_spheres:] = 0.0
+    m_arm = max(1, world.num_arm_geometries * (world.num_spheres + world.num_static))
+    fused = PairBarriers(scene.primitives, world, config, m_arm)
+    pairs, grad, v_pairs, bars = fused(kin, q, CUTOFF, p, v, pred)
+    ref = scene.primitives.pairs(q, CUTOFF, p, pred)
+    assert len(ref) > 0 and len(pairs) == len(ref)
+    for f in dc.fields(ref):
+        np.testing.assert_array_equal(getattr(pairs, f.name), getattr(ref, f.name))
+    ref_grad = point_gradients(kin, ref.p_WC, ref.nhat_W, ref.joints)
+    ref_v = world.pair_velocities(ref, v, p, pred)
+    np.testing.assert_array_equal(grad, ref_grad)
+    np.testing.assert_array_equal(v_pairs, ref_v)
+    ref_bars = evaluate_barriers(ref, ref_grad, ref_v, config, m_arm, world.num_spheres)
+    for got, want in ((bars.base, ref_bars.base), (bars.closest, ref_bars.closest)):
+        assert [b.obstacle for b in got] == [b.obstacle for b in want]
+        for a, b in zip(got, want, strict=True):
+            assert a.h == b.h
+            for name in ("grad", "grad_predicted", "nhat_W", "p_WO", "v_obstacle"):
+                np.testing.assert_array_equal(getattr(a, name), getattr(b, name))
+    assert (bars.arm is None) == (ref_bars.arm is None)
+    if bars.arm is not None:
+        assert (bars.arm.h, bars.arm.dh_dt, bars.arm.min_distance) == (
+            ref_bars.arm.h, ref_bars.arm.dh_dt, ref_bars.arm.min_distance)
+        np.testing.assert_array_equal(bars.arm.grad, ref_bars.arm.grad)
+        np.testing.assert_array_equal(bars.arm.grad_predicted, ref_bars.arm.grad_predicted)
+    far = np.full_like(p, np.nan)  # nothing seen: no pairs but the statics'
+    pairs, grad, v_pairs, bars = fused(kin, q, 1e-3, far, v, far)
+    assert grad.shape == (len(pairs), 9) and v_pairs.shape == (len(pairs), 3)
+    assert not np.isin(pairs.obstacle, np.arange(world.num_spheres)).any()
