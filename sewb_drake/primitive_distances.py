@@ -473,8 +473,9 @@ class PrimitiveDistances:
         self._world.obstacle_poses(p_spheres, p_predicted)
         used = (len(self._slot_kind) if p_predicted is not None
                 else self._world.num_spheres + self._world.num_static)
-        return PairSet(*_posed_pairs(np.ascontiguousarray(q, dtype=float),
-                                     *self.kernel_arrays(), used, cutoff))
+        n = pairs_into(np.ascontiguousarray(q, dtype=float), *self.kernel_arrays(), used,
+                       cutoff)
+        return PairSet(*(a[:n].copy() for a in self.output_arrays()))
 
     @property
     def num_slots(self) -> int:
@@ -505,23 +506,6 @@ class PrimitiveDistances:
                 self._out_n, self._out_part, self._out_obstacle, self._out_predicted,
                 self._out_joints)
         return self._kernel_arrays
-
-
-@numba.njit(cache=True)
-def _posed_pairs(q, parent, joint, q_index, axis, X_PF, X_MC, X_WF, X_WB, geometry_body, X_BG,
-                 X_WG, robot_kind, robot_radius, robot_half, robot_bound, slot_kind, slot_R,
-                 slot_t, slot_size, slot_bound, slot_on, part, joints, slot_obstacle,
-                 slot_predicted, out_geometry, out_slot, out_distance, out_p, out_n, out_part,
-                 out_obstacle, out_predicted, out_joints, used, cutoff):
-    """:meth:`PrimitiveDistances.pairs` in one call: :func:`pairs_into`, then copies of
-    the PairSet's arrays (part, obstacle, predicted, distance, joints, p_WC, nhat_W)."""
-    n = pairs_into(q, parent, joint, q_index, axis, X_PF, X_MC, X_WF, X_WB, geometry_body,
-                   X_BG, X_WG, robot_kind, robot_radius, robot_half, robot_bound, slot_kind,
-                   slot_R, slot_t, slot_size, slot_bound, slot_on, part, joints, slot_obstacle,
-                   slot_predicted, out_geometry, out_slot, out_distance, out_p, out_n,
-                   out_part, out_obstacle, out_predicted, out_joints, used, cutoff)
-    return (out_part[:n].copy(), out_obstacle[:n].copy(), out_predicted[:n].copy(),
-            out_distance[:n].copy(), out_joints[:n].copy(), out_p[:n].copy(), out_n[:n].copy())
 
 
 @numba.njit(cache=True)

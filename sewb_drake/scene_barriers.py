@@ -224,11 +224,10 @@ class PairBarriers:
         (P x 3), the barriers) for the robot at q (10), the spheres at p and pred (n x 3,
         non-finite ones out of the scene), ``v_obstacles`` per obstacle (n + statics, 3)."""
         self._world.obstacle_poses(p, pred)
-        k = self._kernel
         n, counts, index, p_WO, arm = _pair_barriers(
-            np.ascontiguousarray(q, dtype=float), *k, self._used, cutoff, kin.J_u, kin.p_axle,
-            kin.heading, kin.p_WE, v_obstacles, p, pred, self._world.pole_of, self._grad,
-            self._v_pairs, *self._params)
+            *self._outputs, kin.J_u, kin.p_axle, kin.heading, kin.p_WE, v_obstacles, p, pred,
+            self._world.pole_of, self._grad, self._v_pairs, *self._params,
+            np.ascontiguousarray(q, dtype=float), *self._kernel, self._used, cutoff)
         pairs = PairSet(*(a[:n] for a in self._outputs))
         grad, v_pairs = self._grad[:n], self._v_pairs[:n]
         if n == 0:
@@ -239,32 +238,23 @@ class PairBarriers:
 
 
 @numba.njit(cache=True)
-def _pair_barriers(q, parent, joint, q_index, axis, X_PF, X_MC, X_WF, X_WB, geometry_body,
-                   X_BG, X_WG, robot_kind, robot_radius, robot_half, robot_bound, slot_kind,
-                   slot_R, slot_t, slot_size, slot_bound, slot_on, part, joints, slot_obstacle,
-                   slot_predicted, out_geometry, out_slot, out_distance, out_p, out_n, out_part,
-                   out_obstacle, out_predicted, out_joints, used, cutoff, J_u, p_axle, heading,
-                   p_WE, v_obstacles, p_spheres, p_predicted, pole_of, grad, v_pairs,
-                   num_spheres, margin, z, m_arm, delta_s):
-    """:class:`PairBarriers`' call: pairs_into, _gradient_rows, pair_velocities_into and
-    _sort_pairs on the first n rows; returns (n, _sort_pairs' outputs), empty ones when
-    n = 0."""
-    n = pairs_into(q, parent, joint, q_index, axis, X_PF, X_MC, X_WF, X_WB, geometry_body,
-                   X_BG, X_WG, robot_kind, robot_radius, robot_half, robot_bound, slot_kind,
-                   slot_R, slot_t, slot_size, slot_bound, slot_on, part, joints, slot_obstacle,
-                   slot_predicted, out_geometry, out_slot, out_distance, out_p, out_n,
-                   out_part, out_obstacle, out_predicted, out_joints, used, cutoff)
+def _pair_barriers(part, obstacle, predicted, distance, joints, p_WC, nhat_W, J_u, p_axle,
+                   heading, p_WE, v_obstacles, p_spheres, p_predicted, pole_of, grad, v_pairs,
+                   num_spheres, margin, z, m_arm, delta_s, q, *kernel):
+    """:class:`PairBarriers`' call: ``pairs_into(q, *kernel)``, which writes the pairs into
+    the first n rows of ``part`` ... ``nhat_W`` (PrimitiveDistances.output_arrays, among
+    its arrays), then _gradient_rows, pair_velocities_into and _sort_pairs on them;
+    returns (n, _sort_pairs' outputs), empty ones when n = 0."""
+    n = pairs_into(q, *kernel)
     if n == 0:
         return (n, np.zeros(3, np.int64), np.zeros((6, 0), np.int64), np.zeros((0, 3)),
                 np.zeros(3 + 2 * grad.shape[1]))
-    _gradient_rows(J_u, p_axle, heading, p_WE, out_p[:n], out_n[:n], out_joints[:n],
-                   grad[:n])
-    pair_velocities_into(out_obstacle[:n], out_predicted[:n], out_p[:n], out_distance[:n],
-                         out_n[:n], v_obstacles, p_spheres, p_predicted, True, pole_of,
-                         v_pairs[:n])
+    _gradient_rows(J_u, p_axle, heading, p_WE, p_WC[:n], nhat_W[:n], joints[:n], grad[:n])
+    pair_velocities_into(obstacle[:n], predicted[:n], p_WC[:n], distance[:n], nhat_W[:n],
+                         v_obstacles, p_spheres, p_predicted, True, pole_of, v_pairs[:n])
     counts, index, p_WO, arm = _sort_pairs(
-        out_part[:n], out_obstacle[:n], out_predicted[:n], out_distance[:n], grad[:n],
-        out_p[:n], out_n[:n], v_pairs[:n], num_spheres, margin, z, m_arm, delta_s)
+        part[:n], obstacle[:n], predicted[:n], distance[:n], grad[:n], p_WC[:n], nhat_W[:n],
+        v_pairs[:n], num_spheres, margin, z, m_arm, delta_s)
     return n, counts, index, p_WO, arm
 
 
