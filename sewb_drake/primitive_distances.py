@@ -489,10 +489,10 @@ class PrimitiveDistances:
                 self._out_joints, self._out_p, self._out_n)
 
     def kernel_arrays(self) -> tuple:
-        """The arrays :func:`pairs_into` takes after q, in its order (the robot's tree and
-        geometries, the obstacle slots, whose poses are the world model's own arrays that
-        ``WorldModel.obstacle_poses`` writes, and the outputs): the same objects at every
-        call."""
+        """The arrays :func:`pairs_into` takes between q and (used, cutoff), in its order:
+        the robot's tree and geometries, the obstacle slots (their poses are the world
+        model's own arrays, which ``WorldModel.obstacle_poses`` writes in place) and the
+        outputs. The same objects at every call."""
         if self._kernel_arrays is None:
             R, t = self._world.slot_pose_arrays()
             K, tree = len(self._slot_kind), self._tree
