@@ -103,8 +103,11 @@ class EscapeModel:
     rigid: np.ndarray | None = None
     arcs: np.ndarray = dc.field(init=False)  # (A, 2) (v, omega) of each arc
     reach: np.ndarray = dc.field(init=False)  # (n,) each radius plus the margin [m]
+    # scratch of the standing check (a box's distance gradient), not allocated per tick
+    _grad: np.ndarray = dc.field(init=False, repr=False, compare=False)
 
     def __post_init__(self):
+        object.__setattr__(self, "_grad", np.empty(2))
         arcs = [(sense * self.v_max, k * self.omega_max) for sense in (1.0, -1.0)
                 for k in ARC_TURNS]
         object.__setattr__(self, "arcs", np.array(arcs))
@@ -122,35 +125,31 @@ class EscapeModel:
     def clearances_of(self, arcs: np.ndarray, kin: Kinematics, p: np.ndarray, v: np.ndarray,
                       a: np.ndarray, skip: np.ndarray, out: np.ndarray) -> float:
         """:meth:`clearances` of other constant commands ``arcs`` (k, 2) (v, omega)."""
-        n = len(self.radius)
-        if not (p.shape == v.shape == a.shape == (n, 3) and skip.shape == (n,)
-                and arcs.ndim == 2 and arcs.shape[1] == 2 and out.shape == (len(arcs),)):
-            raise ValueError(f"EscapeModel.clearances: arcs {arcs.shape}, p, v, a "
-                             f"{p.shape}, {v.shape}, {a.shape}, skip {skip.shape}, out "
-                             f"{out.shape}: expected (k, 2), ({n}, 3) each, ({n},) and "
-                             f"(k,)")  # the compiled loop reads them unchecked
-        fp = self.footprint
-        args = (float(kin.p_axle[0]), float(kin.p_axle[1]), kin.phi, fp.offset_m,
-                fp.radius_m, fp.top_m, p, v, a, self.reach, self.shaft_tip, self.rigid,
-                skip, self.statics.cylinders, self.statics.boxes, fp.radius_m + self.margin_m,
-                self.horizon_s)
-        return _clearances(arcs, out, *args)
+        if not (arcs.ndim == 2 and arcs.shape[1] == 2 and out.shape == (len(arcs),)):
+            raise ValueError(f"EscapeModel.clearances: arcs {arcs.shape}, out {out.shape}: "
+                             "expected (k, 2) and (k,)")  # the compiled loop reads them
+        return _clearances(arcs, out, *self._scene(kin, p, v, a, skip))
 
     def standing(self, kin: Kinematics, p: np.ndarray, v: np.ndarray, a: np.ndarray,
                  skip: np.ndarray) -> float:
         """C_0 alone (the base standing, the moving obstacles), as :meth:`clearances`
         returns it: one arc's work instead of eleven."""
+        return _arc_clearance(0.0, 0.0, *self._scene(kin, p, v, a, skip), False, self._grad)
+
+    def _scene(self, kin: Kinematics, p: np.ndarray, v: np.ndarray, a: np.ndarray,
+               skip: np.ndarray) -> tuple:
+        """The arguments of ``_arc_clearance`` after the arc's (v, omega): the base's pose
+        and deck, the obstacles (shapes checked: the compiled loop reads them unchecked)
+        and the statics."""
         n = len(self.radius)
         if not (p.shape == v.shape == a.shape == (n, 3) and skip.shape == (n,)):
-            raise ValueError(f"EscapeModel.standing: p, v, a {p.shape}, {v.shape}, "
-                             f"{a.shape}, skip {skip.shape}: expected ({n}, 3) each and "
-                             f"({n},)")
+            raise ValueError(f"EscapeModel: p, v, a {p.shape}, {v.shape}, {a.shape}, skip "
+                             f"{skip.shape}: expected ({n}, 3) each and ({n},)")
         fp = self.footprint
-        return _arc_clearance(0.0, 0.0, float(kin.p_axle[0]), float(kin.p_axle[1]), kin.phi,
-                              fp.offset_m, fp.radius_m, fp.top_m, p, v, a, self.reach,
-                              self.shaft_tip, self.rigid, skip, self.statics.cylinders,
-                              self.statics.boxes, fp.radius_m + self.margin_m,
-                              self.horizon_s, False, np.empty(2))
+        return (float(kin.p_axle[0]), float(kin.p_axle[1]), kin.phi, fp.offset_m,
+                fp.radius_m, fp.top_m, p, v, a, self.reach, self.shaft_tip, self.rigid,
+                skip, self.statics.cylinders, self.statics.boxes, fp.radius_m + self.margin_m,
+                self.horizon_s)
 
 
 def choose_arc(stay: float, clearance: np.ndarray, locked: int) -> int:
@@ -359,6 +358,11 @@ class BrakeEscape:
     ignored: np.ndarray | None = None  # (n,) bool: obstacles it never reads (None: none)
     # (n,) bool: the obstacles the nominal's steering does not read (None: no steering)
     steer_ignored: np.ndarray | None = None
+    # the obstacles' accelerations (n, 3), written by each tick that reads them
+    _a: np.ndarray = dc.field(init=False, repr=False, compare=False)
+
+    def __post_init__(self):
+        object.__setattr__(self, "_a", np.empty((len(self.model.radius), 3)))
 
     def steer(self, tick) -> tuple[int, float, float]:
         """(arc, v, omega): the arc (index into the model's arcs; -1 none) the base's
@@ -373,7 +377,7 @@ class BrakeEscape:
         if self.steer_ignored is None or tick.threats is None:
             return -1, 0.0, 0.0
         p, v, pred = tick.threats
-        a = accelerations(p, v, pred, self.predictor_dt, np.empty_like(p))
+        a = accelerations(p, v, pred, self.predictor_dt, self._a)
         stay = self.model.standing(tick.kin, p, v, a, self.steer_ignored)
         arc = -1
         if stay < 0.0:  # most ticks are clear standing: the arcs are scored only then
@@ -406,7 +410,7 @@ class BrakeEscape:
             memory[0] = 0.0
             return None
         p, v, pred = tick.threats
-        a = accelerations(p, v, pred, self.predictor_dt, np.empty_like(p))
+        a = accelerations(p, v, pred, self.predictor_dt, self._a)
         # the balls the landing barrier has taken (a row now, or a way kept in the air)
         skip = tick.memory.landing_sense[:len(p)] != 0.0
         if self.ignored is not None:

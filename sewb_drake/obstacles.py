@@ -143,9 +143,10 @@ class BackAndForth:
         key = (*self.a, *self.b)
         cached = self.__dict__.get("_segment_cache")
         if cached is None or cached[0] != key:
-            a, b = np.asarray(self.a, float), np.asarray(self.b, float)
-            length = float(np.linalg.norm(b - a))
-            cached = (key, a, b - a, length, (b - a) / np.linalg.norm(b - a))
+            a = np.asarray(self.a, float)
+            ab = np.asarray(self.b, float) - a
+            length = float(np.linalg.norm(ab))
+            cached = (key, a, ab, length, ab / length)
             self.__dict__["_segment_cache"] = cached
         return cached[1:]
 

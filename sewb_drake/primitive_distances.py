@@ -421,9 +421,18 @@ class PrimitiveDistances:
         self._out_obstacle = np.zeros(G * K, np.int64)
         self._out_predicted = np.zeros(G * K, bool)
         self._out_joints = np.zeros(G * K, np.int64)
-        self._kernel_arrays: tuple | None = None
         self._slot_on = np.zeros(K, bool)
         self._X_WG = np.zeros((G, 3, 4))  # the robot geometries' poses, written per tick
+        R, t = world.slot_pose_arrays()
+        tree = self._tree
+        self._kernel_arrays = (
+            tree.parent, tree.joint, tree.q_index, tree.axis, tree.X_PF, tree.X_MC,
+            tree.X_WF, tree.X_WB, self._geometry_body, self._X_BG, self._X_WG,
+            self._robot_kind, self._robot_radius, self._robot_half, self._robot_bound,
+            self._slot_kind, R[:K], t[:K], self._slot_size, self._slot_bound, self._slot_on,
+            self._part, self._joints, self._slot_obstacle, self._slot_predicted,
+            self._out_geometry, self._out_slot, self._out_distance, self._out_p, self._out_n,
+            self._out_part, self._out_obstacle, self._out_predicted, self._out_joints)
         # Compiled (or loaded from numba's cache) here, not in the first control tick.
         parked = np.tile([0.0, 0.0, -1000.0], (world.num_spheres, 1))
         self.pairs(np.zeros(NQ), 0.0, parked, parked)
@@ -493,18 +502,6 @@ class PrimitiveDistances:
         the robot's tree and geometries, the obstacle slots (their poses are the world
         model's own arrays, which ``WorldModel.obstacle_poses`` writes in place) and the
         outputs. The same objects at every call."""
-        if self._kernel_arrays is None:
-            R, t = self._world.slot_pose_arrays()
-            K, tree = len(self._slot_kind), self._tree
-            self._kernel_arrays = (
-                tree.parent, tree.joint, tree.q_index, tree.axis, tree.X_PF, tree.X_MC,
-                tree.X_WF, tree.X_WB, self._geometry_body, self._X_BG, self._X_WG,
-                self._robot_kind, self._robot_radius, self._robot_half, self._robot_bound,
-                self._slot_kind, R[:K], t[:K], self._slot_size, self._slot_bound, self._slot_on,
-                self._part, self._joints, self._slot_obstacle, self._slot_predicted,
-                self._out_geometry, self._out_slot, self._out_distance, self._out_p,
-                self._out_n, self._out_part, self._out_obstacle, self._out_predicted,
-                self._out_joints)
         return self._kernel_arrays
 
 

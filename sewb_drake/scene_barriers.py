@@ -208,9 +208,10 @@ class PairBarriers:
         rows = len(self._outputs[0])  # the most pairs there can be
         self._grad = np.zeros((rows, NU))
         self._v_pairs = np.zeros((rows, 3))
-        self._params = (world.num_spheres, config.safety_margin_m, config.softmin_z, m_arm,
+        self._num_spheres, self._margin = world.num_spheres, config.safety_margin_m
+        # _sort_pairs' parameters
+        self._params = (self._num_spheres, self._margin, config.softmin_z, m_arm,
                         softmin_delta(config, m_arm))
-        self._margin = config.safety_margin_m
         self._used = primitives.num_slots  # every slot, the predicted spheres' too
         # compiled (or loaded from numba's cache) here, not in the first control tick
         parked = np.tile(FAR_BELOW, (world.num_spheres, 1))
@@ -234,7 +235,7 @@ class PairBarriers:
             return pairs, grad, v_pairs, Barriers([], None)
         return pairs, grad, v_pairs, _assemble(pairs.distance, grad, pairs.nhat_W, v_pairs,
                                                counts, index, p_WO, arm, self._margin,
-                                               self._params[0])
+                                               self._num_spheres)
 
 
 @numba.njit(cache=True)
