@@ -9,8 +9,10 @@ N = blockdiag([[cos phi, 0], [sin phi, 0], [0, 1]], I_7).
 from __future__ import annotations
 
 import dataclasses as dc
+import math
 from pathlib import Path
 
+import numba
 import numpy as np
 from pydrake.multibody.parsing import Parser
 from pydrake.multibody.plant import MultibodyPlant
@@ -71,13 +73,32 @@ def input_map(phi: float, out: np.ndarray | None = None) -> np.ndarray:
 
 def integrate(q: np.ndarray, u: np.ndarray, dt: float, limits: RobotLimits) -> np.ndarray:
     """q after dt [s] of constant u: exact unicycle arc for the base, joints stopped at limits."""
-    x, y, phi = q[:3]
+    out = np.empty(NQ)
+    integrate_into(np.asarray(q, float), np.asarray(u, float), float(dt), limits.q_lower,
+                   limits.q_upper, out)
+    return out
+
+
+@numba.njit(cache=True)
+def integrate_into(q: np.ndarray, u: np.ndarray, dt: float, q_lower: np.ndarray,
+                   q_upper: np.ndarray, out: np.ndarray) -> None:
+    """:func:`integrate` written into ``out`` (10; not ``q``). The base moves on the arc of
+    constant (v, omega), (x, y) += v / omega (sin(phi + omega dt) - sin phi, -(cos(phi +
+    omega dt) - cos phi)), on the straight line for |omega| <= 1e-9 rad/s; each joint
+    q_i + qdot_i dt is clipped to [q_lower, q_upper] (a NaN stays NaN)."""
+    x, y, phi = q[0], q[1], q[2]
     v, w = u[0], u[1]
     if abs(w) > 1e-9:
-        x += v / w * (np.sin(phi + w * dt) - np.sin(phi))
-        y -= v / w * (np.cos(phi + w * dt) - np.cos(phi))
+        x += v / w * (math.sin(phi + w * dt) - math.sin(phi))
+        y -= v / w * (math.cos(phi + w * dt) - math.cos(phi))
     else:
-        x += v * dt * np.cos(phi)
-        y += v * dt * np.sin(phi)
-    arm = np.clip(q[3:] + u[2:] * dt, limits.q_lower, limits.q_upper)
-    return np.concatenate([[x, y, phi + w * dt], arm])
+        x += v * dt * math.cos(phi)
+        y += v * dt * math.sin(phi)
+    out[0], out[1], out[2] = x, y, phi + w * dt
+    for i in range(3, NQ):
+        a = q[i] + u[i - 1] * dt
+        if a < q_lower[i - 3]:
+            a = q_lower[i - 3]
+        if a > q_upper[i - 3]:
+            a = q_upper[i - 3]
+        out[i] = a

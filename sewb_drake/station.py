@@ -27,6 +27,9 @@ capture system (Gaussian noise, optional drop-outs, at ``measurement_rate_hz``).
 
 from __future__ import annotations
 
+import math
+
+import numba
 import numpy as np
 from pydrake.common.value import AbstractValue
 from pydrake.geometry import QueryObject
@@ -68,7 +71,9 @@ class KinematicRobot(LeafSystem):
         super().__init__()
         self._limits = limits
         self._dt = time_step
-        self._N = robot_model.input_map(0.0)  # N(phi), rewritten in place each step
+        self._q, self._u = np.zeros(NQ), np.zeros(NU)  # the step's scratch
+        _robot_step(np.zeros(2 * NQ + 2), np.zeros(NU), time_step, limits.u_max,  # compiled
+                    limits.q_lower, limits.q_upper, self._q, self._u)  # here, not in a run
         self._u_in = self.DeclareVectorInputPort("mm.velocity_commanded", NU)
         # state: q (10), v (10), rejected commands, saturated commands
         self._xd = self.DeclareDiscreteState(np.concatenate([q0, np.zeros(NQ + 2)]))
@@ -77,20 +82,10 @@ class KinematicRobot(LeafSystem):
                                      {self.xd_ticket()})
 
     def _update(self, context: Context, discrete_state: DiscreteValues) -> None:
-        x = context.get_discrete_state(self._xd).get_value().copy()
-        u = np.array(self._u_in.Eval(context))
-        if not np.all(np.isfinite(u)):
-            u = np.zeros(NU)
-            x[2 * NQ] += 1
-        u_max = self._limits.u_max
-        if np.any(np.abs(u) > u_max * (1 + 1e-9)):
-            x[2 * NQ + 1] += 1
-        u = np.clip(u, -u_max, u_max)
-        q = x[:NQ].copy()
-        x[NQ:2 * NQ] = robot_model.input_map(q[2], self._N) @ u
-        x[:NQ] = robot_model.integrate(q, u, self._dt, self._limits)
-        x[NQ + 3:2 * NQ] = (x[3:NQ] - q[3:]) / self._dt  # a joint held at its limit is still
-        discrete_state.get_mutable_vector(self._xd).set_value(x)
+        # the update's state starts as the current one: stepped in place
+        limits = self._limits
+        _robot_step(discrete_state.get_mutable_value(self._xd), self._u_in.Eval(context),
+                    self._dt, limits.u_max, limits.q_lower, limits.q_upper, self._q, self._u)
 
     def _calc(self, context: Context, output: BasicVector) -> None:
         output.SetFromVector(context.get_discrete_state(self._xd).get_value()[:2 * NQ])
@@ -183,18 +178,20 @@ class ScriptedObstacles(LeafSystem):
     def _calc_p(self, context: Context, output: BasicVector) -> None:
         t = context.get_time()
         motions = self.resolved_motions(context)
-        p = [m.position_at(t) for m in motions]
-        for k, pole in self._shafts.items():
-            p[k] = motions[pole].shaft_end_at(t)
-        output.SetFromVector(np.concatenate(p or [np.zeros(0)]))
+        p = output.get_mutable_value()  # written in place, sphere k at [3k, 3k + 3)
+        shafts = self._shafts
+        for k, m in enumerate(motions):
+            p[3 * k:3 * k + 3] = (m.position_at(t) if k not in shafts
+                                  else motions[shafts[k]].shaft_end_at(t))
 
     def _calc_v(self, context: Context, output: BasicVector) -> None:
         t = context.get_time()
         motions = self.resolved_motions(context)
-        v = [m.velocity_at(t) for m in motions]
-        for k, pole in self._shafts.items():
-            v[k] = motions[pole].shaft_end_velocity_at(t)
-        output.SetFromVector(np.concatenate(v or [np.zeros(0)]))
+        v = output.get_mutable_value()
+        shafts = self._shafts
+        for k, m in enumerate(motions):
+            v[3 * k:3 * k + 3] = (m.velocity_at(t) if k not in shafts
+                                  else motions[shafts[k]].shaft_end_velocity_at(t))
 
 
 class ObstacleSensor(LeafSystem):
@@ -259,6 +256,36 @@ class TruthPositions(LeafSystem):
         self._world.write_positions(self._q, self._state_in.Eval(context)[:NQ],
                                     self._p_in.Eval(context).reshape(n, 3))
         output.SetFromVector(self._q)
+
+
+@numba.njit(cache=True)
+def _robot_step(x: np.ndarray, u_in: np.ndarray, dt: float, u_max: np.ndarray,
+                q_lower: np.ndarray, q_upper: np.ndarray, q: np.ndarray, u: np.ndarray) -> None:
+    """One step of the sim robot, in place on its state x = (q (10), v (10), rejected
+    commands, saturated commands): a non-finite u_in is replaced by zero and counted, a u_in
+    beyond u_max (by more than 1e-9 relative) is counted, u is clipped to +-u_max, v = N(phi)
+    u with phi at the step's start, q integrated (robot.integrate_into), and the joints'
+    v = (q_i(t + dt) - q_i(t)) / dt (a joint held at its limit is still). ``q`` and ``u``
+    are scratch (10, 9)."""
+    finite = True
+    for i in range(NU):
+        finite = finite and math.isfinite(u_in[i])
+    saturated = False
+    for i in range(NU):
+        u[i] = u_in[i] if finite else 0.0
+        saturated = saturated or abs(u[i]) > u_max[i] * (1 + 1e-9)
+        u[i] = min(max(u[i], -u_max[i]), u_max[i])
+    if not finite:
+        x[2 * NQ] += 1
+    if saturated:
+        x[2 * NQ + 1] += 1
+    q[:] = x[:NQ]
+    x[NQ] = math.cos(q[2]) * u[0]
+    x[NQ + 1] = math.sin(q[2]) * u[0]
+    x[NQ + 2] = u[1]
+    robot_model.integrate_into(q, u, dt, q_lower, q_upper, x[:NQ])
+    for i in range(3, NQ):
+        x[NQ + i] = (x[i] - q[i]) / dt
 
 
 def _make_sim_station(scenario: Scenario, driver: SimDriver) -> tuple[Diagram, WorldModel]:

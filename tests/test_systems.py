@@ -15,7 +15,15 @@ from sewb_drake import controller as controller_module
 from sewb_drake import station as station_module
 from sewb_drake.controller import MakeController
 from sewb_drake.monitor import RunMonitor
-from sewb_drake.robot import ARM_Q_LOWER, ARM_Q_UPPER, NQ, NU, RobotLimits
+from sewb_drake.robot import (
+    ARM_Q_LOWER,
+    ARM_Q_UPPER,
+    NQ,
+    NU,
+    RobotLimits,
+    input_map,
+    integrate,
+)
 from sewb_drake.run import simulate
 from sewb_drake.scenario import draw_start_pose, load_scenario
 from sewb_drake.sewb import Fallback
@@ -379,6 +387,25 @@ def test_robot_started_outside_joint_limits_stays_finite_and_inside(exp1, limits
     assert np.all(np.isfinite(y))
     assert np.all(y[3:NQ] <= ARM_Q_UPPER + 1e-12)
     assert np.all(y[3:NQ] >= ARM_Q_LOWER - 1e-12)
+
+
+@pytest.mark.parametrize("seed", range(4))
+def test_robot_step_is_the_unicycle_arc_and_n_of_phi(limits, seed):
+    """One step of the sim robot, within the limits: q(t + dt) is robot.integrate's (the
+    exact arc, the same bits) and the base's v is N(phi(t)) u; the joints' v is their
+    displacement over dt."""
+    rng = np.random.default_rng(seed)
+    q0 = np.r_[rng.uniform(-3, 3, 2), rng.uniform(-np.pi, np.pi),
+               rng.uniform(ARM_Q_LOWER + 0.1, ARM_Q_UPPER - 0.1)]
+    u = rng.uniform(-0.9, 0.9, NU) * limits.u_max
+    if seed == 0:
+        u[1] = 0.0  # the straight line
+    x, y = _robot_run(q0, u, limits, t=0.002)
+    q1 = integrate(q0, u, 0.002, limits)
+    assert np.array_equal(y[:NQ], q1)
+    np.testing.assert_array_equal(y[NQ:NQ + 3], (input_map(q0[2]) @ u)[:3])
+    np.testing.assert_allclose(y[NQ + 3:], u[2:], rtol=1e-9)
+    assert x[ROBOT_REJECTED] == 0 and x[ROBOT_SATURATED] == 0
 
 
 def test_station_nan_command_keeps_state_finite(exp1):
