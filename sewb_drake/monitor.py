@@ -196,8 +196,11 @@ class RunMonitor(LeafSystem):
         cutoff = TRUTH_CUTOFF_M if log_row else self.cutoff_needed(t)
         distances = self._world.read_distances(self._query.Eval(context), cutoff)
         part, _, distance = distances
-        d_base = float(distance[part == BASE].min(initial=cutoff))
-        d_arm = float(distance[part == ARM].min(initial=cutoff))
+        if distance.size:
+            d_base = float(distance[part == BASE].min(initial=cutoff))
+            d_arm = float(distance[part == ARM].min(initial=cutoff))
+        else:  # most ticks: no pair within the cut-off
+            d_base = d_arm = cutoff
         d = min(d_base, d_arm)
         r.min_distance, r.min_base, r.min_arm = (min(r.min_distance, d),
                                                  min(r.min_base, d_base), min(r.min_arm, d_arm))
@@ -213,7 +216,8 @@ class RunMonitor(LeafSystem):
             self._update_threats(t, distances, cutoff, float(np.linalg.norm(err)),
                                  ~is_absent(p_true))
         if self._last_ee is not None and r.done_time_s is None:
-            r.path_length_m += float(np.linalg.norm(p_WE - self._last_ee))
+            step = p_WE - self._last_ee
+            r.path_length_m += math.sqrt(step.dot(step))  # np.linalg.norm's arithmetic
         self._last_ee = p_WE
         index = int(self._index.Eval(context)[0])
         r.targets_reached = index
