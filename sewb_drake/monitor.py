@@ -5,6 +5,23 @@ apart; < 0 is a collision and the run goes on), the EE path length, and keeps lo
 ``log_rate_hz``. A log row's distances are queried out to ``TRUTH_CUTOFF_M``; between
 rows only as far as a running minimum can still change (:meth:`RunMonitor.cutoff_needed`),
 which gives the same metrics for a fraction of the query's cost.
+
+The distances are ground truth: the true robot state and the true obstacle positions,
+never the controller's. With ``truth_distances: analytic`` (the default) they are the
+closed forms of ``primitive_distances.py``: exact while apart (to 1e-13 m where a minimum
+along a segment is searched), and tested against an independent certificate. Every log row
+also queries SceneGraph, the implementation independent of the controller's, and compares
+the two (``truth_check_above_m`` and ``truth_check_below_m`` in the metrics: the most a
+closed form's (part, obstacle) minimum lay above or below SceneGraph's; a warning beyond
+``TRUTH_ABOVE_TOL_M`` or ``TRUTH_BELOW_TOL_M``). SceneGraph is exact with a sphere; with a
+box or a cylinder its GJK converges from above, so the closed forms lie up to its
+tolerance below it, never above. A tick where the closed forms see a pair in contact takes
+SceneGraph's values (its penetration depth; the closed forms' is measured differently, see
+primitive_distances.py). The query at every tick cost the simulation about 90 us of wall
+time a tick and slowed the controller's next tick, whose data it pushed out of the caches
+(README, "Speed"). With ``truth_distances: scenegraph``, or a shape the closed forms do
+not cover, every tick queries SceneGraph.
+
 :meth:`RunMonitor.metrics` turns the record into metrics.json.
 
 Threats (a thrown ball's flight, a pole's stab or swing: ``obstacles.threats_of``) are
@@ -19,6 +36,7 @@ obstacle leaves the scene (a thrown ball has landed: its ``end_s`` is only a bou
 from __future__ import annotations
 
 import dataclasses as dc
+import logging
 import math
 
 import numpy as np
@@ -28,13 +46,20 @@ from pydrake.systems.framework import Context, DiscreteValues, LeafSystem
 
 from sewb_drake.kinematics import KinematicsEvaluator
 from sewb_drake.obstacles import Threat, is_absent
+from sewb_drake.primitive_distances import PrimitiveDistances
 from sewb_drake.robot import NQ, NU
 from sewb_drake.sewb import Fallback
 from sewb_drake.systems import STATUS, STATUS_FIELDS
 from sewb_drake.world_model import ARM, BASE, WorldModel
 
+log = logging.getLogger("sewb")
 TRUTH_CUTOFF_M = 3.0  # distances beyond this are reported as this [m]
 MIN_CUTOFF_M = 0.01  # the narrowest query between log rows [m] (RunMonitor.cutoff_needed)
+# SceneGraph's distance of a pair apart not involving a sphere comes from GJK, which
+# converges from above: the closed forms may lie below it by its tolerance (about 1e-5 m at
+# 0.1 m, 1e-3 m at 2.4 m in Exp 1), never above it by more than rounding [m].
+TRUTH_ABOVE_TOL_M = 1e-6
+TRUTH_BELOW_TOL_M = 5e-3
 RECOVERY_TOLERANCE_M = 0.01  # the EE is back when within this of its target [m]
 LOGGED_STATUS = ("solved", "fallback", "active_rows", "num_rows", "h_b_min", "h_m",
                  "active_cbf", "active_aci", "base_aci_rows", "arm_aci_rows", "escape_arc",
@@ -128,6 +153,10 @@ class RunRecord:
     best_error_time_s: float = 0.0
     best_error_index: int = -1
     stalled_at_s: float | None = None
+    # The closed forms against SceneGraph at the log rows (truth_distances: analytic)
+    truth_checks: int = 0
+    truth_above_m: float = 0.0  # the most a closed form was above SceneGraph's [m]
+    truth_below_m: float = 0.0  # the most a closed form was below SceneGraph's [m]
 
 
 class RunMonitor(LeafSystem):
@@ -151,10 +180,25 @@ class RunMonitor(LeafSystem):
 
     def __init__(self, *, world: WorldModel, num_targets: int, rate_hz: float,
                  log_rate_hz: float, threats: list[tuple[int, str, Threat]] = (),
-                 stall_timeout_s: float | None = None, stall_progress_m: float = 0.02):
+                 stall_timeout_s: float | None = None, stall_progress_m: float = 0.02,
+                 truth_distances: str = "analytic"):
         """``threats``: (sphere index, sphere name, threat) for every threat of the scene;
-        ``stall_timeout_s``: see TaskConfig (checked on log ticks)."""
+        ``stall_timeout_s``: see TaskConfig (checked on log ticks); ``truth_distances``:
+        see the module docstring."""
         super().__init__()
+        if truth_distances not in ("analytic", "scenegraph"):
+            raise ValueError(f"truth_distances = {truth_distances!r}: expected 'analytic' or "
+                             "'scenegraph'")
+        self._analytic = None
+        if truth_distances == "analytic":
+            try:
+                self._analytic = PrimitiveDistances(world)
+            except ValueError as e:  # a shape without a closed form: SceneGraph every tick
+                log.info("truth distances from SceneGraph at every tick: %s", e)
+            else:  # its compiled loop compiles (or loads) here, not in a run
+                self._analytic.read_distances(np.zeros(NQ), 0.0,
+                                              np.full((world.num_spheres, 3), -100.0))
+        self._num_obstacles = world.num_spheres + world.num_static
         self._stall = (stall_timeout_s, stall_progress_m)
         self._world = world
         self._n = world.num_spheres
@@ -194,7 +238,7 @@ class RunMonitor(LeafSystem):
         p_true = np.array(self._p_true.Eval(context)).reshape(self._n, 3)
         log_row = r.ticks % self._log_every == 0
         cutoff = TRUTH_CUTOFF_M if log_row else self.cutoff_needed(t)
-        distances = self._world.read_distances(self._query.Eval(context), cutoff)
+        distances = self._distances(context, q, p_true, cutoff, log_row)
         part, _, distance = distances
         if distance.size:
             d_base = float(distance[part == BASE].min(initial=cutoff))
@@ -239,6 +283,41 @@ class RunMonitor(LeafSystem):
         if kind:
             r.fallback_ticks[kind] = r.fallback_ticks.get(kind, 0) + 1
         r.ticks += 1
+
+    def _distances(self, context: Context, q: np.ndarray, p_true: np.ndarray, cutoff: float,
+                   log_row: bool) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+        """(part, obstacle, distance [m]) of the robot-obstacle pairs within ``cutoff``:
+        the closed forms' while nothing is in contact, else SceneGraph's; on a log row
+        both, compared."""
+        analytic = self._analytic
+        if analytic is None:
+            return self._world.read_distances(self._query.Eval(context), cutoff)
+        closed = analytic.read_distances(q, cutoff, p_true)
+        contact = bool((closed[2] <= 0.0).any())
+        if not (log_row or contact):
+            return closed
+        scenegraph = self._world.read_distances(self._query.Eval(context), cutoff)
+        if log_row:
+            self._check_truth(scenegraph, closed, cutoff)
+        return scenegraph if contact else closed
+
+    def _check_truth(self, scenegraph: tuple, closed_forms: tuple, cutoff: float) -> None:
+        """Records by how much the closed forms' (part, obstacle) minima apart lie above and
+        below SceneGraph's, and warns the first time either is out of tolerance."""
+        a, b = (_pair_minima(d, cutoff, self._num_obstacles) for d in (scenegraph,
+                                                                        closed_forms))
+        apart = (a > 0.0) & (b > 0.0)
+        above = float((b - a)[apart].max(initial=0.0))
+        below = float((a - b)[apart].max(initial=0.0))
+        r = self.record
+        r.truth_checks += 1
+        if ((above > TRUTH_ABOVE_TOL_M or below > TRUTH_BELOW_TOL_M)
+                and r.truth_above_m <= TRUTH_ABOVE_TOL_M and r.truth_below_m <= TRUTH_BELOW_TOL_M):
+            log.warning("truth distances at a log row: the closed forms lie %.3g m above and "
+                        "%.3g m below SceneGraph's (tolerances %.0e, %.0e m)", above, below,
+                        TRUTH_ABOVE_TOL_M, TRUTH_BELOW_TOL_M)
+        r.truth_above_m = max(r.truth_above_m, above)
+        r.truth_below_m = max(r.truth_below_m, below)
 
     def _check_stall(self, t: float, index: int, error_m: float) -> None:
         r = self.record
@@ -311,4 +390,19 @@ class RunMonitor(LeafSystem):
                                for k, v in sorted(r.fallback_ticks.items())},
             **threat_totals(threats),
             "threats": threats,
+            # how the true distances were measured between log rows, and the check of the
+            # closed forms against SceneGraph at the log rows (module docstring)
+            "truth_distances": "analytic" if self._analytic is not None else "scenegraph",
+            "truth_checks": r.truth_checks,
+            "truth_check_above_m": r.truth_above_m,
+            "truth_check_below_m": r.truth_below_m,
         }
+
+
+def _pair_minima(distances: tuple, cutoff: float, num_obstacles: int) -> np.ndarray:
+    """(2, num_obstacles): per part (BASE, ARM) and obstacle the least distance of the
+    pairs, ``cutoff`` where there is none."""
+    part, obstacle, distance = distances
+    m = np.full((2, num_obstacles), cutoff)
+    np.minimum.at(m, (part, obstacle), distance)
+    return m

@@ -479,12 +479,25 @@ class PrimitiveDistances:
         """The pairs within ``cutoff`` [m]: the robot at positions q (10), the spheres at
         ``p_spheres`` (N x 3, W; parked ones far below) and at ``p_predicted``. A sphere
         (or a shaft) with a non-finite position is not in the scene."""
+        n = self._pairs_into(q, cutoff, p_spheres, p_predicted)
+        return PairSet(*(a[:n].copy() for a in self.output_arrays()))
+
+    def read_distances(self, q: np.ndarray, cutoff: float, p_spheres: np.ndarray
+                       ) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+        """(part, obstacle index, signed distance [m]) of the pairs within ``cutoff``, as
+        :meth:`WorldModel.read_distances` reads them from a query (the spheres only, no
+        predicted ones): views of this object's arrays, overwritten by the next call."""
+        n = self._pairs_into(q, cutoff, p_spheres, None)
+        return self._out_part[:n], self._out_obstacle[:n], self._out_distance[:n]
+
+    def _pairs_into(self, q: np.ndarray, cutoff: float, p_spheres: np.ndarray,
+                    p_predicted: np.ndarray | None) -> int:
+        """The pairs into the output arrays; returns their number."""
         self._world.obstacle_poses(p_spheres, p_predicted)
         used = (len(self._slot_kind) if p_predicted is not None
                 else self._world.num_spheres + self._world.num_static)
-        n = pairs_into(np.ascontiguousarray(q, dtype=float), *self.kernel_arrays(), used,
-                       cutoff)
-        return PairSet(*(a[:n].copy() for a in self.output_arrays()))
+        return pairs_into(np.ascontiguousarray(q, dtype=float), *self.kernel_arrays(), used,
+                          cutoff)
 
     @property
     def num_slots(self) -> int:

@@ -90,6 +90,20 @@ def test_the_pairs_are_scenegraphs(scene, seed):
                 assert d <= d_ref + 1e-7 and d == pytest.approx(d_ref, abs=5e-3), key
 
 
+@pytest.mark.parametrize("seed", range(6))
+def test_read_distances_are_the_pairs_without_the_predicted(scene, seed):
+    """What the run monitor reads: the pairs' (part, obstacle, distance) of the spheres and
+    statics only, as the pairs without predicted positions give them (and those are
+    SceneGraph's: test_the_pairs_are_scenegraphs)."""
+    q, p, _ = _draw(np.random.default_rng(seed))
+    pairs = scene.primitives.pairs(q, CUTOFF, p)
+    part, obstacle, distance = scene.primitives.read_distances(q, CUTOFF, p)
+    assert not pairs.predicted.any()
+    np.testing.assert_array_equal(part, pairs.part)
+    np.testing.assert_array_equal(obstacle, pairs.obstacle)
+    np.testing.assert_array_equal(distance, pairs.distance)
+
+
 # ------------------------------------------------------- an independent certificate
 def _support(shape, X, n):
     """max over the shape of n . x (shape in its pose X = (R, p))."""

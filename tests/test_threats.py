@@ -13,6 +13,7 @@ from sewb_drake.errors import ScenarioError
 from sewb_drake.kinematics import KinematicsEvaluator
 from sewb_drake.monitor import (
     RECOVERY_TOLERANCE_M,
+    TRUTH_BELOW_TOL_M,
     TRUTH_CUTOFF_M,
     RunMonitor,
     ThreatRecord,
@@ -552,6 +553,41 @@ def test_the_monitor_s_narrow_cutoff_between_log_rows_changes_no_metric(monkeypa
         if key not in timing:
             assert narrow[key] == full[key], key
     assert full["threats"] and full["min_arm_distance_m"] < TRUTH_CUTOFF_M
+
+
+def test_the_monitor_s_closed_forms_give_scenegraph_s_metrics():
+    """The true distances from the closed forms (truth_distances: analytic, the default)
+    against SceneGraph's query at every tick, on the run with a collision that ends (above):
+    the same collisions, time in collision and deepest contact (SceneGraph's, in both), the
+    distances apart never above SceneGraph's and within its GJK's tolerance below; every log
+    row checked; the controller's run the same."""
+    scenario = realize_scenario(with_controller(load_scenario(
+        DIAGRAMS / "exp3b_two_poles.yaml",
+        overrides="{random_seed: 99, controller: {escape_steer_kinds: []}}"), "sewb"))
+    assembled, closed = simulate(scenario, duration_s=7.0)
+    rows = np.array(assembled.monitor.record.rows)
+    reference, graph = simulate(dc.replace(scenario, truth_distances="scenegraph"),
+                                duration_s=7.0)
+    assert (closed["truth_distances"], graph["truth_distances"]) == ("analytic", "scenegraph")
+    assert closed["truth_checks"] == len(rows) and graph["truth_checks"] == 0
+    assert closed["truth_check_above_m"] < 1e-9
+    assert closed["truth_check_below_m"] < TRUTH_BELOW_TOL_M
+    assert closed["collisions"] == graph["collisions"] >= 1
+    assert closed["time_in_collision_s"] == graph["time_in_collision_s"]
+    assert closed["min_obstacle_distance_m"] == graph["min_obstacle_distance_m"] < 0.0
+    for key in ("min_base_distance_m", "min_arm_distance_m"):
+        assert graph[key] - TRUTH_BELOW_TOL_M <= closed[key] <= graph[key] + 1e-9, key
+    for a, b in zip(closed["threats"], graph["threats"], strict=True):
+        assert b["closest_approach_m"] - TRUTH_BELOW_TOL_M <= a["closest_approach_m"]
+        assert a["closest_approach_m"] <= b["closest_approach_m"] + 1e-9
+    ref_rows = np.array(reference.monitor.record.rows)
+    start = RunMonitor.columns(len(scenario.obstacles)).index("min_distance")
+    distance = slice(start, start + 3)  # min_distance, min_distance_base, min_distance_arm
+    kept = np.ones(rows.shape[1], bool)
+    kept[distance] = False
+    np.testing.assert_array_equal(rows[:, kept], ref_rows[:, kept])  # the same run
+    assert np.all(rows[:, distance] <= ref_rows[:, distance] + 1e-9)
+    assert np.all(rows[:, distance] >= ref_rows[:, distance] - TRUTH_BELOW_TOL_M)
 
 
 def test_sphere_kinds_include_the_pole():
