@@ -10,10 +10,11 @@ The distances are ground truth: the true robot state and the true obstacle posit
 never the controller's. With ``truth_distances: analytic`` (the default) they are the
 closed forms of ``primitive_distances.py``: exact while apart (to 1e-13 m where a minimum
 along a segment is searched), and tested against an independent certificate. Every log row
-also queries SceneGraph, the implementation independent of the controller's, and compares
-the two (``truth_check_above_m`` and ``truth_check_below_m`` in the metrics: the most a
-closed form's (part, obstacle) minimum lay above or below SceneGraph's; a warning beyond
-``TRUTH_ABOVE_TOL_M`` or ``TRUTH_BELOW_TOL_M``). SceneGraph is exact with a sphere; with a
+also queries SceneGraph (out to ``TRUTH_CHECK_CUTOFF_M``), the implementation independent
+of the controller's, and compares the two (``truth_check_above_m`` and
+``truth_check_below_m`` in the metrics: the most a closed form's (part, obstacle) minimum
+lay above or below SceneGraph's; a warning beyond ``TRUTH_ABOVE_TOL_M`` or
+``TRUTH_BELOW_TOL_M``). SceneGraph is exact with a sphere; with a
 box or a cylinder its GJK converges from above, so the closed forms lie up to its
 tolerance below it, never above. A tick where the closed forms see a pair in contact takes
 SceneGraph's values (its penetration depth; the closed forms' is measured differently, see
@@ -60,6 +61,7 @@ MIN_CUTOFF_M = 0.01  # the narrowest query between log rows [m] (RunMonitor.cuto
 # 0.1 m, 1e-3 m at 2.4 m in Exp 1), never above it by more than rounding [m].
 TRUTH_ABOVE_TOL_M = 1e-6
 TRUTH_BELOW_TOL_M = 5e-3
+TRUTH_CHECK_CUTOFF_M = 0.5  # a log row's check compares the pairs within this [m]
 RECOVERY_TOLERANCE_M = 0.01  # the EE is back when within this of its target [m]
 LOGGED_STATUS = ("solved", "fallback", "active_rows", "num_rows", "h_b_min", "h_m",
                  "active_cbf", "active_aci", "base_aci_rows", "arm_aci_rows", "escape_arc",
@@ -293,17 +295,23 @@ class RunMonitor(LeafSystem):
         if analytic is None:
             return self._world.read_distances(self._query.Eval(context), cutoff)
         closed = analytic.read_distances(q, cutoff, p_true)
-        contact = bool((closed[2] <= 0.0).any())
+        d = closed[2]
+        contact = d.size > 0 and bool((d <= 0.0).any())  # most ticks: no pair at all
         if not (log_row or contact):
             return closed
-        scenegraph = self._world.read_distances(self._query.Eval(context), cutoff)
+        query = self._query.Eval(context)
+        if contact:
+            scenegraph = self._world.read_distances(query, cutoff)
         if log_row:
-            self._check_truth(scenegraph, closed, cutoff)
+            check = min(cutoff, TRUTH_CHECK_CUTOFF_M)
+            self._check_truth(scenegraph if contact and check == cutoff else
+                              self._world.read_distances(query, check), closed, check)
         return scenegraph if contact else closed
 
     def _check_truth(self, scenegraph: tuple, closed_forms: tuple, cutoff: float) -> None:
         """Records by how much the closed forms' (part, obstacle) minima apart lie above and
-        below SceneGraph's, and warns the first time either is out of tolerance."""
+        below SceneGraph's (both cut off at ``cutoff``: the closed forms' may come from a
+        wider query), and warns the first time either is out of tolerance."""
         a, b = (_pair_minima(d, cutoff, self._num_obstacles) for d in (scenegraph,
                                                                         closed_forms))
         apart = (a > 0.0) & (b > 0.0)
