@@ -133,13 +133,15 @@ class TaskSequencer(LeafSystem):
         self._settle = task.settle_s
         self._kin = kinematics
         self._state_in = self.DeclareVectorInputPort("mm.state_measured", STATE_SIZE)
-        # state: [index, time entered tolerance (-1: outside)], and the current target as a
-        # group of its own, output as it is (no Python in the nominal's read of it)
-        self._xd = self.DeclareDiscreteState(np.array([0.0, -1.0]))
+        # state: the index, the time the EE entered the tolerance (-1: outside), and the
+        # current target, each a group of its own: the index and the target are output as
+        # they are (no Python in their readers' evaluation, at every step)
+        self._index = self.DeclareDiscreteState(1)
+        self._since = self.DeclareDiscreteState(np.array([-1.0]))
         self._target = self.DeclareDiscreteState(self._targets[0].copy())
         self.DeclarePeriodicDiscreteUpdateEvent(1.0 / rate_hz, 0.0, self._update)
         self.DeclareStateOutputPort("task.target", self._target)
-        self.DeclareVectorOutputPort("task.index", 1, self._calc_index, {self.xd_ticket()})
+        self.DeclareStateOutputPort("task.index", self._index)
 
     def _update(self, context: Context, discrete_state: DiscreteValues) -> None:
         start = time.perf_counter_ns()
@@ -148,10 +150,12 @@ class TaskSequencer(LeafSystem):
             self._profiler.add_task(context.get_time(), time.perf_counter_ns() - start)
 
     def _sequence(self, context: Context, discrete_state: DiscreteValues) -> None:
-        x = discrete_state.get_mutable_value(self._xd)  # [index, since]
-        k, since = int(x[0]), float(x[1])
+        index = discrete_state.get_mutable_value(self._index)
+        k = int(index[0])
         if k >= len(self._targets):
             return
+        x = discrete_state.get_mutable_value(self._since)
+        since = float(x[0])
         q = self._state_in.Eval(context)[:NQ]
         if not all_finite(q):
             return
@@ -163,14 +167,11 @@ class TaskSequencer(LeafSystem):
                 k, since = k + 1, -1.0  # after the last, task.target stays on it
         else:
             since = -1.0
-        if since == x[1] and k == x[0]:  # most ticks (the update starts from the state)
+        if since == x[0] and k == index[0]:  # most ticks (the update starts from the state)
             return
-        if k != int(x[0]) and k < len(self._targets):  # after the last, it stays on it
+        if k != int(index[0]) and k < len(self._targets):  # after the last, it stays on it
             discrete_state.get_mutable_vector(self._target).SetFromVector(self._targets[k])
-        x[0], x[1] = k, since
-
-    def _calc_index(self, context: Context, output: BasicVector) -> None:
-        output.SetFromVector(context.get_discrete_state(self._xd).get_value()[:1])
+        index[0], x[0] = k, since
 
 
 class NominalController(LeafSystem):
