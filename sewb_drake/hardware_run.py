@@ -53,7 +53,7 @@ from pydrake.systems.framework import (
 from sewb_drake.controller import ControllerParts, MakeController
 from sewb_drake.drivers.handles import handle_of
 from sewb_drake.kinematics import KinematicsEvaluator
-from sewb_drake.monitor import LOGGED_STATUS
+from sewb_drake.monitor import LOGGED_STATUS, MonitorDistances, in_contact
 from sewb_drake.profiling import TickProfiler
 from sewb_drake.robot import NQ, NU
 from sewb_drake.run import _jsonable
@@ -85,9 +85,14 @@ class HardwareMonitor(LeafSystem):
     """
 
     def __init__(self, *, world: WorldModel, rate_hz: float, log_rate_hz: float,
-                 status_fields: tuple[str, ...]):
-        """``status_fields``: the names of the station's driver-status vector."""
+                 status_fields: tuple[str, ...], distances: str = "analytic"):
+        """``status_fields``: the names of the station's driver-status vector;
+        ``distances``: Scenario.monitor_distances (the closed forms at every tick, the
+        query only in contact; or the query at every tick). It runs in the control loop:
+        the query out to 3 m cost about 200 us a tick, the closed forms about 10."""
         super().__init__()
+        self._reader = MonitorDistances(world, distances)
+        self.distances_backend = self._reader.backend
         self.status_fields = tuple(status_fields)
         self._world = world
         self._n = world.num_spheres
@@ -122,7 +127,10 @@ class HardwareMonitor(LeafSystem):
     def _update(self, context: Context, discrete_state: DiscreteValues) -> None:
         q = np.array(self._state.Eval(context)[:NQ])
         p = np.array(self._obstacles.Eval(context)).reshape(self._n, 3)
-        _, obstacle, distance = self._world.read_distances(self._query.Eval(context), CUTOFF_M)
+        distances = self._reader.closed_forms(q, p, CUTOFF_M)
+        if distances is None or in_contact(distances):  # SceneGraph's query (its depth)
+            distances = self._world.read_distances(self._query.Eval(context), CUTOFF_M)
+        _, obstacle, distance = distances
         d_spheres = float(distance[obstacle < self._n].min(initial=CUTOFF_M))
         d_map = float(distance[obstacle >= self._n].min(initial=CUTOFF_M))
         self.min_spheres, self.min_map = min(self.min_spheres, d_spheres), min(self.min_map, d_map)
@@ -175,7 +183,7 @@ def _assemble(scenario: Scenario, station_diagram: Diagram, handle) -> HardwareA
     rate = scenario.controller.rate_hz
     monitor = builder.AddNamedSystem("monitor", HardwareMonitor(
         world=world, rate_hz=rate, log_rate_hz=scenario.log_rate_hz,
-        status_fields=handle.status_fields))
+        status_fields=handle.status_fields, distances=scenario.monitor_distances))
     station = builder.AddNamedSystem("station", station_diagram)
     for name in ("mm.state_measured", "obstacles.measured"):
         builder.Connect(station.GetOutputPort(name), controller.GetInputPort(name))
@@ -278,6 +286,7 @@ def hardware_metrics(scenario: Scenario, a: HardwareAssembled, status: np.ndarra
         # the model robot at the measured q against the measured spheres / the map: not the truth
         "min_distance_measured_obstacles_m": a.monitor.min_spheres,
         "min_distance_map_m": a.monitor.min_map,
+        "monitor_distances": a.monitor.distances_backend,  # the closed forms, or SceneGraph
         "control_rate_hz": scenario.controller.rate_hz,
         "control_frequency_hz": 1e6 / summary["mean"] if summary["mean"] > 0 else math.inf,
         "tick_time_us": {k: summary[k] for k in ("p50", "p99", "mean", "max")},

@@ -7,7 +7,7 @@ rows only as far as a running minimum can still change (:meth:`RunMonitor.cutoff
 which gives the same metrics for a fraction of the query's cost.
 
 The distances are ground truth: the true robot state and the true obstacle positions,
-never the controller's. With ``truth_distances: analytic`` (the default) they are the
+never the controller's. With ``monitor_distances: analytic`` (the default) they are the
 closed forms of ``primitive_distances.py``: exact while apart (to 1e-13 m where a minimum
 along a segment is searched), and tested against an independent certificate. Every log row
 also queries SceneGraph (out to ``TRUTH_CHECK_CUTOFF_M``), the implementation independent
@@ -20,7 +20,7 @@ tolerance below it, never above. A tick where the closed forms see a pair in con
 SceneGraph's values (its penetration depth; the closed forms' is measured differently, see
 primitive_distances.py). The query at every tick cost the simulation about 90 us of wall
 time a tick and slowed the controller's next tick, whose data it pushed out of the caches
-(README, "Speed"). With ``truth_distances: scenegraph``, or a shape the closed forms do
+(README, "Speed"). With ``monitor_distances: scenegraph``, or a shape the closed forms do
 not cover, every tick queries SceneGraph.
 
 :meth:`RunMonitor.metrics` turns the record into metrics.json.
@@ -48,6 +48,7 @@ from pydrake.systems.framework import Context, DiscreteValues, LeafSystem
 from sewb_drake.kinematics import KinematicsEvaluator
 from sewb_drake.obstacles import Threat, is_absent
 from sewb_drake.primitive_distances import PrimitiveDistances
+from sewb_drake.qp import all_finite
 from sewb_drake.robot import NQ, NU
 from sewb_drake.sewb import Fallback
 from sewb_drake.systems import STATUS, STATUS_FIELDS
@@ -155,7 +156,7 @@ class RunRecord:
     best_error_time_s: float = 0.0
     best_error_index: int = -1
     stalled_at_s: float | None = None
-    # The closed forms against SceneGraph at the log rows (truth_distances: analytic)
+    # The closed forms against SceneGraph at the log rows (monitor_distances: analytic)
     truth_checks: int = 0
     truth_above_m: float = 0.0  # the most a closed form was above SceneGraph's [m]
     truth_below_m: float = 0.0  # the most a closed form was below SceneGraph's [m]
@@ -183,23 +184,12 @@ class RunMonitor(LeafSystem):
     def __init__(self, *, world: WorldModel, num_targets: int, rate_hz: float,
                  log_rate_hz: float, threats: list[tuple[int, str, Threat]] = (),
                  stall_timeout_s: float | None = None, stall_progress_m: float = 0.02,
-                 truth_distances: str = "analytic"):
+                 monitor_distances: str = "analytic"):
         """``threats``: (sphere index, sphere name, threat) for every threat of the scene;
-        ``stall_timeout_s``: see TaskConfig (checked on log ticks); ``truth_distances``:
+        ``stall_timeout_s``: see TaskConfig (checked on log ticks); ``monitor_distances``:
         see the module docstring."""
         super().__init__()
-        if truth_distances not in ("analytic", "scenegraph"):
-            raise ValueError(f"truth_distances = {truth_distances!r}: expected 'analytic' or "
-                             "'scenegraph'")
-        self._analytic = None
-        if truth_distances == "analytic":
-            try:
-                self._analytic = PrimitiveDistances(world)
-            except ValueError as e:  # a shape without a closed form: SceneGraph every tick
-                log.info("truth distances from SceneGraph at every tick: %s", e)
-            else:  # its compiled loop compiles (or loads) here, not in a run
-                self._analytic.read_distances(np.zeros(NQ), 0.0,
-                                              np.full((world.num_spheres, 3), -100.0))
+        self._reader = MonitorDistances(world, monitor_distances)
         self._num_obstacles = world.num_spheres + world.num_static
         self._stall = (stall_timeout_s, stall_progress_m)
         self._world = world
@@ -291,18 +281,14 @@ class RunMonitor(LeafSystem):
         """(part, obstacle, distance [m]) of the robot-obstacle pairs within ``cutoff``:
         the closed forms' while nothing is in contact, else SceneGraph's; on a log row
         both, compared."""
-        analytic = self._analytic
-        if analytic is None:
-            return self._world.read_distances(self._query.Eval(context), cutoff)
-        closed = analytic.read_distances(q, cutoff, p_true)
-        d = closed[2]
-        contact = d.size > 0 and bool((d <= 0.0).any())  # most ticks: no pair at all
+        closed = self._reader.closed_forms(q, p_true, cutoff)
+        contact = closed is None or in_contact(closed)
         if not (log_row or contact):
             return closed
         query = self._query.Eval(context)
         if contact:
             scenegraph = self._world.read_distances(query, cutoff)
-        if log_row:
+        if log_row and closed is not None:
             check = min(cutoff, TRUTH_CHECK_CUTOFF_M)
             self._check_truth(scenegraph if contact and check == cutoff else
                               self._world.read_distances(query, check), closed, check)
@@ -400,11 +386,53 @@ class RunMonitor(LeafSystem):
             "threats": threats,
             # how the true distances were measured between log rows, and the check of the
             # closed forms against SceneGraph at the log rows (module docstring)
-            "truth_distances": "analytic" if self._analytic is not None else "scenegraph",
+            "monitor_distances": self._reader.backend,
             "truth_checks": r.truth_checks,
             "truth_check_above_m": r.truth_above_m,
             "truth_check_below_m": r.truth_below_m,
         }
+
+
+class MonitorDistances:
+    """A monitor's robot-obstacle distances from the closed forms of primitive_distances.py
+    (``backend`` "analytic"), for the ticks that need not query SceneGraph; see the module
+    docstring. ``backend`` "scenegraph", or a shape the closed forms do not cover, leaves
+    every tick to the query (:meth:`closed_forms` gives None)."""
+
+    def __init__(self, world: WorldModel, backend: str = "analytic"):
+        if backend not in ("analytic", "scenegraph"):
+            raise ValueError(f"monitor_distances = {backend!r}: expected 'analytic' or "
+                             "'scenegraph'")
+        self._closed = None
+        if backend == "analytic":
+            try:
+                self._closed = PrimitiveDistances(world)
+            except ValueError as e:  # a shape without a closed form
+                log.info("monitor distances from SceneGraph at every tick: %s", e)
+            else:  # its compiled loop compiles (or loads) here, not in a run
+                self._closed.read_distances(np.zeros(NQ), 0.0,
+                                            np.full((world.num_spheres, 3), -100.0))
+
+    @property
+    def backend(self) -> str:
+        """The one in use: "analytic" or "scenegraph"."""
+        return "scenegraph" if self._closed is None else "analytic"
+
+    def closed_forms(self, q: np.ndarray, p_spheres: np.ndarray, cutoff: float
+                     ) -> tuple[np.ndarray, np.ndarray, np.ndarray] | None:
+        """(part, obstacle, distance [m]) of the pairs within ``cutoff`` for the robot at q
+        (10) and the spheres at ``p_spheres`` (N x 3; a non-finite one is not in the scene),
+        views overwritten by the next call; None without the closed forms or for a q not
+        finite (SceneGraph's world keeps the last finite one)."""
+        if self._closed is None or not all_finite(q):
+            return None
+        return self._closed.read_distances(q, cutoff, p_spheres)
+
+
+def in_contact(distances: tuple) -> bool:
+    """Whether a pair of (part, obstacle, distance) is in contact (distance <= 0)."""
+    d = distances[2]
+    return d.size > 0 and bool((d <= 0.0).any())  # most ticks: no pair at all
 
 
 def _pair_minima(distances: tuple, cutoff: float, num_obstacles: int) -> np.ndarray:

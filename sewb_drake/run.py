@@ -74,7 +74,7 @@ def build_diagram(scenario: Scenario, viz: VisualizationConfig | None = None,
                  for th in threats_of(o.motion)],
         stall_timeout_s=scenario.task.stall_timeout_s,
         stall_progress_m=scenario.task.stall_progress_m,
-        truth_distances=scenario.truth_distances))
+        monitor_distances=scenario.monitor_distances))
     for name in ("truth.query", "mm.state_measured", "truth.obstacle_position"):
         builder.Connect(station.GetOutputPort(name), monitor.GetInputPort(name))
     for name in ("mm.velocity_commanded", "sewb.status", "task.index", "task.target",

@@ -231,11 +231,12 @@ class Scenario:
     predictor: PredictorConfig = dc.field(default_factory=PredictorConfig)
     driver: DriverConfig = dc.field(default_factory=SimDriver)
     log_rate_hz: float = 50.0  # rows per second of log.csv [Hz]
-    # How the run monitor measures the true distances between its log rows (monitor.py):
-    # "analytic" (the closed forms of primitive_distances.py on the true poses; SceneGraph
-    # at every log row, checked against them, and at every tick with a pair in contact) or
-    # "scenegraph" (SceneGraph's query at every tick).
-    truth_distances: str = "analytic"
+    # How the run's monitor measures the robot-obstacle distances at every tick (the truth
+    # in simulation, the measured scene on hardware; monitor.py): "analytic" (the closed
+    # forms of primitive_distances.py; SceneGraph's query on a tick with a pair in contact,
+    # and in simulation at every log row, checked against them) or "scenegraph" (its query
+    # at every tick).
+    monitor_distances: str = "analytic"
     # With a value, every randomized threat (Thrown, PoleAttack) comes at this speed [m/s]
     # instead of one drawn from its speed_range (the speed sweep sets it).
     threat_speed_m_s: float | None = None
@@ -332,8 +333,8 @@ def validate_scenario(s: Scenario) -> None:
     """Raises ScenarioError naming the first bad field."""
     _check(_finite_pos(s.time_limit_s), "time_limit_s", s.time_limit_s, "> 0 [s]")
     _check(_finite_pos(s.log_rate_hz), "log_rate_hz", s.log_rate_hz, "> 0 [Hz]")
-    _check(s.truth_distances in ("analytic", "scenegraph"), "truth_distances",
-           s.truth_distances, "'analytic' or 'scenegraph'")
+    _check(s.monitor_distances in ("analytic", "scenegraph"), "monitor_distances",
+           s.monitor_distances, "'analytic' or 'scenegraph'")
     _check(s.threat_speed_m_s is None or _finite_pos(s.threat_speed_m_s), "threat_speed_m_s",
            s.threat_speed_m_s, "null or > 0 [m/s]")
     r = s.robot

@@ -211,6 +211,7 @@ def test_exp1_closes_the_loop_through_ros(fake_robot, tmp_path):
 
     written = json.loads((tmp_path / "run" / "metrics.json").read_text())
     assert written["min_distance_measured_obstacles_m"] > 0
+    assert written["monitor_distances"] == "analytic"  # the closed forms in the loop
     assert written["driver"]["command_rate_hz"] == pytest.approx(100.0, rel=0.1)
     with open(tmp_path / "run" / "log.csv", newline="") as f:
         table = list(csv.reader(f))

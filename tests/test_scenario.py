@@ -94,7 +94,7 @@ def test_typo_names_the_field(overrides, field):
     ("{obstacles: [{name: pillar}]}", "obstacles[].name"),  # clashes with the static one
     ("predictor: {horizon_s: -1.0}", "horizon_s"),
     ("driver: {measurement_dropout: 1.0}", "driver.measurement_dropout"),
-    ("{truth_distances: fcl}", "truth_distances"),
+    ("{monitor_distances: fcl}", "monitor_distances"),
 ])
 def test_bad_value_names_the_field(overrides, field):
     with pytest.raises(ScenarioError) as info:

@@ -556,7 +556,7 @@ def test_the_monitor_s_narrow_cutoff_between_log_rows_changes_no_metric(monkeypa
 
 
 def test_the_monitor_s_closed_forms_give_scenegraph_s_metrics():
-    """The true distances from the closed forms (truth_distances: analytic, the default)
+    """The true distances from the closed forms (monitor_distances: analytic, the default)
     against SceneGraph's query at every tick, on the run with a collision that ends (above):
     the same collisions, time in collision and deepest contact (SceneGraph's, in both), the
     distances apart never above SceneGraph's and within its GJK's tolerance below; every log
@@ -566,9 +566,9 @@ def test_the_monitor_s_closed_forms_give_scenegraph_s_metrics():
         overrides="{random_seed: 99, controller: {escape_steer_kinds: []}}"), "sewb"))
     assembled, closed = simulate(scenario, duration_s=7.0)
     rows = np.array(assembled.monitor.record.rows)
-    reference, graph = simulate(dc.replace(scenario, truth_distances="scenegraph"),
+    reference, graph = simulate(dc.replace(scenario, monitor_distances="scenegraph"),
                                 duration_s=7.0)
-    assert (closed["truth_distances"], graph["truth_distances"]) == ("analytic", "scenegraph")
+    assert (closed["monitor_distances"], graph["monitor_distances"]) == ("analytic", "scenegraph")
     assert closed["truth_checks"] == len(rows) and graph["truth_checks"] == 0
     assert closed["truth_check_above_m"] < 1e-9
     assert closed["truth_check_below_m"] < TRUTH_BELOW_TOL_M
