@@ -134,7 +134,8 @@ class HardwareMonitor(LeafSystem):
         d_spheres = float(distance[obstacle < self._n].min(initial=CUTOFF_M))
         d_map = float(distance[obstacle >= self._n].min(initial=CUTOFF_M))
         self.min_spheres, self.min_map = min(self.min_spheres, d_spheres), min(self.min_map, d_map)
-        p_WE = self._kin.ee_position(q) if np.all(np.isfinite(q)) else np.full(3, np.nan)
+        p_WE = (self._reader.ee_position(self._kin, q) if np.all(np.isfinite(q))
+                else np.full(3, np.nan))
         if self._last_ee is not None and np.all(np.isfinite(p_WE)):
             self.path_length_m += float(np.linalg.norm(p_WE - self._last_ee))
         self._last_ee = p_WE

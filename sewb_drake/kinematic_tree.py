@@ -128,14 +128,21 @@ def compose(X, Y, out):
 
 
 @numba.njit(cache=True)
+def point_in_world(X_WB, row, p_B, out):
+    """out = X_WB[row] p_B: a point fixed in the body of ``row``, at p_B (3) in its frame B,
+    in W."""
+    X = X_WB[row]
+    for i in range(3):
+        out[i] = X[i, 0] * p_B[0] + X[i, 1] * p_B[1] + X[i, 2] * p_B[2] + X[i, 3]
+
+
+@numba.njit(cache=True)
 def ee_kinematics(q, parent, joint, q_index, axis, X_PF, X_MC, X_WF, X_WB, ee_row, X_BE,
                   on_path, N, J_v, p_WE, J_u):
     """The EE's position p_WE and J_u = J_v N (rows [angular; linear], W) into the last
     three arrays; ``on_path`` marks the rows whose joint moves the EE."""
     forward_kinematics(q, parent, joint, q_index, axis, X_PF, X_MC, X_WF, X_WB)
-    X = X_WB[ee_row]
-    for i in range(3):
-        p_WE[i] = X[i, 0] * X_BE[0, 3] + X[i, 1] * X_BE[1, 3] + X[i, 2] * X_BE[2, 3] + X[i, 3]
+    point_in_world(X_WB, ee_row, X_BE[:, 3], p_WE)
     J_v[:, :] = 0.0
     w, r = np.empty(3), np.empty(3)
     for b in range(parent.shape[0]):

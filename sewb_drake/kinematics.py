@@ -22,7 +22,7 @@ import numpy as np
 from pydrake.multibody.plant import MultibodyPlant
 from pydrake.multibody.tree import Frame, JacobianWrtVariable, ModelInstanceIndex
 
-from sewb_drake.kinematic_tree import KinematicTree, ee_kinematics
+from sewb_drake.kinematic_tree import KinematicTree, ee_kinematics, point_in_world
 from sewb_drake.robot import NQ, NU, input_map
 
 
@@ -77,6 +77,8 @@ class KinematicsEvaluator:
         # point_gradients' loop and the cache test compiled (or loaded from numba's cache)
         # here, not in a tick
         _same(self._origin, self._origin)
+        if self._tree is not None:
+            self.ee_position_from(self._tree.X_WB)
         point_gradients(Kinematics.make(np.zeros(NQ), np.zeros(3), np.zeros((6, NU))),
                         np.zeros((0, 3)), np.zeros((0, 3)), np.zeros(0, np.int64))
 
@@ -99,6 +101,7 @@ class KinematicsEvaluator:
             on_path[row] = True
             row = int(tree.parent[row])
         self._X_BE = ee_frame.GetFixedPoseInBodyFrame().GetAsMatrix34()
+        self._p_BE = np.ascontiguousarray(self._X_BE[:, 3])  # the EE's origin in its body
         self._on_path = on_path
         self._J_v = np.zeros((6, NQ))
         self._tree = tree
@@ -114,6 +117,17 @@ class KinematicsEvaluator:
     def ee_position(self, q: np.ndarray) -> np.ndarray:
         """p_WE (3) [m] for robot positions q (10)."""
         return self(q).p_WE
+
+    def ee_position_from(self, X_WB: np.ndarray) -> np.ndarray | None:
+        """p_WE (3) [m] from the robot's body poses X_WB (B x 3 x 4) of a KinematicTree of
+        the same plant (its rows in the same order), with the same arithmetic as
+        :meth:`ee_position`'s: no second forward kinematics. None without the compiled
+        tree."""
+        if self._tree is None:
+            return None
+        p_WE = np.empty(3)
+        point_in_world(X_WB, self._ee_row, self._p_BE, p_WE)
+        return p_WE
 
     def __call__(self, q: np.ndarray) -> Kinematics:
         last = self._last

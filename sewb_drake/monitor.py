@@ -245,7 +245,7 @@ class RunMonitor(LeafSystem):
             if not self._in_collision:
                 r.collisions += 1
         self._in_collision = d < 0
-        p_WE = self._kin.ee_position(q)
+        p_WE = self._reader.ee_position(self._kin, q)
         if r.threats or log_row:
             err = np.array(self._target.Eval(context)) - p_WE
         if r.threats:
@@ -404,6 +404,7 @@ class MonitorDistances:
             raise ValueError(f"monitor_distances = {backend!r}: expected 'analytic' or "
                              "'scenegraph'")
         self._closed = None
+        self._posed: np.ndarray | None = None  # q of the last closed forms' call
         if backend == "analytic":
             try:
                 self._closed = PrimitiveDistances(world)
@@ -424,9 +425,21 @@ class MonitorDistances:
         (10) and the spheres at ``p_spheres`` (N x 3; a non-finite one is not in the scene),
         views overwritten by the next call; None without the closed forms or for a q not
         finite (SceneGraph's world keeps the last finite one)."""
+        self._posed = None
         if self._closed is None or not all_finite(q):
             return None
-        return self._closed.read_distances(q, cutoff, p_spheres)
+        distances = self._closed.read_distances(q, cutoff, p_spheres)
+        self._posed = q
+        return distances
+
+    def ee_position(self, kin: KinematicsEvaluator, q: np.ndarray) -> np.ndarray:
+        """p_WE (3) [m] at q: from the body poses of the last :meth:`closed_forms` when it
+        was at this q (the same array), else ``kin``'s own forward kinematics."""
+        if q is self._posed:
+            p_WE = kin.ee_position_from(self._closed.last_body_poses())
+            if p_WE is not None:
+                return p_WE
+        return kin.ee_position(q)
 
 
 def in_contact(distances: tuple) -> bool:

@@ -490,6 +490,11 @@ class PrimitiveDistances:
         n = self._pairs_into(q, cutoff, p_spheres, None)
         return self._out_part[:n], self._out_obstacle[:n], self._out_distance[:n]
 
+    def last_body_poses(self) -> np.ndarray:
+        """X_WB (B x 3 x 4) of the robot's bodies at the last call's q, in its tree's order
+        (the tree's buffer, overwritten by the next call)."""
+        return self._tree.X_WB
+
     def _pairs_into(self, q: np.ndarray, cutoff: float, p_spheres: np.ndarray,
                     p_predicted: np.ndarray | None) -> int:
         """The pairs into the output arrays; returns their number."""

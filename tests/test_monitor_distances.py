@@ -13,6 +13,7 @@ from test_world_model import Scene
 
 from sewb_drake.drivers.ros_station import DRIVER_STATUS_FIELDS
 from sewb_drake.hardware_run import CUTOFF_M, HardwareMonitor
+from sewb_drake.kinematics import KinematicsEvaluator
 from sewb_drake.monitor import TRUTH_BELOW_TOL_M, MonitorDistances, in_contact
 from sewb_drake.obstacles import Box, Cylinder, SphereObstacle
 from sewb_drake.robot import NQ, NU
@@ -82,6 +83,20 @@ def test_closed_forms_leave_an_unseen_sphere_out_and_refuse_a_bad_q(scene):
     assert reader.backend == "analytic"
     with pytest.raises(ValueError, match="monitor_distances = 'fcl'"):
         MonitorDistances(scene.world, "fcl")
+
+
+@pytest.mark.parametrize("seed", range(6))
+def test_the_ee_from_the_closed_forms_body_poses_is_the_evaluators(scene, seed):
+    """The monitors read p_WE off the closed forms' forward kinematics: the same bits as the
+    evaluator's own, and only at the q those were made at."""
+    q, p = _draw(np.random.default_rng(seed))
+    world = scene.world
+    kin = KinematicsEvaluator(world.plant, world.robot_instance, world.ee_frame)
+    reader = MonitorDistances(world)
+    assert reader.closed_forms(q, p, 0.5) is not None
+    assert np.array_equal(reader.ee_position(kin, q), kin.ee_position(q.copy()))
+    other = q + 0.1
+    assert np.array_equal(reader.ee_position(kin, other), kin.ee_position(other))
 
 
 def _hardware_monitor_run(distances, q, p, seconds=0.05):
