@@ -8,20 +8,20 @@ which gives the same metrics for a fraction of the query's cost.
 
 The distances are ground truth: the true robot state and the true obstacle positions,
 never the controller's. With ``monitor_distances: analytic`` (the default) they are the
-closed forms of ``primitive_distances.py``: exact while apart (to 1e-13 m where a minimum
-along a segment is searched), and tested against an independent certificate. Every log row
-also queries SceneGraph (out to ``TRUTH_CHECK_CUTOFF_M``), the implementation independent
-of the controller's, and compares the two (``truth_check_above_m`` and
-``truth_check_below_m`` in the metrics: the most a closed form's (part, obstacle) minimum
-lay above or below SceneGraph's; a warning beyond ``TRUTH_ABOVE_TOL_M`` or
-``TRUTH_BELOW_TOL_M``). SceneGraph is exact with a sphere; with a
-box or a cylinder its GJK converges from above, so the closed forms lie up to its
-tolerance below it, never above. A tick where the closed forms see a pair in contact takes
-SceneGraph's values (its penetration depth; the closed forms' is measured differently, see
-primitive_distances.py). The query at every tick cost the simulation about 90 us of wall
-time a tick and slowed the controller's next tick, whose data it pushed out of the caches
-(README, "Speed"). With ``monitor_distances: scenegraph``, or a shape the closed forms do
-not cover, every tick queries SceneGraph.
+closed forms of ``primitive_distances.py`` at every tick: exact while apart (to 1e-13 m
+where a minimum along a segment is searched), and tested against an independent
+certificate. Every log row also queries SceneGraph (out to ``TRUTH_CHECK_CUTOFF_M``), the
+implementation independent of the controller's, and compares the two
+(``truth_check_above_m`` and ``truth_check_below_m`` in the metrics: the most a closed
+form's (part, obstacle) minimum lay above or below SceneGraph's; a warning beyond
+``TRUTH_ABOVE_TOL_M`` or ``TRUTH_BELOW_TOL_M``). SceneGraph is exact with a sphere; with
+a box or a cylinder its GJK converges from above, so the closed forms lie up to its
+tolerance below it, never above. A tick where the closed forms see a pair in contact
+takes SceneGraph's values (its penetration depth; the closed forms' is measured
+differently, see primitive_distances.py). The query at every tick cost the simulation
+about 90 us of wall time a tick and slowed the controller's next tick, whose data it
+pushed out of the caches (README, "Speed"). With ``monitor_distances: scenegraph``, or a
+shape the closed forms do not cover, every tick queries SceneGraph.
 
 :meth:`RunMonitor.metrics` turns the record into metrics.json.
 
@@ -384,7 +384,7 @@ class RunMonitor(LeafSystem):
                                for k, v in sorted(r.fallback_ticks.items())},
             **threat_totals(threats),
             "threats": threats,
-            # how the true distances were measured between log rows, and the check of the
+            # how the true distances were measured at the ticks, and the check of the
             # closed forms against SceneGraph at the log rows (module docstring)
             "monitor_distances": self._reader.backend,
             "truth_checks": r.truth_checks,
