@@ -72,23 +72,27 @@ class KinematicRobot(LeafSystem):
         self._limits = limits
         self._dt = time_step
         self._q, self._u = np.zeros(NQ), np.zeros(NU)  # the step's scratch
-        _robot_step(np.zeros(2 * NQ + 2), np.zeros(NU), time_step, limits.u_max,  # compiled
-                    limits.q_lower, limits.q_upper, self._q, self._u)  # here, not in a run
+        _robot_step(np.zeros(2 * NQ), np.zeros(2), np.zeros(NU), time_step,  # compiled here,
+                    limits.u_max, limits.q_lower, limits.q_upper, self._q, self._u)  # not in a run
         self._u_in = self.DeclareVectorInputPort("mm.velocity_commanded", NU)
-        # state: q (10), v (10), rejected commands, saturated commands
-        self._xd = self.DeclareDiscreteState(np.concatenate([q0, np.zeros(NQ + 2)]))
+        # state: (q (10), v (10)), output as it is (no Python in its readers' evaluation, at
+        # every step), and the counters (rejected commands, saturated commands)
+        self._xd = self.DeclareDiscreteState(np.concatenate([q0, np.zeros(NQ)]))
+        self._counts = self.DeclareDiscreteState(2)
         self.DeclarePeriodicDiscreteUpdateEvent(time_step, 0.0, self._update)
-        self.DeclareVectorOutputPort("mm.state_measured", 2 * NQ, self._calc,
-                                     {self.xd_ticket()})
+        self.DeclareStateOutputPort("mm.state_measured", self._xd)
+
+    def counters(self, context: Context) -> tuple[int, int]:
+        """(rejected commands, saturated commands) so far, in this system's context."""
+        rejected, saturated = context.get_discrete_state(self._counts).get_value()
+        return int(rejected), int(saturated)
 
     def _update(self, context: Context, discrete_state: DiscreteValues) -> None:
         # the update's state starts as the current one: stepped in place
         limits = self._limits
-        _robot_step(discrete_state.get_mutable_value(self._xd), self._u_in.Eval(context),
+        _robot_step(discrete_state.get_mutable_value(self._xd),
+                    discrete_state.get_mutable_value(self._counts), self._u_in.Eval(context),
                     self._dt, limits.u_max, limits.q_lower, limits.q_upper, self._q, self._u)
-
-    def _calc(self, context: Context, output: BasicVector) -> None:
-        output.SetFromVector(context.get_discrete_state(self._xd).get_value()[:2 * NQ])
 
 
 class ScriptedObstacles(LeafSystem):
@@ -259,14 +263,15 @@ class TruthPositions(LeafSystem):
 
 
 @numba.njit(cache=True)
-def _robot_step(x: np.ndarray, u_in: np.ndarray, dt: float, u_max: np.ndarray,
-                q_lower: np.ndarray, q_upper: np.ndarray, q: np.ndarray, u: np.ndarray) -> None:
-    """One step of the sim robot, in place on its state x = (q (10), v (10), rejected
-    commands, saturated commands): a non-finite u_in is replaced by zero and counted, a u_in
-    beyond u_max (by more than 1e-9 relative) is counted, u is clipped to +-u_max, v = N(phi)
-    u with phi at the step's start, q integrated (robot.integrate_into), and the joints'
-    v = (q_i(t + dt) - q_i(t)) / dt (a joint held at its limit is still). ``q`` and ``u``
-    are scratch (10, 9)."""
+def _robot_step(x: np.ndarray, counts: np.ndarray, u_in: np.ndarray, dt: float,
+                u_max: np.ndarray, q_lower: np.ndarray, q_upper: np.ndarray, q: np.ndarray,
+                u: np.ndarray) -> None:
+    """One step of the sim robot, in place on its state x = (q (10), v (10)) and counts =
+    (rejected commands, saturated commands): a non-finite u_in is replaced by zero and
+    counted, a u_in beyond u_max (by more than 1e-9 relative) is counted, u is clipped to
+    +-u_max, v = N(phi) u with phi at the step's start, q integrated
+    (robot.integrate_into), and the joints' v = (q_i(t + dt) - q_i(t)) / dt (a joint held
+    at its limit is still). ``q`` and ``u`` are scratch (10, 9)."""
     finite = True
     for i in range(NU):
         finite = finite and math.isfinite(u_in[i])
@@ -276,9 +281,9 @@ def _robot_step(x: np.ndarray, u_in: np.ndarray, dt: float, u_max: np.ndarray,
         saturated = saturated or abs(u[i]) > u_max[i] * (1 + 1e-9)
         u[i] = min(max(u[i], -u_max[i]), u_max[i])
     if not finite:
-        x[2 * NQ] += 1
+        counts[0] += 1
     if saturated:
-        x[2 * NQ + 1] += 1
+        counts[1] += 1
     q[:] = x[:NQ]
     x[NQ] = math.cos(q[2]) * u[0]
     x[NQ + 1] = math.sin(q[2]) * u[0]

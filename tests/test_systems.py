@@ -35,8 +35,7 @@ SCENARIO_FILES = sorted((ROOT / "diagrams").glob("*.yaml"))
 EXP1 = ROOT / "diagrams" / "exp1_dynamic.yaml"
 ABSTRACT = None  # marks an abstract-valued port in the expected-port tables below
 PREDICTOR_COUNTERS = ("accepted", "rejected_nonfinite", "rejected_jump", "dropped")
-ROBOT_REJECTED = 2 * NQ  # KinematicRobot state: q (10), v (10), rejected, saturated
-ROBOT_SATURATED = 2 * NQ + 1
+ROBOT_REJECTED, ROBOT_SATURATED = 0, 1  # in KinematicRobot.counters
 
 
 def _documented_ports(doc: str) -> dict:
@@ -343,9 +342,9 @@ def _robot_run(q0, u, limits, t=0.1, dt=0.002):
     context = simulator.get_mutable_context()
     robot.GetInputPort("mm.velocity_commanded").FixValue(context, u)
     simulator.AdvanceTo(t)
-    x = np.array(context.get_discrete_state_vector().get_value())
+    counts = robot.counters(context)
     y = np.array(robot.GetOutputPort("mm.state_measured").Eval(context))
-    return x, y
+    return counts, y
 
 
 @pytest.mark.parametrize("u", [
@@ -418,7 +417,7 @@ def test_station_nan_command_keeps_state_finite(exp1):
     assert np.all(np.isfinite(y))
     assert np.allclose(y[:NQ], draw_start_pose(exp1))
     robot = diagram.GetSubsystemByName("robot")
-    x = robot.GetMyContextFromRoot(context).get_discrete_state_vector().get_value()
+    x = robot.counters(robot.GetMyContextFromRoot(context))
     assert x[ROBOT_REJECTED] > 0
     # the sensor keeps measuring the spheres
     meas = np.array(diagram.GetOutputPort("obstacles.measured").Eval(context))
