@@ -225,8 +225,7 @@ class ObstacleSensor(LeafSystem):
         self._p_in = self.DeclareVectorInputPort("truth.obstacle_position", 3 * num_spheres)
         self._xd = self.DeclareDiscreteState(np.full(3 * num_spheres, np.nan))
         self.DeclarePeriodicDiscreteUpdateEvent(self._period, 0.0, self._update)
-        self.DeclareVectorOutputPort("obstacles.measured", 3 * num_spheres, self._calc,
-                                     {self.xd_ticket()})
+        self.DeclareStateOutputPort("obstacles.measured", self._xd)
 
     def _update(self, context: Context, discrete_state: DiscreteValues) -> None:
         k = int(round(context.get_time() / self._period))
@@ -238,9 +237,6 @@ class ObstacleSensor(LeafSystem):
         if self._dropout > 0:
             p[rng.random(self._n) < self._dropout] = np.nan
         discrete_state.get_mutable_vector(self._xd).set_value(p.reshape(-1))
-
-    def _calc(self, context: Context, output: BasicVector) -> None:
-        output.SetFromVector(context.get_discrete_state(self._xd).get_value())
 
 
 class TruthPositions(LeafSystem):
