@@ -154,8 +154,8 @@ class TaskSequencer(LeafSystem):
         k = int(index[0])
         if k >= len(self._targets):
             return
-        x = discrete_state.get_mutable_value(self._since)
-        since = float(x[0])
+        entered = discrete_state.get_mutable_value(self._since)
+        since = float(entered[0])
         q = self._state_in.Eval(context)[:NQ]
         if not all_finite(q):
             return
@@ -167,11 +167,11 @@ class TaskSequencer(LeafSystem):
                 k, since = k + 1, -1.0  # after the last, task.target stays on it
         else:
             since = -1.0
-        if since == x[0] and k == index[0]:  # most ticks (the update starts from the state)
+        if since == entered[0] and k == index[0]:  # most ticks (the update starts from it)
             return
         if k != int(index[0]) and k < len(self._targets):  # after the last, it stays on it
             discrete_state.get_mutable_vector(self._target).SetFromVector(self._targets[k])
-        index[0], x[0] = k, since
+        index[0], entered[0] = k, since
 
 
 class NominalController(LeafSystem):
