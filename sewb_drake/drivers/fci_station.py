@@ -33,7 +33,6 @@ import time
 
 import numpy as np
 from pydrake.systems.framework import (
-    BasicVector,
     Context,
     Diagram,
     DiagramBuilder,
@@ -75,19 +74,16 @@ class FciStation(LeafSystem):
         self._base_timeout = base_timeout_s
         self.withheld_ticks = 0  # ticks that handed no command over
         self._u_in = self.DeclareVectorInputPort("mm.velocity_commanded", NU)
-        x0 = np.concatenate([q0, np.zeros(NQ), np.full(3 * num_obstacles, np.nan),
-                             np.zeros(STATUS_SIZE)])
-        self._xd = self.DeclareDiscreteState(x0)
+        # state: the robot's (q, v), the obstacles (3 n) and the status, each a group of its
+        # own and output as it is (no Python in the controller's read of it, every tick)
+        self._state = self.DeclareDiscreteState(np.concatenate([q0, np.zeros(NQ)]))
+        self._obstacles = self.DeclareDiscreteState(np.full(3 * num_obstacles, np.nan))
+        self._status = self.DeclareDiscreteState(STATUS_SIZE)
         self.DeclareInitializationDiscreteUpdateEvent(self._initialize)
         self.DeclarePeriodicDiscreteUpdateEvent(period_s, 0.0, self._update)
-        self._obstacles_at = 2 * NQ  # where obstacles and status start in the state
-        self._status_at = 2 * NQ + 3 * num_obstacles
-        self.DeclareVectorOutputPort("mm.state_measured", 2 * NQ, self._calc_state,
-                                     {self.xd_ticket()})
-        self.DeclareVectorOutputPort("obstacles.measured", 3 * num_obstacles,
-                                     self._calc_obstacles, {self.xd_ticket()})
-        self.DeclareVectorOutputPort("fci.status", STATUS_SIZE, self._calc_status,
-                                     {self.xd_ticket()})
+        self.DeclareStateOutputPort("mm.state_measured", self._state)
+        self.DeclareStateOutputPort("obstacles.measured", self._obstacles)
+        self.DeclareStateOutputPort("fci.status", self._status)
 
     @property
     def arm(self) -> FciArm:
@@ -119,28 +115,18 @@ class FciStation(LeafSystem):
     def _latch(self, context: Context, discrete_state: DiscreteValues,
                arm: ArmState | None, base: BaseReading) -> None:
         """Copies the readings and the counters into the discrete state."""
-        x = context.get_discrete_state(self._xd).get_value().copy()
+        x = context.get_discrete_state(self._state).get_value().copy()  # no arm: as it was
         x[:3], x[NQ:NQ + 3] = base.pose, base.velocity
         if arm is not None:
             x[3:NQ], x[NQ + 3:2 * NQ] = arm.q, arm.dq
-        x[self._obstacles_at:self._status_at] = base.obstacles.reshape(-1)
+        discrete_state.get_mutable_vector(self._state).set_value(x)
+        discrete_state.get_mutable_vector(self._obstacles).set_value(base.obstacles.reshape(-1))
         c = self._arm.shaper.counters
         age = time.monotonic() - arm.stamp_s if arm is not None else np.inf
-        x[self._status_at:] = [int(self._arm.status()), age,
-                          arm.command_success_rate if arm is not None else 0.0,
-                          c.velocity_clamped, c.acceleration_limited,
-                          self._arm.schedule.watchdog_trips, self.withheld_ticks]
-        discrete_state.get_mutable_vector(self._xd).set_value(x)
-
-    def _calc_state(self, context: Context, output: BasicVector) -> None:
-        output.SetFromVector(context.get_discrete_state(self._xd).get_value()[:2 * NQ])
-
-    def _calc_obstacles(self, context: Context, output: BasicVector) -> None:
-        x = context.get_discrete_state(self._xd).get_value()
-        output.SetFromVector(x[self._obstacles_at:self._status_at])
-
-    def _calc_status(self, context: Context, output: BasicVector) -> None:
-        output.SetFromVector(context.get_discrete_state(self._xd).get_value()[self._status_at:])
+        discrete_state.get_mutable_vector(self._status).set_value(np.array([
+            int(self._arm.status()), age, arm.command_success_rate if arm is not None else 0.0,
+            c.velocity_clamped, c.acceleration_limited, self._arm.schedule.watchdog_trips,
+            self.withheld_ticks], float))
 
 
 def _is_fresh(arm: ArmState | None, base: BaseReading, now: float, state_timeout_s: float,
