@@ -53,7 +53,7 @@ from pydrake.systems.framework import (
 from sewb_drake.controller import ControllerParts, MakeController
 from sewb_drake.drivers.handles import handle_of
 from sewb_drake.kinematics import KinematicsEvaluator
-from sewb_drake.monitor import LOGGED_STATUS, MonitorDistances, in_contact
+from sewb_drake.monitor import LOGGED_STATUS, MonitorDistances
 from sewb_drake.profiling import TickProfiler
 from sewb_drake.robot import NQ, NU
 from sewb_drake.run import _jsonable
@@ -127,10 +127,7 @@ class HardwareMonitor(LeafSystem):
     def _update(self, context: Context, discrete_state: DiscreteValues) -> None:
         q = np.array(self._state.Eval(context)[:NQ])
         p = np.array(self._obstacles.Eval(context)).reshape(self._n, 3)
-        distances = self._reader.closed_forms(q, p, CUTOFF_M)
-        if distances is None or in_contact(distances):  # SceneGraph's query (its depth)
-            distances = self._world.read_distances(self._query.Eval(context), CUTOFF_M)
-        _, obstacle, distance = distances
+        _, obstacle, distance = self._reader.read(q, p, CUTOFF_M, self._query, context)
         d_spheres = float(distance[obstacle < self._n].min(initial=CUTOFF_M))
         d_map = float(distance[obstacle >= self._n].min(initial=CUTOFF_M))
         self.min_spheres, self.min_map = min(self.min_spheres, d_spheres), min(self.min_map, d_map)

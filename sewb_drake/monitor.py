@@ -43,7 +43,7 @@ import math
 import numpy as np
 from pydrake.common.value import AbstractValue
 from pydrake.geometry import QueryObject
-from pydrake.systems.framework import Context, DiscreteValues, LeafSystem
+from pydrake.systems.framework import Context, DiscreteValues, InputPort, LeafSystem
 
 from sewb_drake.kinematics import KinematicsEvaluator
 from sewb_drake.obstacles import Threat, is_absent
@@ -278,21 +278,16 @@ class RunMonitor(LeafSystem):
 
     def _distances(self, context: Context, q: np.ndarray, p_true: np.ndarray, cutoff: float,
                    log_row: bool) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
-        """(part, obstacle, distance [m]) of the robot-obstacle pairs within ``cutoff``:
-        the closed forms' while nothing is in contact, else SceneGraph's; on a log row
-        both, compared."""
-        closed = self._reader.closed_forms(q, p_true, cutoff)
-        contact = closed is None or in_contact(closed)
-        if not (log_row or contact):
-            return closed
-        query = self._query.Eval(context)
-        if contact:
-            scenegraph = self._world.read_distances(query, cutoff)
+        """(part, obstacle, distance [m]) of the robot-obstacle pairs within ``cutoff``
+        (MonitorDistances.read); on a log row the closed forms are also checked against
+        SceneGraph's query out to TRUTH_CHECK_CUTOFF_M."""
+        distances = self._reader.read(q, p_true, cutoff, self._query, context)
+        closed = self._reader.last_closed_forms
         if log_row and closed is not None:
             check = min(cutoff, TRUTH_CHECK_CUTOFF_M)
-            self._check_truth(scenegraph if contact and check == cutoff else
-                              self._world.read_distances(query, check), closed, check)
-        return scenegraph if contact else closed
+            self._check_truth(self._world.read_distances(self._query.Eval(context), check),
+                              closed, check)
+        return distances
 
     def _check_truth(self, scenegraph: tuple, closed_forms: tuple, cutoff: float) -> None:
         """Records by how much the closed forms' (part, obstacle) minima apart lie above and
@@ -403,8 +398,11 @@ class MonitorDistances:
         if backend not in ("analytic", "scenegraph"):
             raise ValueError(f"monitor_distances = {backend!r}: expected 'analytic' or "
                              "'scenegraph'")
+        self._world = world
         self._closed = None
         self._posed: np.ndarray | None = None  # q of the last closed forms' call
+        # that call's (part, obstacle, distance), also when read() used the query instead
+        self.last_closed_forms: tuple | None = None
         if backend == "analytic":
             try:
                 self._closed = PrimitiveDistances(world)
@@ -425,12 +423,22 @@ class MonitorDistances:
         (10) and the spheres at ``p_spheres`` (N x 3; a non-finite one is not in the scene),
         views overwritten by the next call; None without the closed forms or for a q not
         finite (SceneGraph's world keeps the last finite one)."""
-        self._posed = None
+        self._posed = self.last_closed_forms = None
         if self._closed is None or not all_finite(q):
             return None
-        distances = self._closed.read_distances(q, cutoff, p_spheres)
+        self.last_closed_forms = self._closed.read_distances(q, cutoff, p_spheres)
         self._posed = q
-        return distances
+        return self.last_closed_forms
+
+    def read(self, q: np.ndarray, p_spheres: np.ndarray, cutoff: float, query: InputPort,
+             context: Context) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+        """(part, obstacle, distance [m]) of the pairs within ``cutoff``: the closed forms'
+        while no pair is in contact, else those of the QueryObject at ``query`` (its
+        penetration depth; the closed forms' is measured differently)."""
+        closed = self.closed_forms(q, p_spheres, cutoff)
+        if closed is not None and not in_contact(closed):
+            return closed
+        return self._world.read_distances(query.Eval(context), cutoff)
 
     def ee_position(self, kin: KinematicsEvaluator, q: np.ndarray) -> np.ndarray:
         """p_WE (3) [m] at q: from the body poses of the last :meth:`closed_forms` when it

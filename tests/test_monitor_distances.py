@@ -14,7 +14,7 @@ from test_world_model import Scene
 from sewb_drake.drivers.ros_station import DRIVER_STATUS_FIELDS
 from sewb_drake.hardware_run import CUTOFF_M, HardwareMonitor
 from sewb_drake.kinematics import KinematicsEvaluator
-from sewb_drake.monitor import TRUTH_BELOW_TOL_M, MonitorDistances, in_contact
+from sewb_drake.monitor import TRUTH_BELOW_TOL_M, MonitorDistances, _pair_minima, in_contact
 from sewb_drake.obstacles import Box, Cylinder, SphereObstacle
 from sewb_drake.robot import NQ, NU
 from sewb_drake.scenario import RobotConfig
@@ -42,13 +42,6 @@ def _draw(rng):
     return q, p
 
 
-def _minima(distances, cutoff, num_obstacles):
-    part, obstacle, distance = distances
-    m = np.full((2, num_obstacles), cutoff)
-    np.minimum.at(m, (part, obstacle), distance)
-    return m
-
-
 @pytest.mark.parametrize("seed", range(12))
 def test_closed_forms_are_scenegraphs_per_part_and_obstacle(scene, seed):
     """The least distance per (part, obstacle): SceneGraph's, exact against a sphere, and
@@ -58,7 +51,7 @@ def test_closed_forms_are_scenegraphs_per_part_and_obstacle(scene, seed):
     closed = reader.closed_forms(q, p, 1.0)
     graph = scene.world.read_distances(scene.query(q, p), 1.0)
     n = scene.world.num_spheres + scene.world.num_static
-    a, b = _minima(closed, 1.0, n), _minima(graph, 1.0, n)
+    a, b = _pair_minima(closed, 1.0, n), _pair_minima(graph, 1.0, n)
     apart = (a > 0) & (b > 0)
     spheres = np.zeros_like(apart)
     spheres[:, :len(SPHERES)] = True
