@@ -21,6 +21,11 @@ megabytes of memory between its ticks: what the work between two ticks does to t
 controller's caches. In the simulation, the simulator's own work between ticks (the
 station, the monitor's ground-truth query) does that to the tick: about 1 MB gives the
 in-simulation figures here.
+
+The host comes first: its CPU and the reference workload's time (``sewb_drake.host``),
+measured before and after the runs; the tick's p50 is also given as a multiple of it, the
+figure to compare between hosts (the same code ticks 3.5 times slower on one machine of
+this project's kind than on another).
 """
 
 from __future__ import annotations
@@ -38,6 +43,7 @@ sys.path.insert(0, str(Path(__file__).resolve().parent.parent))
 
 from pydrake.systems.analysis import Simulator  # noqa: E402
 
+from sewb_drake import host  # noqa: E402
 from sewb_drake.controller import MakeController  # noqa: E402
 from sewb_drake.profiling import TickProfiler  # noqa: E402
 from sewb_drake.run import build_diagram, simulate  # noqa: E402
@@ -97,13 +103,23 @@ def controller_alone(scenario, duration_s: float, evict_mb: float = 0.0,
             "ticks": len(profiler.times), "recorded": len(recorded), "evict_mb": evict_mb}
 
 
-def _print(title: str, result: dict) -> None:
+def _print_host(machine: dict, reference: list[float]) -> None:
+    print(f"host: {machine['cpu']} (family {machine['cpu_family']}, model "
+          f"{machine['cpu_model']}, {machine['cpu_mhz']} MHz), {machine['cpus']} CPUs; Python "
+          f"{machine['python']} ({'' if machine['python_optimized'] else 'not '}built with "
+          f"PGO); reference workload {reference[0]:.2f} us before the runs, "
+          f"{reference[1]:.2f} us after")
+
+
+def _print(title: str, result: dict, reference_us: float | None = None) -> None:
     print(title)
     print(f"{'part':<12}{'p50 [us]':>10}{'p99 [us]':>10}{'mean [us]':>11}")
     for name, v in result["parts"].items():
         print(f"{name:<12}{v['p50']:>10.1f}{v['p99']:>10.1f}{v['mean']:>11.1f}")
     t = result["tick"]
     print(f"{'tick':<12}{t['p50']:>10.1f}{t['p99']:>10.1f}{t['mean']:>11.1f}")
+    if reference_us:
+        print(f"tick p50 = {t['p50'] / reference_us:.1f} x the reference workload")
     print(f"control frequency (1 / mean tick): {result['control_frequency_hz']:.0f} Hz")
     if "period" in result:
         p = result["period"]
@@ -132,6 +148,7 @@ def main(argv: list[str] | None = None) -> int:
     scenario = with_controller(load_scenario(args.scenario, overrides=args.set),
                                args.controller)
     scenario = type(scenario)(**{**scenario.__dict__, "random_seed": args.seed})
+    reference = [host.reference_us()]
     _, metrics = simulate(scenario, duration_s=args.duration)
     result = {"tick": metrics["tick_time_us"], "parts": metrics["tick_breakdown_us"],
               "control_frequency_hz": metrics["control_frequency_hz"],
@@ -144,18 +161,24 @@ def main(argv: list[str] | None = None) -> int:
         if args.evict_mb > 0:
             results["controller_alone_evicted"] = controller_alone(
                 scenario, metrics["simulated_s"], args.evict_mb, recorded)
+    reference.append(host.reference_us())
+    ref = sum(reference) / 2
+    for r in results.values():
+        r["tick_per_reference"] = r["tick"]["p50"] / ref
     if args.json:
-        print(json.dumps(results if args.alone else result, indent=2))
+        out = results if args.alone else result
+        print(json.dumps({**out, "host": metrics["host"], "reference_us": reference}, indent=2))
         return 0
+    _print_host(metrics["host"], reference)
     _print(f"scenario {args.scenario}, controller {args.controller}, seed {args.seed}, "
            f"{metrics['simulated_s']:.1f} s simulated in {metrics['wall_time_s']:.1f} s",
-           result)
+           result, ref)
     if args.alone:
         _print("the controller alone, on the run's recorded inputs:",
-               results["controller_alone"])
+               results["controller_alone"], ref)
     if "controller_alone_evicted" in results:
         _print(f"the controller alone, {args.evict_mb:g} MB of memory written between ticks:",
-               results["controller_alone_evicted"])
+               results["controller_alone_evicted"], ref)
     return 0
 
 

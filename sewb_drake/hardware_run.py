@@ -50,6 +50,7 @@ from pydrake.systems.framework import (
     LeafSystem,
 )
 
+from sewb_drake import host
 from sewb_drake.controller import ControllerParts, MakeController
 from sewb_drake.drivers.handles import handle_of
 from sewb_drake.kinematics import KinematicsEvaluator
@@ -294,6 +295,7 @@ def hardware_metrics(scenario: Scenario, a: HardwareAssembled, status: np.ndarra
         "run_s": t,
         "wall_time_s": wall,
         "driver": driver,
+        "host": host.describe(),  # what the tick times were measured on
     }
 
 

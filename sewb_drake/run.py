@@ -22,6 +22,7 @@ from pydrake.geometry import Meshcat
 from pydrake.systems.analysis import Simulator
 from pydrake.systems.framework import Diagram, DiagramBuilder, EventStatus
 
+from sewb_drake import host
 from sewb_drake.controller import ControllerParts, MakeController
 from sewb_drake.monitor import RunMonitor, threat_totals
 from sewb_drake.obstacles import Ballistic, NoThrow, threats_of
@@ -146,6 +147,7 @@ def simulate(scenario: Scenario, assembled: Assembled | None = None,
     metrics["simulated_s"] = context.get_time()
     metrics["wall_time_s"] = wall
     metrics["realtime_factor"] = context.get_time() / wall if wall > 0 else math.inf
+    metrics["host"] = host.describe()  # what the wall times above were measured on
     return a, metrics
 
 

@@ -46,6 +46,7 @@ def test_run_writes_the_run_folder(tmp_path, monkeypatch, capsys):
     assert metrics["simulated_s"] == pytest.approx(0.5)
     assert metrics["targets_total"] == 1
     assert {"p50", "p99"} <= set(metrics["tick_time_us"])
+    assert metrics["host"]["cpus"] >= 1 and metrics["host"]["cpu"]  # what timed the ticks
 
     assert "static_stall" in (out / "run.log").read_text()
     summary = json.loads(capsys.readouterr().out)

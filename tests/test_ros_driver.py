@@ -192,6 +192,7 @@ def test_exp1_closes_the_loop_through_ros(fake_robot, tmp_path):
     record = robot.finish()
 
     assert metrics["stopped_by"] == "end" and metrics["run_s"] == pytest.approx(6.0)
+    assert metrics["host"]["cpus"] >= 1  # what the tick times were measured on
     driver = metrics["driver"]
     sent = driver["commands_sent"]
     assert sent == pytest.approx(600, abs=2)  # one per 10 ms of simulated (= real) time

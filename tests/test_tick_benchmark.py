@@ -27,6 +27,13 @@ def test_tick_benchmark_times_the_controller_in_the_run_and_alone(capsys):
         assert result["control_frequency_hz"] > 0
     alone = out["controller_alone"]
     assert 0 < alone["period"]["p50"] <= alone["period"]["p99"]
+    # the host, and the tick as a multiple of the reference workload timed around the runs
+    assert out["host"]["cpus"] >= 1 and out["host"]["packages"]["drake"] == "1.51.1"
+    before, after = out["reference_us"]
+    assert before > 0 and after > 0
+    for key in ("in_simulation", "controller_alone"):
+        ratio = out[key]["tick"]["p50"] / ((before + after) / 2)
+        assert abs(out[key]["tick_per_reference"] - ratio) < 1e-9 * ratio
     # 0.4 s at 500 Hz, the tick at 0 included: one profiled tick per recorded instant
     assert alone["recorded"] == alone["ticks"] == 201
     assert abs(alone["simulated_s"] - 0.4) < 1e-9
@@ -90,3 +97,23 @@ def test_profiler_laps_split_the_tick_by_part(monkeypatch):
     laps = {p: v[0] for p, v in profiler.laps.items() if v}
     assert laps == {"kinematics": 15, "distances": 15, "glue": 10, "gradients": 0,
                     "nominal": 0, "primary_qp": 0}
+
+
+def test_host_names_the_machine_and_times_the_reference_workload():
+    """describe() gives the CPU, Python and the tick's packages; reference_us() a positive
+    median; bad round sizes are refused with the values named."""
+    import pytest
+
+    from sewb_drake import host
+
+    machine = host.describe()
+    assert set(machine) >= {"cpu", "cpu_family", "cpu_model", "cpu_mhz", "cpus", "python",
+                            "python_optimized", "packages"}
+    assert isinstance(machine["cpu"], str) and machine["cpu"]
+    assert machine["python"].startswith("3.11")
+    assert set(machine["packages"]) == {"drake", "numpy", "numba"}
+    assert machine["packages"]["numpy"] is not None
+    assert 0 < host.reference_us(units=50, repeats=3) < 1e5
+    for units, repeats in ((0, 3), (10, 0)):
+        with pytest.raises(ValueError, match=f"units = {units}, repeats = {repeats}"):
+            host.reference_us(units=units, repeats=repeats)
