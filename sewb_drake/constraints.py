@@ -20,6 +20,9 @@ SelfCollisionReach        grad b_sc . u >= -gamma_sc b_sc             Eq. sc
 
 The "arm_only" form puts the arm rows on the arm inputs only, (0, grad h_m), as the paper
 prints them; "whole_body" keeps the base columns too (base motion also moves the arm).
+
+A family writes its rows into arrays it owns (:class:`RowBuffer`), not into new ones at
+every tick: the rows it returns are valid until its next call (the tick's QP copies them).
 """
 
 from __future__ import annotations
@@ -44,7 +47,8 @@ URGENCY_FLOOR_M = 0.02  # distances below this weigh as this in the braking fall
 
 class Rows(typing.NamedTuple):
     """A family's rows G u >= h (a named tuple: several are made per tick, and a tuple is
-    made in half the time of a frozen dataclass)."""
+    made in half the time of a frozen dataclass). The arrays are views of the family's
+    own (:class:`RowBuffer`): valid until its next call; copy them to keep them."""
 
     G: np.ndarray  # (k, 9)
     h: np.ndarray  # (k,)
@@ -56,6 +60,34 @@ class Rows(typing.NamedTuple):
     @staticmethod
     def empty(family: str) -> Rows:
         return Rows(np.zeros((0, NU)), np.zeros(0), family)
+
+
+class RowBuffer:
+    """A family's own arrays for its rows (G, h and the urgency), grown when a tick needs
+    more rows than they hold; ``rows(k, ...)`` returns views of the first k."""
+
+    def __init__(self, capacity: int = 1) -> None:
+        self._grow(capacity)
+
+    def _grow(self, capacity: int) -> None:
+        self.G = np.zeros((capacity, NU))
+        self.h = np.zeros(capacity)
+        self.urgency = np.ones(capacity)
+
+    def reserve(self, k: int) -> RowBuffer:
+        """Room for k rows (what was written before is lost when it grows)."""
+        if k > len(self.h):
+            self._grow(k)
+        return self
+
+    def rows(self, k: int, family: str, urgency: bool = False) -> Rows:
+        return Rows(self.G[:k], self.h[:k], family, self.urgency[:k] if urgency else None)
+
+
+def _buffer(capacity: int = 1):
+    """A frozen family's RowBuffer field: its own, outside equality and repr."""
+    return dc.field(default_factory=lambda: RowBuffer(capacity), init=False, repr=False,
+                    compare=False)
 
 
 @dc.dataclass
@@ -122,24 +154,29 @@ def _arm_mask(inputs: str, g: np.ndarray) -> np.ndarray:
 @dc.dataclass(frozen=True)
 class BaseCbf:
     config: ControllerConfig
+    _out: RowBuffer = _buffer()
 
     def compute_qp_inequalities(self, tick: Tick) -> Rows:
-        if not tick.barriers.base:
+        base = tick.barriers.base
+        if not base:
             return _NO_BASE_CBF
-        rows, rhs, urgency = [], [], []
+        out = self._out.reserve(len(base))
+        G, rhs, urgency = out.G, out.h, out.urgency
         alpha, time_varying = self.config.cbf_alpha, self.config.time_varying
-        for b in tick.barriers.base:
+        k = 0
+        for b in base:
             if float(b.grad.dot(b.grad)) < _GRAD_EPS**2:
                 continue
             h = -alpha * b.h
             if time_varying:
                 h += float(b.nhat_W.dot(b.v_obstacle))
-            rows.append(b.grad)
-            rhs.append(h)
-            urgency.append(1.0 / max(b.h, URGENCY_FLOOR_M))
-        if not rows:
+            G[k] = b.grad
+            rhs[k] = h
+            urgency[k] = 1.0 / max(b.h, URGENCY_FLOOR_M)
+            k += 1
+        if not k:
             return _NO_BASE_CBF
-        return Rows(np.array(rows), np.array(rhs), "base_cbf", np.array(urgency))
+        return out.rows(k, "base_cbf", urgency=True)
 
 
 _NO_BASE_CBF = Rows.empty("base_cbf")  # shared, never written to (no rows)
@@ -195,10 +232,11 @@ class BaseAci:
     config: ControllerConfig
     lookahead_m: float = 0.35  # control point ahead of the axle for the circulation sense [m]
     horizon_s: float = 0.25  # "lookahead" point: the obstacle's predicted point, this far ahead [s]
+    _out: RowBuffer = _buffer()
 
     def compute_qp_inequalities(self, tick: Tick) -> Rows:
         c = self.config
-        rows, rhs = [], []
+        k = 0  # rows written
         sides = tick.memory.base_side
         engaged = []
         source = tick.barriers.closest if c.base_aci_distance == "closest_part" else \
@@ -208,6 +246,7 @@ class BaseAci:
         p_control = (float(kin.p_axle[0] + lookahead * kin.heading[0]),
                      float(kin.p_axle[1] + lookahead * kin.heading[1]))
         u_v, u_omega = float(tick.u_d[0]), float(tick.u_d[1])
+        out = self._out.reserve(len(source))
         for b in source:
             T = c.aci_gain_base * (c.d_b - b.h)
             if b.h > c.d_b + RELEASE_MARGIN_M:
@@ -229,17 +268,18 @@ class BaseAci:
                                         sense_of=sense_of, switch_margin=c.side_switch_margin,
                                         use_lock=c.side_lock)
             sides[b.obstacle] = side
-            row = np.zeros(NU)
-            row[0], row[1] = l_b[0] * scale[0], l_b[1] * scale[1]  # l . s >= T in u = (v, omega)
-            rows.append(row)
-            rhs.append(T)
+            row = out.G[k]  # l . s >= T in u = (v, omega); the arm's inputs 0
+            row[0], row[1] = l_b[0] * scale[0], l_b[1] * scale[1]
+            row[2:] = 0.0
+            out.h[k] = T
+            k += 1
         if len(engaged) < len(sides):  # the sense is held only while engaged
-            for k in sides.nonzero()[0].tolist():
-                if k not in engaged:
-                    sides[k] = 0.0
-        if not rows:
+            for i in sides.nonzero()[0].tolist():
+                if i not in engaged:
+                    sides[i] = 0.0
+        if not k:
             return _NO_BASE_ACI
-        return Rows(np.array(rows), np.array(rhs), "base_aci")
+        return out.rows(k, "base_aci")
 
     def _direction_space(self, kin: Kinematics, b: BaseBarrier, p_control: tuple):
         """(n, grad_pred, scale): where l* is chosen. ``n`` is the unit normal and
@@ -276,6 +316,7 @@ _NO_BASE_ACI = Rows.empty("base_aci")  # shared, never written to (no rows)
 @dc.dataclass(frozen=True)
 class ArmCbf:
     config: ControllerConfig
+    _out: RowBuffer = _buffer()
 
     def compute_qp_inequalities(self, tick: Tick) -> Rows:
         arm = tick.barriers.arm
@@ -290,7 +331,9 @@ class ArmCbf:
         # h_m ~ d^2 / 2, so its row is about d (grad d . u): per unit of closing speed
         # relative to the distance, 1 / d^2
         d = max(arm.min_distance - self.config.safety_margin_m, URGENCY_FLOOR_M)
-        return Rows(g.reshape(1, NU), np.array([h]), "arm_cbf", np.array([1.0 / (d * d)]))
+        out = self._out
+        out.G[0], out.h[0], out.urgency[0] = g, h, 1.0 / (d * d)
+        return out.rows(1, "arm_cbf", urgency=True)
 
 
 _NO_ARM_CBF = Rows.empty("arm_cbf")  # shared, never written to (no rows)
@@ -300,6 +343,7 @@ _NO_ARM_CBF = Rows.empty("arm_cbf")  # shared, never written to (no rows)
 class ArmAci:
     config: ControllerConfig
     directions: np.ndarray | None = None  # fixed samples for l_star = "sampling"
+    _out: RowBuffer = _buffer()
 
     def compute_qp_inequalities(self, tick: Tick) -> Rows:
         c = self.config
@@ -308,19 +352,22 @@ class ArmAci:
         if arm is None or arm.h >= c.d_m:
             memory.arm_l_prev[:] = 0.0
             return _NO_ARM_ACI
+        out = self._out
         if c.l_star == "sampling":
             l_m = self._sampled(tick)
-        else:  # closed form, in one compiled call
-            l_m = np.empty((1, NU))
-            if not aci.arm_l_star(arm.grad, arm.grad_predicted, tick.u_d, c.zeta,
-                                  c.continuity_kappa, c.arm_aci_inputs != "arm_only",
-                                  memory.arm_l_prev, l_m[0]):
-                l_m = None
+            if l_m is not None:
+                out.G[0] = l_m[0]
+        elif aci.arm_l_star(arm.grad, arm.grad_predicted, tick.u_d, c.zeta,
+                            c.continuity_kappa, c.arm_aci_inputs != "arm_only",
+                            memory.arm_l_prev, out.G[0]):  # closed form, one compiled call
+            l_m = out.G
+        else:
+            l_m = None
         if l_m is None:
             return _NO_ARM_ACI
-        memory.arm_l_prev[:] = l_m[0]
-        T = c.aci_gain_arm * (c.d_m - arm.h)
-        return Rows(l_m, np.array([T]), "arm_aci")
+        memory.arm_l_prev[:] = out.G[0]
+        out.h[0] = c.aci_gain_arm * (c.d_m - arm.h)
+        return out.rows(1, "arm_aci")
 
     def _sampled(self, tick: Tick) -> np.ndarray | None:
         """The paper's l*_m over a finite set of directions (1 x 9), or None."""
@@ -350,40 +397,47 @@ def _mask_rows(inputs: str, dirs: np.ndarray) -> np.ndarray:
 class JointLimits:
     gamma: float
     limits: RobotLimits
+    _out: RowBuffer = _buffer(7)
 
     def compute_qp_inequalities(self, tick: Tick) -> Rows:
-        G, h = _joint_limit_rows(tick.kin.q, self.limits.q_lower, self.limits.q_upper,
-                                 self.gamma)
-        return Rows(G, h, "joint_limits")
+        out = self._out
+        _joint_limit_rows(tick.kin.q, self.limits.q_lower, self.limits.q_upper, self.gamma,
+                          out.G, out.h)
+        return out.rows(7, "joint_limits")
 
 
 @numba.njit(cache=True)
-def _joint_limit_rows(q, lower, upper, gamma):
-    """db_jl/dq_i u_i >= -gamma b_jl per arm joint i (input 2 + i, position 3 + i)."""
+def _joint_limit_rows(q, lower, upper, gamma, G, h):
+    """db_jl/dq_i u_i >= -gamma b_jl per arm joint i (input 2 + i, position 3 + i), into
+    the first 7 rows of G and h."""
     b, db = barriers.joint_limit_barrier(q[3:], lower, upper)
-    G = np.zeros((7, NU))
+    G[:7] = 0.0
     for i in range(7):
         G[i, 2 + i] = db[i]
-    return G, -gamma * b
+        h[i] = -gamma * b[i]
 
 
 @dc.dataclass(frozen=True)
 class SelfCollisionReach:
     gamma: float
     p_max: float
+    _out: RowBuffer = _buffer()
 
     def compute_qp_inequalities(self, tick: Tick) -> Rows:
-        kin = tick.kin
-        G, h = _reach_row(kin.p_WE, kin.J_u, kin.p_axle, kin.phi, self.p_max, self.gamma)
-        return Rows(G, h, "self_collision")
+        kin, out = tick.kin, self._out
+        _reach_row(kin.p_WE, kin.J_u, kin.p_axle, kin.phi, self.p_max, self.gamma, out.G,
+                   out.h)
+        return out.rows(1, "self_collision")
 
 
 @numba.njit(cache=True)
-def _reach_row(p_WE, J_u, p_axle, phi, p_max, gamma):
-    """grad b_sc . u >= -gamma b_sc (J_u's linear rows are the EE's point Jacobian)."""
+def _reach_row(p_WE, J_u, p_axle, phi, p_max, gamma, G, h):
+    """grad b_sc . u >= -gamma b_sc (J_u's linear rows are the EE's point Jacobian), into
+    the first row of G and h."""
     b, grad = barriers.reach_barrier(p_WE, J_u[3:], p_axle, barriers.base_point_jacobian(phi),
                                      p_max)
-    return grad.reshape(1, -1), np.array([-gamma * b])
+    G[0] = grad
+    h[0] = -gamma * b
 
 
 def make_families(config: ControllerConfig, limits: RobotLimits) -> list:

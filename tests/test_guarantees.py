@@ -3,7 +3,7 @@ without the braking fallback, the command satisfies every safety row of that tic
 CBF rows of base and arm, the joint-limit and self-collision barriers) and the velocity
 bounds; the directional rows (ACI, circulation) hold too when the tick kept them hard.
 
-The rows are the ones the policy built at that tick, read through a wrapper around
+The rows are the ones the policy built at that tick, copied by a wrapper around
 ``SewbPolicy.rows``; the policy itself is not changed.
 """
 
@@ -26,8 +26,10 @@ def _record(monkeypatch) -> list:
     rows, call = SewbPolicy.rows, SewbPolicy.__call__
 
     def recording_rows(self, tick):
-        self._recorded_blocks = rows(self, tick)
-        return self._recorded_blocks
+        blocks = rows(self, tick)
+        # copies: a family's rows are views of its own arrays, valid until its next call
+        self._recorded_blocks = [b._replace(G=b.G.copy(), h=b.h.copy()) for b in blocks]
+        return blocks
 
     def recording_call(self, tick):
         outcome = call(self, tick)
