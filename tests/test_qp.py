@@ -328,6 +328,42 @@ def _pair_barriers(kin, num_obstacles):
                              num_spheres=1)
 
 
+def test_families_write_their_rows_into_their_own_arrays(kin_eval):
+    """Each family returns its rows in arrays it owns, the same ones at every call (no
+    allocation per tick), with the numbers a fresh family gives for the same tick, also
+    after a tick with other rows or none; a tick with more base rows than the arrays hold
+    grows them."""
+    from sewb_drake.constraints import make_families
+
+    rng = np.random.default_rng(3)
+    families = make_families(CONFIG, LIMITS)
+    seen = {}
+    for k in range(6):
+        kin = kin_eval(_q_home(0.2 * k, -0.1 * k, 0.3 * k))
+        bars = (Barriers(base=[], arm=None) if k == 2 else
+                _hand_made_barriers(kin, rng) if k % 2 else _pair_barriers(kin, 2))
+        if k == 5:  # three base rows: more than the one the base's arrays held so far
+            bars.base = [bars.base[0]._replace(obstacle=i, h=0.1 + 0.02 * i)
+                         for i in range(3)]
+        u_d = rng.uniform(-1.0, 1.0, NU) * LIMITS.u_max
+        for family, fresh in zip(families, make_families(CONFIG, LIMITS), strict=True):
+            memory = Memory(np.zeros(2), np.zeros(NU))
+            rows = family.compute_qp_inequalities(Tick(kin, bars, u_d, memory))
+            expected = fresh.compute_qp_inequalities(
+                Tick(kin, bars, u_d, Memory(np.zeros(2), np.zeros(NU))))
+            assert rows.family == expected.family
+            np.testing.assert_array_equal(rows.G, expected.G, rows.family)
+            np.testing.assert_array_equal(rows.h, expected.h, rows.family)
+            if expected.urgency is not None:
+                np.testing.assert_array_equal(rows.urgency, expected.urgency)
+            if len(rows.h):
+                first = seen.setdefault(rows.family, rows.G)
+                grown = rows.family == "base_cbf" and k == 5
+                assert np.shares_memory(rows.G, first) != grown, (rows.family, k)
+    assert {"base_cbf", "base_aci", "arm_cbf", "arm_aci", "joint_limits",
+            "self_collision"} <= set(seen)
+
+
 @pytest.mark.parametrize("case", ["empty", "hand_made", "pairs"])
 @pytest.mark.parametrize("controller", ["sewb", "cbf"])
 def test_recorded_primary_qps_daqp_vs_clarabel(kin_eval, case, controller):
