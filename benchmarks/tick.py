@@ -24,8 +24,8 @@ in-simulation figures here.
 
 The host comes first: its CPU and the reference workload's time (``sewb_drake.host``),
 measured before and after the runs; the tick's p50 is also given as a multiple of it, the
-figure to compare between hosts (the same code ticks 3.5 times slower on one machine of
-this project's kind than on another).
+figure to compare between hosts (the same code ticks three times slower on one machine
+of this project's kind than on another: README, "Speed").
 """
 
 from __future__ import annotations

@@ -355,15 +355,14 @@ class ArmAci:
         out = self._out
         if c.l_star == "sampling":
             l_m = self._sampled(tick)
-            if l_m is not None:
+            found = l_m is not None
+            if found:
                 out.G[0] = l_m[0]
-        elif aci.arm_l_star(arm.grad, arm.grad_predicted, tick.u_d, c.zeta,
-                            c.continuity_kappa, c.arm_aci_inputs != "arm_only",
-                            memory.arm_l_prev, out.G[0]):  # closed form, one compiled call
-            l_m = out.G
-        else:
-            l_m = None
-        if l_m is None:
+        else:  # closed form, in one compiled call
+            found = aci.arm_l_star(arm.grad, arm.grad_predicted, tick.u_d, c.zeta,
+                                   c.continuity_kappa, c.arm_aci_inputs != "arm_only",
+                                   memory.arm_l_prev, out.G[0])
+        if not found:
             return _NO_ARM_ACI
         memory.arm_l_prev[:] = out.G[0]
         out.h[0] = c.aci_gain_arm * (c.d_m - arm.h)

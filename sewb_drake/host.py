@@ -2,7 +2,8 @@
 reference workload.
 
 A tick's wall time says as much about the CPU as about the code: the same commit ticks in
-140 us on one machine of this project's kind and in 500 us on another (README, "Speed").
+140 us on one machine of this project's kind and in 420-550 us on another (README,
+"Speed").
 ``describe()`` names the host in every run's ``metrics.json``; ``reference_us()`` times
 the kind of work a tick is made of, so that a tick measured on one host can be read
 against a tick measured on another, as a multiple of the reference measured with it.

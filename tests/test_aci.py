@@ -171,6 +171,50 @@ def test_sampled_l_star_high_dimension_is_orthogonal_and_close_to_closed_form():
     assert ell @ w > 0.5 * closed_form_l_star(n, w) @ w  # a sensible, if suboptimal, choice
 
 
+@pytest.mark.parametrize("l_star", ["closed_form", "sampling"])
+def test_arm_aci_family_row_is_its_l_star_and_remembers_it(l_star):
+    """ArmAci's row (1 x 9) is l*_m of its configured kind (the closed form, or the best
+    of the fixed samples projected onto n-perp, arm-only), with T = k_m (d_m - h_m);
+    the memory keeps it for the continuity term; out of the ACI's range, no row and the
+    memory cleared."""
+    import dataclasses as dc
+
+    from sewb_drake.constraints import ArmAci, Memory, Tick
+    from sewb_drake.kinematics import Kinematics
+    from sewb_drake.scenario import ControllerConfig
+    from sewb_drake.scene_barriers import ArmBarrier, Barriers
+
+    config = dc.replace(ControllerConfig(), l_star=l_star, arm_aci_inputs="arm_only")
+    directions = sample_directions(9, config.l_star_samples) if l_star == "sampling" else None
+    family = ArmAci(config, directions)
+    rng = np.random.default_rng(4)
+    kin = Kinematics.make(np.zeros(10), np.zeros(3), np.zeros((6, 9)))
+    memory = Memory(np.zeros(1), np.zeros(9))
+    for _ in range(3):
+        grad, grad_predicted, u_d = rng.normal(size=(3, 9))
+        arm = ArmBarrier(h=0.5 * config.d_m, grad=grad, grad_predicted=grad_predicted,
+                         dh_dt=0.0, min_distance=0.2)
+        prev = memory.arm_l_prev.copy()
+        rows = family.compute_qp_inequalities(Tick(kin, Barriers([], arm), u_d, memory))
+        assert rows.family == "arm_aci" and rows.G.shape == (1, 9)
+        if l_star == "sampling":
+            g = np.r_[0.0, 0.0, grad[2:]]
+            w = config.zeta * grad_predicted + (1 - config.zeta) * u_d
+            dirs = directions.copy()
+            dirs[:, :2] = 0.0
+            expected = sampled_l_star(g / np.linalg.norm(g), np.r_[0.0, 0.0, w[2:]], dirs)
+        else:
+            expected = np.empty(9)
+            assert arm_l_star(grad, grad_predicted, u_d, config.zeta,
+                              config.continuity_kappa, False, prev, expected)
+        np.testing.assert_array_equal(rows.G[0], expected)
+        assert rows.h[0] == config.aci_gain_arm * (config.d_m - arm.h)
+        np.testing.assert_array_equal(memory.arm_l_prev, expected)
+    far = arm._replace(h=config.d_m)
+    rows = family.compute_qp_inequalities(Tick(kin, Barriers([], far), u_d, memory))
+    assert len(rows.h) == 0 and not memory.arm_l_prev.any()
+
+
 def test_sample_directions_is_deterministic_and_unit():
     a, b = sample_directions(9, 64, 3), sample_directions(9, 64, 3)
     np.testing.assert_array_equal(a, b)
