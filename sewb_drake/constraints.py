@@ -64,7 +64,10 @@ class Rows(typing.NamedTuple):
 
 class RowBuffer:
     """A family's own arrays for its rows (G, h and the urgency), grown when a tick needs
-    more rows than they hold; ``rows(k, ...)`` returns views of the first k."""
+    more rows than they hold; ``rows(k, ...)`` returns views of the first k. They are made
+    zero, and a family writes the same entries of a row at every call: the entries it
+    never writes (the arm's columns of a base ACI row, a joint-limit row's other joints)
+    stay zero."""
 
     def __init__(self, capacity: int = 1) -> None:
         self._grow(capacity)
@@ -268,9 +271,8 @@ class BaseAci:
                                         sense_of=sense_of, switch_margin=c.side_switch_margin,
                                         use_lock=c.side_lock)
             sides[b.obstacle] = side
-            row = out.G[k]  # l . s >= T in u = (v, omega); the arm's inputs 0
+            row = out.G[k]  # l . s >= T in u = (v, omega); the arm's inputs stay 0
             row[0], row[1] = l_b[0] * scale[0], l_b[1] * scale[1]
-            row[2:] = 0.0
             out.h[k] = T
             k += 1
         if len(engaged) < len(sides):  # the sense is held only while engaged
@@ -408,9 +410,9 @@ class JointLimits:
 @numba.njit(cache=True)
 def _joint_limit_rows(q, lower, upper, gamma, G, h):
     """db_jl/dq_i u_i >= -gamma b_jl per arm joint i (input 2 + i, position 3 + i), into
-    the first 7 rows of G and h."""
+    the first 7 rows of G and h; G's other entries are left as they are (zero: the
+    family's RowBuffer)."""
     b, db = barriers.joint_limit_barrier(q[3:], lower, upper)
-    G[:7] = 0.0
     for i in range(7):
         G[i, 2 + i] = db[i]
         h[i] = -gamma * b[i]

@@ -11,6 +11,7 @@ against a tick measured on another, as a multiple of the reference measured with
 
 from __future__ import annotations
 
+import functools
 import os
 import platform
 import statistics
@@ -27,7 +28,14 @@ _PACKAGES = ("drake", "numpy", "numba")
 def describe() -> dict:
     """The CPU (model, family and model numbers, MHz, logical CPUs), Python (version and
     whether it was built with profile-guided optimization) and the versions of the
-    packages the tick's speed depends on."""
+    packages the tick's speed depends on: read once per process (a bench's runs share
+    it), a fresh copy each call."""
+    machine = _describe()
+    return {**machine, "packages": dict(machine["packages"])}
+
+
+@functools.cache
+def _describe() -> dict:
     cpu = _cpuinfo()
     config = sysconfig.get_config_var("CONFIG_ARGS") or ""
     versions = {}
@@ -65,7 +73,8 @@ def _cpuinfo() -> dict:
 @numba.njit(cache=True)
 def _kernel(A, x, y, lower, margin, index, counts, out):
     """y = A x, the rows' margins against ``lower``, a count per index: a compiled call
-    with eight array arguments, as a tick makes a dozen of."""
+    with eight array arguments, as a tick makes a dozen of. Like the policy's checks, but
+    its own on purpose: the reference must not change when the tick's code does."""
     for i in range(A.shape[0]):
         total = 0.0
         for j in range(A.shape[1]):

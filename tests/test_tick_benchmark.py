@@ -113,6 +113,8 @@ def test_host_names_the_machine_and_times_the_reference_workload():
     assert machine["python"].startswith("3.11")
     assert set(machine["packages"]) == {"drake", "numpy", "numba"}
     assert machine["packages"]["numpy"] is not None
+    machine["packages"]["numpy"] = machine["cpu"] = None  # read once, handed out as copies
+    assert host.describe()["packages"]["numpy"] is not None and host.describe()["cpu"]
     assert 0 < host.reference_us(units=50, repeats=3) < 1e5
     for units, repeats in ((0, 3), (10, 0)):
         with pytest.raises(ValueError, match=f"units = {units}, repeats = {repeats}"):
