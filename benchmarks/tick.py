@@ -104,11 +104,11 @@ def controller_alone(scenario, duration_s: float, evict_mb: float = 0.0,
 
 
 def _print_host(machine: dict, reference: list[float]) -> None:
+    libpython = machine["python_libpython"] or "libpython built in"
     print(f"host: {machine['cpu']} (family {machine['cpu_family']}, model "
           f"{machine['cpu_model']}, {machine['cpu_mhz']} MHz), {machine['cpus']} CPUs; Python "
-          f"{machine['python']} ({'' if machine['python_optimized'] else 'not '}built with "
-          f"PGO); reference workload {reference[0]:.2f} us before the runs, "
-          f"{reference[1]:.2f} us after")
+          f"{machine['python']} ({machine['python_executable']}, {libpython}); reference "
+          f"workload {reference[0]:.2f} us before the runs, {reference[1]:.2f} us after")
 
 
 def _print(title: str, result: dict, reference_us: float | None = None) -> None:

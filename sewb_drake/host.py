@@ -15,7 +15,7 @@ import functools
 import os
 import platform
 import statistics
-import sysconfig
+import sys
 import time
 from importlib import metadata
 
@@ -26,10 +26,15 @@ _PACKAGES = ("drake", "numpy", "numba")
 
 
 def describe() -> dict:
-    """The CPU (model, family and model numbers, MHz, logical CPUs), Python (version and
-    whether it was built with profile-guided optimization) and the versions of the
-    packages the tick's speed depends on: read once per process (a bench's runs share
-    it), a fresh copy each call."""
+    """The CPU (model, family and model numbers, MHz, logical CPUs), Python (version, the
+    interpreter's executable, and the shared libpython it runs from, None when it is built
+    into the executable) and the versions of the packages the tick's speed depends on:
+    read once per process (a bench's runs share it), a fresh copy each call.
+
+    Why the interpreter: on this project's machines a tick takes 12-14 % less time in
+    Debian's ``/usr/bin/python3.11`` (built with PGO and LTO, libpython built in; its
+    ``sysconfig`` shows neither, Debian leaves those flags out of it) than in pyenv's
+    3.11.7 (plain ``--enable-shared``): README, "Speed"."""
     machine = _describe()
     return {**machine, "packages": dict(machine["packages"])}
 
@@ -37,7 +42,6 @@ def describe() -> dict:
 @functools.cache
 def _describe() -> dict:
     cpu = _cpuinfo()
-    config = sysconfig.get_config_var("CONFIG_ARGS") or ""
     versions = {}
     for name in _PACKAGES:
         try:
@@ -50,9 +54,25 @@ def _describe() -> dict:
         "cpu_mhz": float(cpu["cpu MHz"]) if "cpu MHz" in cpu else None,
         "cpus": os.cpu_count(),
         "python": platform.python_version(),
-        "python_optimized": "--enable-optimizations" in config,
+        "python_executable": os.path.realpath(sys.executable),
+        "python_libpython": _shared_libpython(),
         "packages": versions,
     }
+
+
+def _shared_libpython() -> str | None:
+    """The path of the shared libpython this process runs from (from /proc/self/maps),
+    None when the interpreter has it built in (or the maps cannot be read)."""
+    try:
+        with open("/proc/self/maps", encoding="utf-8") as f:
+            for line in f:
+                fields = line.split(maxsplit=5)  # address, perms, offset, dev, inode, path
+                path = fields[5].strip() if len(fields) == 6 else ""
+                if os.path.basename(path).startswith("libpython"):
+                    return path
+    except OSError:
+        pass
+    return None
 
 
 def _cpuinfo() -> dict:

@@ -2,6 +2,9 @@
 
 import importlib.util
 import json
+import os
+import sys
+import sysconfig
 
 from sewb_drake.scenario import project_root
 
@@ -108,9 +111,14 @@ def test_host_names_the_machine_and_times_the_reference_workload():
 
     machine = host.describe()
     assert set(machine) >= {"cpu", "cpu_family", "cpu_model", "cpu_mhz", "cpus", "python",
-                            "python_optimized", "packages"}
+                            "python_executable", "python_libpython", "packages"}
     assert isinstance(machine["cpu"], str) and machine["cpu"]
     assert machine["python"].startswith("3.11")
+    assert os.path.samefile(machine["python_executable"], sys.executable)
+    # a shared libpython is reported only for a build that makes one, and is a file
+    if machine["python_libpython"] is not None:
+        assert sysconfig.get_config_var("Py_ENABLE_SHARED")
+        assert os.path.isfile(machine["python_libpython"])
     assert set(machine["packages"]) == {"drake", "numpy", "numba"}
     assert machine["packages"]["numpy"] is not None
     machine["packages"]["numpy"] = machine["cpu"] = None  # read once, handed out as copies
