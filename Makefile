@@ -1,7 +1,7 @@
 # Set-up is part of every target: a fresh clone needs only `make run` or `make test`.
 # The venvs' interpreter: Debian's python3.11 where there is one (PGO and LTO, libpython
-# built in; the controller ticks 12-14 % faster in it than in pyenv's 3.11.7, README
-# "Speed"), else the python3 on the PATH. `make PYTHON=...` picks another.
+# built in: the tick's p50 9-12 % lower than in pyenv's 3.11.7, README "Speed"), else the
+# python3 on the PATH. `make PYTHON=...` picks another.
 PYTHON ?= $(firstword $(wildcard /usr/bin/python3.11) python3)
 VENV := .venv
 PY := $(VENV)/bin/python

@@ -453,8 +453,9 @@ class ObstaclePredictor(LeafSystem):
 
     def _do_update(self, context: Context, discrete_state: DiscreteValues) -> None:
         t = context.get_time()
+        # Drake hands the update the current state (LeafSystem's discrete update handler
+        # copies it in first): it is updated in place.
         xd = discrete_state.get_mutable_value(self._state_index)
-        xd[:] = context.get_discrete_state(self._state_index).get_value()
         n = self._n
         if n > 0:
             meas = self._input.Eval(context)
