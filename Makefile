@@ -1,8 +1,12 @@
 # Set-up is part of every target: a fresh clone needs only `make run` or `make test`.
-# The venvs' interpreter: Debian's python3.11 where there is one (PGO and LTO, libpython
-# built in: the tick's p50 9-12 % lower than in pyenv's 3.11.7, README "Speed"), else the
-# python3 on the PATH. `make PYTHON=...` picks another.
-PYTHON ?= $(firstword $(wildcard /usr/bin/python3.11) python3)
+# The venvs' interpreter: Debian's python3.11 where it can make a venv (PGO and LTO,
+# libpython built in: the tick's p50 9-12 % lower than in pyenv's 3.11.7, README "Speed";
+# its venv module is the python3.11-venv package), else the python3 on the PATH.
+# `make PYTHON=...` picks another.
+DEBIAN_PYTHON := /usr/bin/python3.11
+ifeq ($(origin PYTHON),undefined)
+PYTHON := $(or $(shell $(DEBIAN_PYTHON) -c 'import ensurepip, venv' 2>/dev/null && echo $(DEBIAN_PYTHON)),python3)
+endif
 VENV := .venv
 PY := $(VENV)/bin/python
 ARGS ?=
