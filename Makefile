@@ -5,7 +5,8 @@
 # `make PYTHON=...` picks another.
 DEBIAN_PYTHON := /usr/bin/python3.11
 ifeq ($(origin PYTHON),undefined)
-PYTHON := $(or $(shell $(DEBIAN_PYTHON) -c 'import ensurepip, venv' 2>/dev/null && echo $(DEBIAN_PYTHON)),python3)
+DEBIAN_VENV_OK := $(shell $(DEBIAN_PYTHON) -c 'import ensurepip, venv' 2>/dev/null && echo yes)
+PYTHON := $(if $(DEBIAN_VENV_OK),$(DEBIAN_PYTHON),python3)
 endif
 VENV := .venv
 PY := $(VENV)/bin/python
