@@ -31,10 +31,9 @@ def describe() -> dict:
     into the executable) and the versions of the packages the tick's speed depends on:
     read once per process (a bench's runs share it), a fresh copy each call.
 
-    Why the interpreter: on this project's machines the tick's p50 is 9-12 % lower and
-    the control period's 13 % in Debian's ``/usr/bin/python3.11`` (built with PGO and
-    LTO, libpython built in; its ``sysconfig`` shows neither, Debian leaves those flags out
-    of it) than in pyenv's 3.11.7 (a plain ``--enable-shared`` build): README, "Speed"."""
+    The interpreter is named by its executable and libpython rather than by a build flag:
+    ``sysconfig`` does not show Debian's PGO and LTO, and the build moves the tick (README,
+    "Speed")."""
     machine = _describe()
     return {**machine, "packages": dict(machine["packages"])}
 
