@@ -262,7 +262,9 @@ def test_watchdog_sends_zero_when_ticks_stop():
         assert not sent  # no tick yet: nothing to guard, nothing sent
         sender.tick(np.full(9, 0.1), fresh=True)  # the first tick sends zero (no dt yet)
         sender.tick(np.full(9, 0.1), fresh=True)
-        last_tick = time.monotonic()
+        # the tick's own time stamp, which the watchdog's timeout counts from (a clock read
+        # here, after the tick has returned, is later by however long the send took)
+        last_tick = sender.counters.last_tick_wall_s
         assert np.allclose(sent[-1], 0.1)
         deadline = time.monotonic() + 5.0
         while not any(not u.any() for u in sent[2:]) and time.monotonic() < deadline:
