@@ -86,24 +86,30 @@ def _require_offline_chromium() -> None:
         pytest.skip(f"unshare -n failed (needs root): {probe.stderr.strip()}")
 
 
-def _render_offline(url: str, work: Path, budget_ms: int) -> tuple[Path, Path]:
-    """Screenshot and net log of ``url`` in headless Chromium without any network."""
+def _render_offline(url: str, work: Path, cap_ms: int = 60000) -> tuple[Path, Path]:
+    """Screenshot and net log of ``url`` in headless Chromium without any network.
+
+    Chromium takes the screenshot once the page has loaded, or after ``cap_ms`` if it has
+    not (``--timeout``). Not with ``--virtual-time-budget``: with it Chromium 156 hung on
+    the replay (WebGL drawn, then no screenshot) in 3 of 6 tries here, and in all three of
+    a CI run's attempts; without it, 11 of 11 screenshots came in 8-25 s, the scene drawn
+    in each, both cores busy or not."""
     work.mkdir(parents=True, exist_ok=True)
     png, netlog = work / "shot.png", work / "netlog.json"
     errors = []
     for attempt in range(3):  # headless Chromium now and then hangs at start-up: retry
         profile = work / f"profile{attempt}"
         cmd = ["unshare", "-n", str(CHROMIUM), *CHROMIUM_FLAGS,
-               f"--user-data-dir={profile}", f"--virtual-time-budget={budget_ms}",
+               f"--user-data-dir={profile}", f"--timeout={cap_ms}",
                f"--screenshot={png}", f"--log-net-log={netlog}", url]
         proc = subprocess.Popen(cmd, stdout=subprocess.PIPE, stderr=subprocess.PIPE,
                                 text=True, start_new_session=True)
         try:
-            _, stderr = proc.communicate(timeout=90)
+            _, stderr = proc.communicate(timeout=cap_ms / 1000 + 60)
         except subprocess.TimeoutExpired:
             os.killpg(proc.pid, signal.SIGKILL)  # chromium's children too
             proc.communicate()
-            errors.append(f"attempt {attempt}: timed out after 90 s")
+            errors.append(f"attempt {attempt}: timed out after {cap_ms / 1000 + 60:g} s")
             continue
         if png.exists():
             return png, netlog
@@ -145,13 +151,13 @@ def test_the_net_log_check_sees_a_remote_script(tmp_path):
     page = tmp_path / "remote.html"
     page.write_text('<html><head><script src="http://example.com/x.js"></script></head>'
                     '<body>x</body></html>')
-    _, netlog = _render_offline(page.as_uri(), tmp_path / "chromium", 2000)
+    _, netlog = _render_offline(page.as_uri(), tmp_path / "chromium")
     assert "http://example.com/x.js" in _page_requests(netlog)
 
 
 def test_replay_renders_offline_in_chromium(replay, tmp_path):
     _require_offline_chromium()
-    png, netlog = _render_offline(replay.as_uri(), tmp_path / "chromium", 10000)
+    png, netlog = _render_offline(replay.as_uri(), tmp_path / "chromium")
     image = matplotlib.image.imread(png)[..., :3]
     pixels = np.round(image.reshape(-1, 3) * 255).astype(np.uint8)
     colours, counts = np.unique(pixels, axis=0, return_counts=True)
