@@ -160,8 +160,8 @@ def case_ros_ctrl_c() -> dict:
     ensure_node("sewb_probe")
     probe = TwistProbe(scenario.driver.ros.base_command_topic)
     run = subprocess.Popen(
-        [sys.executable, "-m", "sewb_drake.cli", "run", str(EXP1), "--set", OVERRIDES,
-         "--hardware", "--out", str(tmp / "run")], stdout=subprocess.PIPE,
+        [sys.executable, "-X", "faulthandler", "-m", "sewb_drake.cli", "run", str(EXP1),
+         "--set", OVERRIDES, "--hardware", "--out", str(tmp / "run")], stdout=subprocess.PIPE,
         stderr=subprocess.STDOUT, stdin=subprocess.DEVNULL, text=True, cwd=ROOT)
     try:
         end = time.monotonic() + 180.0
@@ -170,7 +170,14 @@ def case_ros_ctrl_c() -> dict:
         time.sleep(1.0)  # moving
         interrupted_at = time.time()
         run.send_signal(signal.SIGINT)
-        output, _ = run.communicate(timeout=120)
+        try:
+            output, _ = run.communicate(timeout=120)
+        except subprocess.TimeoutExpired:  # where it is stuck: faulthandler's stacks
+            run.send_signal(signal.SIGABRT)
+            output, _ = run.communicate(timeout=30)
+            raise AssertionError("sewb run --hardware did not end within 120 s of its "
+                                 f"SIGINT; its output, every thread's stack last:\n"
+                                 f"{output[-6000:]}") from None
         time.sleep(0.5)  # the last Twists reach the probe
         twists = probe.rows()
         probe.close()

@@ -413,7 +413,7 @@ for i in $(seq 600); do (: </dev/tcp/127.0.0.1/1337) 2>/dev/null && break; sleep
         pytest.fail(f"case {case} timed out after {CASE_TIMEOUT_S} s:\n{err[-3000:]}")
     lines = [line for line in out.splitlines() if line.startswith("RESULT ")]
     assert proc.returncode == 0 and lines, (
-        f"case {case} failed ({proc.returncode}):\n{err[-3000:]}\nserver log:\n"
+        f"case {case} failed ({proc.returncode}):\n{err[-8000:]}\nserver log:\n"
         f"{log.read_text()[-3000:] if log.exists() else '(none)'}")
     return json.loads(lines[-1][len("RESULT "):])
 
