@@ -21,6 +21,7 @@ import argparse
 import dataclasses as dc
 import json
 import logging
+import math
 import sys
 import time
 from pathlib import Path
@@ -36,6 +37,40 @@ from sewb_drake.scenario import (
 
 DEFAULT_SCENARIO = "diagrams/exp1_dynamic.yaml"
 log = logging.getLogger("sewb")
+
+
+def _seed(text: str) -> int:
+    """A random seed: an integer >= 0 (numpy's generators take no negative seed)."""
+    try:
+        value = int(text)
+    except ValueError:
+        value = -1
+    if value < 0:
+        raise argparse.ArgumentTypeError(f"{text!r}: expected an integer >= 0")
+    return value
+
+
+def _seconds(text: str) -> float:
+    """A duration [s]: > 0 (inf: up to the scenario's time limit)."""
+    try:
+        value = float(text)
+    except ValueError:
+        value = math.nan
+    if not value > 0:  # NaN too
+        raise argparse.ArgumentTypeError(f"{text!r}: expected a duration > 0 [s]")
+    return value
+
+
+def _jobs(text: str) -> int:
+    """A number of processes: an integer >= 0 (0: one per CPU)."""
+    try:
+        value = int(text)
+    except ValueError:
+        value = -1
+    if value < 0:
+        raise argparse.ArgumentTypeError(f"{text!r}: expected an integer >= 0 (0: one per "
+                                         "CPU)")
+    return value
 
 
 def resolve_scenario(name: str) -> Path:
@@ -55,12 +90,14 @@ def _parser() -> argparse.ArgumentParser:
     run.add_argument("scenario", nargs="?", default=DEFAULT_SCENARIO)
     run.add_argument("--controller", default="sewb", choices=sorted(CONTROLLER_PRESETS),
                      help="sewb = CBF+ACI(b,m), cbf = CBF rows only, cbf_aci_b = ACI on the base")
-    run.add_argument("--seed", type=int, default=None, help="random seed (start pose, noise)")
+    run.add_argument("--seed", type=_seed, default=None,
+                     help="random seed >= 0 (start pose, noise)")
     run.add_argument("--out", type=Path, default=None, help="run folder (default under runs/)")
     run.add_argument("--set", default="", metavar="YAML",
                      help="YAML overrides, e.g. 'controller: {d_b: 0.4}'")
-    run.add_argument("--duration", type=float, default=None,
-                     help="stop after this many simulated seconds [s]")
+    run.add_argument("--duration", type=_seconds, default=None,
+                     help="stop after this many simulated seconds [s] (at most the "
+                          "scenario's time_limit_s)")
     run.add_argument("--no-plots", dest="plots", action="store_false",
                      help="do not draw the PNG plots into the run folder")
     run.add_argument("--meshcat", action="store_true",
@@ -81,8 +118,9 @@ def _parser() -> argparse.ArgumentParser:
     bench.add_argument("--controllers", default="all",
                        help=f"comma-separated, or 'all' = {','.join(CONTROLLER_PRESETS)}")
     bench.add_argument("--trials", type=int, default=50)
-    bench.add_argument("--seed", type=int, default=0, help="trial k uses seed + k")
-    bench.add_argument("--jobs", type=int, default=None, help="processes (default: CPUs)")
+    bench.add_argument("--seed", type=_seed, default=0, help="trial k uses seed + k")
+    bench.add_argument("--jobs", type=_jobs, default=None,
+                       help="processes (default or 0: one per CPU)")
     bench.add_argument("--out", type=Path, default=None, help="bench folder (default runs/)")
     bench.add_argument("--set", default="", metavar="YAML", help="YAML overrides")
     bench.add_argument("--verbose", "-v", action="store_true", help="debug logs, tracebacks")
@@ -91,8 +129,9 @@ def _parser() -> argparse.ArgumentParser:
     sw.add_argument("--param", required=True, choices=("d_b", "d_m", "threat_speed"))
     sw.add_argument("--values", required=True, help="comma-separated, e.g. 0.2,0.3,0.4")
     sw.add_argument("--trials", type=int, default=5)
-    sw.add_argument("--seed", type=int, default=0)
-    sw.add_argument("--jobs", type=int, default=None)
+    sw.add_argument("--seed", type=_seed, default=0, help="trial k uses seed + k")
+    sw.add_argument("--jobs", type=_jobs, default=None,
+                    help="processes (default or 0: one per CPU)")
     sw.add_argument("--controller", default="sewb", choices=sorted(CONTROLLER_PRESETS))
     sw.add_argument("--out", type=Path, default=None)
     sw.add_argument("--set", default="", metavar="YAML", help="YAML overrides")

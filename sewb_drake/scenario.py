@@ -332,6 +332,8 @@ def _finite_pos(x: float) -> bool:
 def validate_scenario(s: Scenario) -> None:
     """Raises ScenarioError naming the first bad field."""
     _check(_finite_pos(s.time_limit_s), "time_limit_s", s.time_limit_s, "> 0 [s]")
+    _check(isinstance(s.random_seed, int) and not isinstance(s.random_seed, bool)
+           and s.random_seed >= 0, "random_seed", s.random_seed, "an integer >= 0")
     _check(_finite_pos(s.log_rate_hz), "log_rate_hz", s.log_rate_hz, "> 0 [Hz]")
     _check(s.monitor_distances in ("analytic", "scenegraph"), "monitor_distances",
            s.monitor_distances, "'analytic' or 'scenegraph'")

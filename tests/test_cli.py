@@ -111,6 +111,37 @@ def test_unknown_controller_is_rejected_by_argparse(tmp_path, capsys):
     assert not (tmp_path / "r").exists()
 
 
+@pytest.mark.parametrize("argv, flag, value", [
+    (["run", "--seed", "-3"], "--seed", "-3"),
+    (["run", "--seed", "two"], "--seed", "two"),
+    (["run", "--duration", "-1"], "--duration", "-1"),
+    (["run", "--duration", "0"], "--duration", "0"),
+    (["run", "--duration", "nan"], "--duration", "nan"),
+    (["bench", "--seed", "-1"], "--seed", "-1"),
+    (["bench", "--jobs", "-2"], "--jobs", "-2"),
+    (["sweep", "--param", "d_b", "--values", "0.3", "--jobs", "-1"], "--jobs", "-1"),
+])
+def test_bad_numbers_on_the_command_line_name_the_flag_and_the_value(argv, flag, value,
+                                                                      tmp_path, capsys):
+    """Rejected by argparse before anything runs (a negative seed reached numpy's
+    generator, a negative or NaN duration Drake's AdvanceTo: both crashed)."""
+    with pytest.raises(SystemExit) as e:
+        main([argv[0], str(STALL), *argv[1:], "--out", str(tmp_path / "r")])
+    assert e.value.code == 2
+    err = capsys.readouterr().err
+    assert f"argument {flag}: {value!r}: expected" in err, err
+    assert "Traceback" not in err
+    assert not (tmp_path / "r").exists()
+
+
+def test_a_negative_random_seed_in_the_scenario_names_the_field(tmp_path, capsys):
+    code = main(["run", str(STALL), "--set", "random_seed: -1", "--out", str(tmp_path / "r")])
+    assert code == 2
+    err = capsys.readouterr().err
+    assert "random_seed = -1: expected an integer >= 0" in err, err
+    assert not (tmp_path / "r").exists()
+
+
 def test_no_subcommand_is_rejected(capsys):
     with pytest.raises(SystemExit) as e:
         main([])
