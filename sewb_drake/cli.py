@@ -39,15 +39,22 @@ DEFAULT_SCENARIO = "diagrams/exp1_dynamic.yaml"
 log = logging.getLogger("sewb")
 
 
-def _seed(text: str) -> int:
-    """A random seed: an integer >= 0 (numpy's generators take no negative seed)."""
-    try:
-        value = int(text)
-    except ValueError:
-        value = -1
-    if value < 0:
-        raise argparse.ArgumentTypeError(f"{text!r}: expected an integer >= 0")
-    return value
+def _integer_at_least_zero(note: str = ""):
+    """An argparse type: an integer >= 0 (a seed: numpy's generators take no negative
+    one; a number of processes), else an error naming the value."""
+    def parse(text: str) -> int:
+        try:
+            value = int(text)
+        except ValueError:
+            value = -1
+        if value < 0:
+            raise argparse.ArgumentTypeError(f"{text!r}: expected an integer >= 0{note}")
+        return value
+    return parse
+
+
+_seed = _integer_at_least_zero()
+_jobs = _integer_at_least_zero(" (0: one per CPU)")
 
 
 def _seconds(text: str) -> float:
@@ -58,18 +65,6 @@ def _seconds(text: str) -> float:
         value = math.nan
     if not value > 0:  # NaN too
         raise argparse.ArgumentTypeError(f"{text!r}: expected a duration > 0 [s]")
-    return value
-
-
-def _jobs(text: str) -> int:
-    """A number of processes: an integer >= 0 (0: one per CPU)."""
-    try:
-        value = int(text)
-    except ValueError:
-        value = -1
-    if value < 0:
-        raise argparse.ArgumentTypeError(f"{text!r}: expected an integer >= 0 (0: one per "
-                                         "CPU)")
     return value
 
 
