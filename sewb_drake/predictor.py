@@ -66,11 +66,14 @@ VERDICTS = (
 #: Position reported for invalid tracks, far below the floor [m].
 INVALID_POSITION = (0.0, 0.0, -1000.0)
 
-#: Size of :meth:`ConstantAccelerationFilter.get_state`: x (9) + P (9x9, row-major).
-FILTER_STATE_SIZE = 9 + 81
+#: Size of :meth:`ConstantAccelerationFilter.get_state`: x (9) + P (9x9, row-major) +
+#: [steady] + K (9x3, row-major).
+FILTER_STATE_SIZE = 9 + 81 + 1 + 27
+_STEADY = 90  # offsets in the filter state
+_GAIN = 91
 
 #: Per-obstacle block of the ObstaclePredictor discrete state: filter state
-#: (90) + [initialized, time of last accepted measurement, dropped].
+#: (118) + [initialized, time of last accepted measurement, dropped].
 TRACK_STATE_SIZE = FILTER_STATE_SIZE + 3
 
 # Offsets inside one per-obstacle block of the ObstaclePredictor state.
@@ -101,6 +104,10 @@ class PredictorConfig:
     max_jump_m: float = 0.5  # innovation gate: reject a measurement this far from prediction [m]
     stale_after_s: float = 0.3  # no accepted measurement for this long -> track invalid [s]
     drop_below_height_m: float | None = None  # estimate below this z -> track dropped [m]
+    # The filter's gain K changes by at most this much, relative to its largest entry, from
+    # one update to the next: from then on the steady-state filter (the same K; P stays at
+    # its converged value) until a period without an accepted measurement. None: never.
+    steady_state_tol: float | None = 1e-12
 
     def validate(self) -> None:
         """Raises ValueError naming the first invalid field, its value and the expectation."""
@@ -128,6 +135,8 @@ class PredictorConfig:
         check("stale_after_s", real("stale_after_s") > 0.0, "> 0")
         if self.drop_below_height_m is not None:
             real("drop_below_height_m")
+        if self.steady_state_tol is not None:
+            check("steady_state_tol", real("steady_state_tol") > 0.0, "> 0 (or null: never)")
 
 
 class ConstantAccelerationFilter:
@@ -146,8 +155,19 @@ class ConstantAccelerationFilter:
     from the predicted position (innovation gate). The filter does not track
     time; staleness is handled by the caller (see :class:`ObstaclePredictor`).
 
-    The whole state (x and P) can be stored/restored as 90 numbers with
-    :meth:`get_state` / :meth:`set_state`.
+    Steady state: P's evolution does not depend on the measurements, only on which
+    periods have one, so with one every period the gain K converges (to 1e-12 of
+    itself in about 110 updates at the defaults, 1.1 s). Once an update changes K by
+    at most ``steady_state_tol`` relative to its largest entry, the filter is
+    :attr:`steady`: each period with a measurement takes filterpy's
+    ``predict_steadystate`` and ``update_steadystate`` (x only, with that K; P stays
+    at its converged posterior), 22 us instead of 74 us here. A period without an
+    accepted measurement (missing, non-finite, or gated out) takes the full
+    ``predict``, P grows and the filter leaves the steady state until K has converged
+    again; a reset leaves it too.
+
+    The whole state (x, P, the steady flag and K) can be stored/restored as
+    :data:`FILTER_STATE_SIZE` numbers with :meth:`get_state` / :meth:`set_state`.
     """
 
     def __init__(self, config: PredictorConfig):
@@ -173,6 +193,8 @@ class ConstantAccelerationFilter:
         kf.inv = inverse_3x3
         self._kf = kf
         self._initialized = False
+        self._steady = False
+        self._steady_tol = config.steady_state_tol
         # Cached initial covariance of reset() and scratch buffers.
         sigma = float(config.measurement_noise_m)
         self._P0 = np.diag(
@@ -219,6 +241,11 @@ class ConstantAccelerationFilter:
         """State covariance P (9, 9)."""
         return self._kf.P.copy()
 
+    @property
+    def steady(self) -> bool:
+        """True while the gain has converged: measured periods skip P's update."""
+        return self._steady
+
     def reset(self, p: np.ndarray) -> None:
         """Initializes at position ``p`` (3,) [m], with zero velocity and acceleration and a
         large initial covariance on them."""
@@ -229,6 +256,8 @@ class ConstantAccelerationFilter:
         x[:, 0] = 0.0
         x[0:3, 0] = p
         self._kf.P[:] = self._P0
+        self._kf.K[:] = 0.0
+        self._steady = False
         self._initialized = True
 
     def step(self, z: np.ndarray | None) -> str:
@@ -258,19 +287,34 @@ class ConstantAccelerationFilter:
             self.reset(z)
             return "initialized"
         kf = self._kf
-        kf.predict()
-        if z is None:
-            return "no_measurement"
-        if not finite:
-            return "rejected_nonfinite"
+        if not finite:  # missing or non-finite: P grows, the gain is not steady any more
+            kf.predict()
+            self._steady = False
+            return "no_measurement" if z is None else "rejected_nonfinite"
+        x_before = kf.x
+        if self._steady:
+            kf.predict_steadystate()  # x only (a new array: x_before is kept)
+        else:
+            kf.predict()
         px, py, pz = kf.x[0:3, 0].tolist()
         if (z0 - px) ** 2 + (z1 - py) ** 2 + (z2 - pz) ** 2 > self._max_jump_sq:
+            if self._steady:  # a period without an update: P's prediction too
+                kf.x = x_before
+                kf.predict()
+                self._steady = False
             return "rejected_jump"
         zc = self._z
         zc[0, 0] = z0
         zc[1, 0] = z1
         zc[2, 0] = z2
-        kf.update(zc)
+        if self._steady:
+            kf.update_steadystate(zc)
+            return "accepted"
+        K_before = kf.K
+        kf.update(zc)  # a new K (K_before is kept)
+        if self._steady_tol is not None:
+            change = float(np.max(np.abs(kf.K - K_before)))
+            self._steady = change <= self._steady_tol * float(np.max(np.abs(kf.K)))
         return "accepted"
 
     def predict_position(self, tau_s: float) -> np.ndarray:
@@ -279,22 +323,28 @@ class ConstantAccelerationFilter:
         return x[0:3] + x[3:6] * tau_s + x[6:9] * (0.5 * tau_s * tau_s)
 
     def get_state(self, out: np.ndarray | None = None) -> np.ndarray:
-        """Returns [x (9), P (81, row-major)] (90,); written into ``out`` if given."""
+        """Returns [x (9), P (81, row-major), steady (1 or 0), K (27, row-major)]
+        (FILTER_STATE_SIZE,); written into ``out`` if given."""
         if out is None:
             out = np.empty(FILTER_STATE_SIZE)
         out[0:9] = self._kf.x[:, 0]
-        out[9:FILTER_STATE_SIZE] = self._kf.P.reshape(81)
+        out[9:_STEADY] = self._kf.P.reshape(81)
+        out[_STEADY] = 1.0 if self._steady else 0.0
+        out[_GAIN:FILTER_STATE_SIZE] = self._kf.K.reshape(27)
         return out
 
     def set_state(self, arr: np.ndarray) -> None:
-        """Restores the state from the 90 numbers of :meth:`get_state` (marks initialized)."""
+        """Restores the state from the numbers of :meth:`get_state` (marks initialized)."""
         if len(arr) != FILTER_STATE_SIZE:
             raise ValueError(
                 f"ConstantAccelerationFilter.set_state: size {len(arr)}: "
                 f"expected {FILTER_STATE_SIZE}"
             )
-        self._kf.x[:, 0] = arr[0:9]
-        self._kf.P[:] = np.reshape(arr[9:FILTER_STATE_SIZE], (9, 9))
+        kf = self._kf
+        kf.x[:, 0] = arr[0:9]
+        kf.P[:] = np.reshape(arr[9:_STEADY], (9, 9))
+        self._steady = arr[_STEADY] > 0.5
+        kf.K[:] = np.reshape(arr[_GAIN:FILTER_STATE_SIZE], (9, 3))
         self._initialized = True
 
 
@@ -341,10 +391,10 @@ class ObstaclePredictor(LeafSystem):
     A dropped track is re-acquired by a measurement at least 3 measurement stds
     above ``drop_below_height_m``.
 
-    State (one discrete group, size ``93 N + 5``): for obstacle i, the block
-    ``[93 i, 93 i + 93)`` = [x (9: p, v, a), P (81, row-major), initialized,
-    t_last_accepted, dropped]; then [accepted, rejected_nonfinite, rejected_jump,
-    dropped] counters and t_last_update.
+    State (one discrete group, size ``121 N + 5``): for obstacle i, the block
+    ``[121 i, 121 i + 121)`` = [x (9: p, v, a), P (81, row-major), steady, K (27,
+    row-major), initialized, t_last_accepted, dropped]; then [accepted,
+    rejected_nonfinite, rejected_jump, dropped] counters and t_last_update.
 
     The filterpy objects kept as members are scratch (loaded from and written back
     to the Context at each update), so a single instance must not be updated from
@@ -435,11 +485,12 @@ class ObstaclePredictor(LeafSystem):
 
     @property
     def state_size(self) -> int:
-        """Size of the discrete state group: 93 N + 5."""
+        """Size of the discrete state group: 121 N + 5."""
         return self._state_size
 
     def get_filter_state(self, context: Context, i: int) -> np.ndarray:
-        """The 90 filter numbers of obstacle i stored in ``context`` (copy)."""
+        """The FILTER_STATE_SIZE filter numbers of obstacle i stored in ``context``
+        (copy)."""
         xd = context.get_discrete_state(self._state_index).get_value()
         b = TRACK_STATE_SIZE * i
         return np.array(xd[b : b + FILTER_STATE_SIZE])

@@ -1,5 +1,6 @@
 """Tests of sewb_drake.predictor (constant-acceleration obstacle predictor)."""
 
+import dataclasses
 import math
 
 import numpy as np
@@ -190,29 +191,99 @@ def test_filter_state_round_trip():
     for k in range(20):
         a.step(true(k * a.dt) + rng.normal(0.0, 0.005, 3))
     s = a.get_state()
-    assert s.shape == (FILTER_STATE_SIZE,) == (90,)
+    assert s.shape == (FILTER_STATE_SIZE,) == (118,)
     np.testing.assert_array_equal(s[0:3], a.position)
-    np.testing.assert_array_equal(s[9:].reshape(9, 9), a.covariance)
+    np.testing.assert_array_equal(s[9:90].reshape(9, 9), a.covariance)
+    assert s[90] == 0.0  # not steady after 20 updates
+    np.testing.assert_array_equal(s[91:].reshape(9, 3), a.kalman_filter.K)
     b = ConstantAccelerationFilter(cfg)
     b.set_state(s.copy())
     assert b.initialized
     np.testing.assert_array_equal(b.get_state(), s)
-    for k in range(20, 40):
+    for k in range(20, 200):  # through the switch to the steady state
         z = true(k * a.dt) + rng.normal(0.0, 0.005, 3)
         assert a.step(z) == b.step(z)
         np.testing.assert_array_equal(a.get_state(), b.get_state())
+        if k % 37 == 0:  # a restored steady filter goes on as the original
+            b = ConstantAccelerationFilter(cfg)
+            b.set_state(a.get_state())
+    assert a.steady and b.steady
     np.testing.assert_array_equal(a.predict_position(0.25), b.predict_position(0.25))
-    out = np.zeros(90)
+    out = np.zeros(FILTER_STATE_SIZE)
     assert a.get_state(out=out) is out
-    with pytest.raises(ValueError, match="90"):
+    with pytest.raises(ValueError, match="118"):
         b.set_state(np.zeros(89))
+
+
+def _full_filter(cfg: PredictorConfig) -> ConstantAccelerationFilter:
+    return ConstantAccelerationFilter(dataclasses.replace(cfg, steady_state_tol=None))
+
+
+def test_filter_goes_steady_and_tracks_as_the_full_filter():
+    """Once the gain has converged the filter skips P's update; its estimate stays the
+    full filter's (to 1e-9 m), and it is steady within 1.5 s of updates."""
+    cfg = PredictorConfig()
+    rng = np.random.default_rng(3)
+    steady, full = ConstantAccelerationFilter(cfg), _full_filter(cfg)
+    true = _ballistic(np.array([0.0, 0.0, 1.0]), np.array([2.0, -1.0, 3.0]))
+    went_steady = None
+    for k in range(400):
+        z = true(k * steady.dt) + rng.normal(0.0, 0.005, 3)
+        assert steady.step(z) == full.step(z)
+        assert not full.steady
+        if steady.steady and went_steady is None:
+            went_steady = k
+        np.testing.assert_allclose(steady.get_state()[:9], full.get_state()[:9], rtol=0,
+                                   atol=1e-9)
+    assert went_steady is not None and went_steady * steady.dt < 1.5, went_steady
+    # P stays at the converged posterior, the full filter's to 1e-10 of its size
+    P, P_full = steady.covariance, full.covariance
+    assert np.abs(P - P_full).max() <= 1e-10 * np.abs(P_full).max()
+
+
+@pytest.mark.parametrize("gap", ["missing", "nonfinite", "jump"])
+def test_a_period_without_an_update_leaves_the_steady_state(gap):
+    """A missing, non-finite or gated-out measurement: the full prediction (P grows, as
+    the full filter's), then the gain converges again before the filter is steady."""
+    cfg = PredictorConfig()
+    rng = np.random.default_rng(5)
+    steady, full = ConstantAccelerationFilter(cfg), _full_filter(cfg)
+    true = _ballistic(np.array([0.0, 0.0, 1.0]), np.array([1.0, 0.5, 2.0]))
+    for k in range(300):
+        z = true(k * steady.dt) + rng.normal(0.0, 0.005, 3)
+        steady.step(z), full.step(z)
+    assert steady.steady
+    bad = {"missing": None, "nonfinite": np.array([np.nan, 0.0, np.inf]),
+           "jump": true(300 * steady.dt) + np.array([2.0, 0.0, 0.0])}[gap]
+    verdict = steady.step(bad)
+    assert verdict == full.step(bad) == {"missing": "no_measurement",
+                                         "nonfinite": "rejected_nonfinite",
+                                         "jump": "rejected_jump"}[gap]
+    assert not steady.steady
+    np.testing.assert_allclose(steady.covariance, full.covariance, rtol=1e-9, atol=0)
+    assert np.trace(steady.covariance) > np.trace(full.covariance) * 0.999  # grown
+    np.testing.assert_allclose(steady.position, full.position, rtol=0, atol=1e-9)
+    for k in range(301, 700):
+        z = true(k * steady.dt) + rng.normal(0.0, 0.005, 3)
+        steady.step(z), full.step(z)
+        np.testing.assert_allclose(steady.position, full.position, rtol=0, atol=1e-9)
+    assert steady.steady
+
+
+def test_the_steady_state_can_be_switched_off():
+    f = _full_filter(PredictorConfig())
+    for k in range(400):
+        f.step(np.array([0.01 * k, 0.0, 1.0]))
+    assert not f.steady
+    with pytest.raises(ValueError, match="steady_state_tol"):
+        PredictorConfig(steady_state_tol=0.0).validate()
 
 
 def test_predict_position_closed_form():
     f = ConstantAccelerationFilter(PredictorConfig())
-    s = np.zeros(90)
+    s = np.zeros(FILTER_STATE_SIZE)
     s[0:9] = [1, 2, 3, 0.5, 0, -1, 0, 2, -9.81]
-    s[9:] = np.eye(9).reshape(-1)
+    s[9:90] = np.eye(9).reshape(-1)
     f.set_state(s)
     tau = 0.3
     expected = np.array([1, 2, 3]) + np.array([0.5, 0, -1]) * tau
