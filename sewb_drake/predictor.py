@@ -104,10 +104,11 @@ class PredictorConfig:
     max_jump_m: float = 0.5  # innovation gate: reject a measurement this far from prediction [m]
     stale_after_s: float = 0.3  # no accepted measurement for this long -> track invalid [s]
     drop_below_height_m: float | None = None  # estimate below this z -> track dropped [m]
-    # The filter's gain K changes by at most this much, relative to its largest entry, from
-    # one update to the next: from then on the steady-state filter (the same K; P stays at
-    # its converged value) until a period without an accepted measurement. None: never.
-    steady_state_tol: float | None = 1e-12
+    # Once the filter's gain K changes by at most steady_state_tol, relative to its largest
+    # entry, from one update to the next: the steady-state filter (the same K; P stays at
+    # its converged value) until a period without an accepted measurement. false: never.
+    steady_state: bool = True
+    steady_state_tol: float = 1e-12
 
     def validate(self) -> None:
         """Raises ValueError naming the first invalid field, its value and the expectation."""
@@ -135,8 +136,8 @@ class PredictorConfig:
         check("stale_after_s", real("stale_after_s") > 0.0, "> 0")
         if self.drop_below_height_m is not None:
             real("drop_below_height_m")
-        if self.steady_state_tol is not None:
-            check("steady_state_tol", real("steady_state_tol") > 0.0, "> 0 (or null: never)")
+        check("steady_state", isinstance(self.steady_state, bool), "true or false")
+        check("steady_state_tol", real("steady_state_tol") > 0.0, "> 0")
 
 
 class ConstantAccelerationFilter:
@@ -194,7 +195,7 @@ class ConstantAccelerationFilter:
         self._kf = kf
         self._initialized = False
         self._steady = False
-        self._steady_tol = config.steady_state_tol
+        self._steady_tol = config.steady_state_tol if config.steady_state else None
         # Cached initial covariance of reset() and scratch buffers.
         sigma = float(config.measurement_noise_m)
         self._P0 = np.diag(

@@ -5,7 +5,7 @@ import math
 
 import numpy as np
 import pytest
-from pydrake.common.yaml import yaml_load_typed
+from pydrake.common.yaml import yaml_dump_typed, yaml_load_typed
 from pydrake.systems.analysis import Simulator
 from pydrake.systems.framework import BasicVector, DiagramBuilder, LeafSystem
 
@@ -216,7 +216,7 @@ def test_filter_state_round_trip():
 
 
 def _full_filter(cfg: PredictorConfig) -> ConstantAccelerationFilter:
-    return ConstantAccelerationFilter(dataclasses.replace(cfg, steady_state_tol=None))
+    return ConstantAccelerationFilter(dataclasses.replace(cfg, steady_state=False))
 
 
 def test_filter_goes_steady_and_tracks_as_the_full_filter():
@@ -275,8 +275,10 @@ def test_the_steady_state_can_be_switched_off():
     for k in range(400):
         f.step(np.array([0.01 * k, 0.0, 1.0]))
     assert not f.steady
-    with pytest.raises(ValueError, match="steady_state_tol"):
+    with pytest.raises(ValueError, match="steady_state_tol = 0.0: expected > 0"):
         PredictorConfig(steady_state_tol=0.0).validate()
+    with pytest.raises(ValueError, match="steady_state = 1: expected true or false"):
+        PredictorConfig(steady_state=1).validate()
 
 
 def test_predict_position_closed_form():
@@ -307,6 +309,11 @@ def test_config_defaults_and_yaml():
     loaded = yaml_load_typed(schema=PredictorConfig, data="drop_below_height_m: null\n")
     assert loaded.drop_below_height_m is None
     loaded.validate()
+    assert cfg.steady_state and cfg.steady_state_tol == 1e-12
+    off = yaml_load_typed(schema=PredictorConfig, data="steady_state: false\n")
+    assert off.steady_state is False
+    # the run folder's scenario.yaml keeps it (a dumped null would read back as the default)
+    assert yaml_load_typed(schema=PredictorConfig, data=yaml_dump_typed(off)) == off
 
 
 @pytest.mark.parametrize(
