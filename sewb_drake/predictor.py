@@ -26,6 +26,7 @@ Contents:
   its state in the Context.
 """
 
+import dataclasses
 import math
 import time
 import typing
@@ -67,13 +68,16 @@ VERDICTS = (
 INVALID_POSITION = (0.0, 0.0, -1000.0)
 
 #: Size of :meth:`ConstantAccelerationFilter.get_state`: x (9) + P (9x9, row-major) +
-#: [steady] + K (9x3, row-major).
-FILTER_STATE_SIZE = 9 + 81 + 1 + 27
+#: [steady, schedule step] + K (9x3, row-major).
+FILTER_STATE_SIZE = 9 + 81 + 2 + 27
 _STEADY = 90  # offsets in the filter state
-_GAIN = 91
+_STEP = 91
+_GAIN = 92
+#: At most this many updates of a track's gain schedule (precomputed from its reset).
+MAX_SCHEDULED_UPDATES = 2000
 
 #: Per-obstacle block of the ObstaclePredictor discrete state: filter state
-#: (118) + [initialized, time of last accepted measurement, dropped].
+#: (119) + [initialized, time of last accepted measurement, dropped].
 TRACK_STATE_SIZE = FILTER_STATE_SIZE + 3
 
 # Offsets inside one per-obstacle block of the ObstaclePredictor state.
@@ -104,9 +108,10 @@ class PredictorConfig:
     max_jump_m: float = 0.5  # innovation gate: reject a measurement this far from prediction [m]
     stale_after_s: float = 0.3  # no accepted measurement for this long -> track invalid [s]
     drop_below_height_m: float | None = None  # estimate below this z -> track dropped [m]
-    # Once the filter's gain K changes by at most steady_state_tol, relative to its largest
-    # entry, from one update to the next: the steady-state filter (the same K; P stays at
-    # its converged value) until a period without an accepted measurement. false: never.
+    # The gains a track's updates take from its reset on, precomputed until they converge
+    # (K changes by at most steady_state_tol, relative to its largest entry, from one update
+    # to the next), then the steady-state filter; a period without an accepted measurement
+    # goes back to the full filter until its gain converges again. false: the full filter.
     steady_state: bool = True
     steady_state_tol: float = 1e-12
 
@@ -156,19 +161,23 @@ class ConstantAccelerationFilter:
     from the predicted position (innovation gate). The filter does not track
     time; staleness is handled by the caller (see :class:`ObstaclePredictor`).
 
-    Steady state: P's evolution does not depend on the measurements, only on which
-    periods have one, so with one every period the gain K converges (to 1e-12 of
-    itself in about 110 updates at the defaults, 1.1 s). Once an update changes K by
-    at most ``steady_state_tol`` relative to its largest entry, the filter is
-    :attr:`steady`: each period with a measurement takes filterpy's
-    ``predict_steadystate`` and ``update_steadystate`` (x only, with that K; P stays
-    at its converged posterior), 22 us instead of 74 us here. A period without an
-    accepted measurement (missing, non-finite, or gated out) takes the full
-    ``predict``, P grows and the filter leaves the steady state until K has converged
-    again; a reset leaves it too.
+    Gain schedule and steady state (``steady_state``, the default): P's evolution does
+    not depend on the measurements, only on which periods have one. So the gains K and
+    posteriors P of the updates after a reset, one every period, are the same for every
+    track: they are computed once per configuration, with filterpy's ``predict`` and
+    ``update`` from P0 (:func:`gain_schedule`), until an update changes K by at most
+    ``steady_state_tol`` relative to its largest entry (about 110 updates, 1.1 s, at
+    the defaults). A track's update k after its reset takes filterpy's
+    ``predict_steadystate`` and ``update_steadystate`` (x only) with the schedule's K:
+    the same arithmetic on x as the full filter's, so the same numbers to the bit, in 22
+    instead of 74 us here; after the schedule, its last K (the steady state). A period
+    without an accepted measurement (missing, non-finite, or gated out) leaves the
+    schedule: the full ``predict`` from the schedule's P, and the full filter until its
+    own gain converges (then :attr:`steady` again) or the next reset.
 
-    The whole state (x, P, the steady flag and K) can be stored/restored as
-    :data:`FILTER_STATE_SIZE` numbers with :meth:`get_state` / :meth:`set_state`.
+    The whole state (x, P, the steady flag, the schedule step and K) can be
+    stored/restored as :data:`FILTER_STATE_SIZE` numbers with :meth:`get_state` /
+    :meth:`set_state`.
     """
 
     def __init__(self, config: PredictorConfig):
@@ -201,7 +210,14 @@ class ConstantAccelerationFilter:
         self._P0 = np.diag(
             [sigma**2] * 3 + [_INITIAL_VELOCITY_STD**2] * 3 + [_INITIAL_ACCELERATION_STD**2] * 3
         )
+        self._P0.flags.writeable = False
+        self._K0 = np.zeros((9, 3))
+        self._K0.flags.writeable = False
         self._z = np.zeros((3, 1))
+        # the gain schedule (None: the full filter) and the updates on it since the reset
+        # (-1: off it)
+        self._schedule = gain_schedule(config) if config.steady_state else None
+        self._step = -1
 
     @property
     def config(self) -> PredictorConfig:
@@ -247,6 +263,11 @@ class ConstantAccelerationFilter:
         """True while the gain has converged: measured periods skip P's update."""
         return self._steady
 
+    @property
+    def scheduled(self) -> bool:
+        """True while the updates since the reset take the gain schedule's K and P."""
+        return self._step >= 0
+
     def reset(self, p: np.ndarray) -> None:
         """Initializes at position ``p`` (3,) [m], with zero velocity and acceleration and a
         large initial covariance on them."""
@@ -256,9 +277,9 @@ class ConstantAccelerationFilter:
         x = self._kf.x
         x[:, 0] = 0.0
         x[0:3, 0] = p
-        self._kf.P[:] = self._P0
-        self._kf.K[:] = 0.0
+        self._kf.P, self._kf.K = self._P0, self._K0  # read-only: filterpy assigns anew
         self._steady = False
+        self._step = 0 if self._schedule is not None else -1
         self._initialized = True
 
     def step(self, z: np.ndarray | None) -> str:
@@ -288,21 +309,24 @@ class ConstantAccelerationFilter:
             self.reset(z)
             return "initialized"
         kf = self._kf
-        if not finite:  # missing or non-finite: P grows, the gain is not steady any more
+        if not finite:  # missing or non-finite: P grows, off the schedule and steady state
+            self._step = -1
             kf.predict()
             self._steady = False
             return "no_measurement" if z is None else "rejected_nonfinite"
         x_before = kf.x
-        if self._steady:
+        x_only = self._steady or self._step >= 0  # P is the schedule's, or converged
+        if x_only:
             kf.predict_steadystate()  # x only (a new array: x_before is kept)
         else:
             kf.predict()
         px, py, pz = kf.x[0:3, 0].tolist()
         if (z0 - px) ** 2 + (z1 - py) ** 2 + (z2 - pz) ** 2 > self._max_jump_sq:
-            if self._steady:  # a period without an update: P's prediction too
+            if x_only:  # a period without an update: P's prediction too
                 kf.x = x_before
                 kf.predict()
                 self._steady = False
+                self._step = -1
             return "rejected_jump"
         zc = self._z
         zc[0, 0] = z0
@@ -310,6 +334,15 @@ class ConstantAccelerationFilter:
         zc[2, 0] = z2
         if self._steady:
             kf.update_steadystate(zc)
+            return "accepted"
+        if self._step >= 0:  # update k + 1 since the reset: the schedule's K and P
+            k, schedule = self._step, self._schedule
+            kf.K, kf.P = schedule.K[k], schedule.P[k]
+            kf.update_steadystate(zc)
+            self._step = k + 1
+            if self._step == len(schedule.K):  # its end: steady, or the full filter
+                self._steady = schedule.converged
+                self._step = self._step if schedule.converged else -1
             return "accepted"
         K_before = kf.K
         kf.update(zc)  # a new K (K_before is kept)
@@ -324,13 +357,14 @@ class ConstantAccelerationFilter:
         return x[0:3] + x[3:6] * tau_s + x[6:9] * (0.5 * tau_s * tau_s)
 
     def get_state(self, out: np.ndarray | None = None) -> np.ndarray:
-        """Returns [x (9), P (81, row-major), steady (1 or 0), K (27, row-major)]
-        (FILTER_STATE_SIZE,); written into ``out`` if given."""
+        """Returns [x (9), P (81, row-major), steady (1 or 0), the schedule step (-1: off
+        it), K (27, row-major)] (FILTER_STATE_SIZE,); written into ``out`` if given."""
         if out is None:
             out = np.empty(FILTER_STATE_SIZE)
         out[0:9] = self._kf.x[:, 0]
         out[9:_STEADY] = self._kf.P.reshape(81)
         out[_STEADY] = 1.0 if self._steady else 0.0
+        out[_STEP] = self._step
         out[_GAIN:FILTER_STATE_SIZE] = self._kf.K.reshape(27)
         return out
 
@@ -343,9 +377,16 @@ class ConstantAccelerationFilter:
             )
         kf = self._kf
         kf.x[:, 0] = arr[0:9]
-        kf.P[:] = np.reshape(arr[9:_STEADY], (9, 9))
         self._steady = arr[_STEADY] > 0.5
-        kf.K[:] = np.reshape(arr[_GAIN:FILTER_STATE_SIZE], (9, 3))
+        step = int(arr[_STEP]) if self._schedule is not None else -1
+        if step == 0:  # just reset: P0
+            kf.P, kf.K = self._P0, self._K0
+        elif step > 0:  # the schedule's, as it stored them
+            kf.P, kf.K = self._schedule.P[step - 1], self._schedule.K[step - 1]
+        else:  # copies: filterpy assigns new arrays, never into these
+            kf.P = np.reshape(arr[9:_STEADY], (9, 9)).copy()
+            kf.K = np.reshape(arr[_GAIN:FILTER_STATE_SIZE], (9, 3)).copy()
+        self._step = step
         self._initialized = True
 
 
@@ -606,6 +647,46 @@ def inverse_3x3(S: np.ndarray) -> np.ndarray:
     out[0, 2], out[1, 2], out[2, 2] = (b * f - c * e) / det, (c * d - a * f) / det, (
         a * e - b * d) / det
     return out
+
+
+class GainSchedule(typing.NamedTuple):
+    """The gains and posteriors of a track's updates after its reset, one every period."""
+
+    K: np.ndarray  # (N, 9, 3) the gain of update k + 1 (read-only)
+    P: np.ndarray  # (N, 9, 9) the posterior covariance after update k + 1 (read-only)
+    converged: bool  # K[N - 1] is within steady_state_tol of K[N - 2]: the steady state
+
+
+_SCHEDULES: dict[tuple, GainSchedule] = {}
+
+
+def gain_schedule(config: PredictorConfig) -> GainSchedule:
+    """The gain schedule of ``config``'s filter (computed once per model and kept): from
+    P0, filterpy's ``predict`` and ``update`` with a measurement every period until K
+    changes by at most ``steady_state_tol`` relative to its largest entry, or for
+    MAX_SCHEDULED_UPDATES updates."""
+    key = (float(config.rate_hz), float(config.process_noise),
+           float(config.measurement_noise_m), float(config.steady_state_tol))
+    if key not in _SCHEDULES:
+        filt = ConstantAccelerationFilter(dataclasses.replace(config, steady_state=False))
+        filt.reset(np.zeros(3))
+        kf, z = filt.kalman_filter, np.zeros((3, 1))
+        gains, posteriors, converged = [], [], False
+        for _ in range(MAX_SCHEDULED_UPDATES):
+            K_before = kf.K
+            kf.predict()
+            kf.update(z)  # P and K do not depend on z
+            gains.append(kf.K)
+            posteriors.append(kf.P)
+            change = float(np.max(np.abs(kf.K - K_before)))
+            if len(gains) > 1 and change <= config.steady_state_tol * float(
+                    np.max(np.abs(kf.K))):
+                converged = True
+                break
+        K, P = np.array(gains), np.array(posteriors)
+        K.flags.writeable = P.flags.writeable = False
+        _SCHEDULES[key] = GainSchedule(K, P, converged)
+    return _SCHEDULES[key]
 
 
 @numba.njit(cache=True)

@@ -17,6 +17,7 @@ from sewb_drake.predictor import (
     ConstantAccelerationFilter,
     ObstaclePredictor,
     PredictorConfig,
+    gain_schedule,
 )
 
 G = np.array([0.0, 0.0, -9.81])
@@ -191,11 +192,11 @@ def test_filter_state_round_trip():
     for k in range(20):
         a.step(true(k * a.dt) + rng.normal(0.0, 0.005, 3))
     s = a.get_state()
-    assert s.shape == (FILTER_STATE_SIZE,) == (118,)
+    assert s.shape == (FILTER_STATE_SIZE,) == (119,)
     np.testing.assert_array_equal(s[0:3], a.position)
     np.testing.assert_array_equal(s[9:90].reshape(9, 9), a.covariance)
-    assert s[90] == 0.0  # not steady after 20 updates
-    np.testing.assert_array_equal(s[91:].reshape(9, 3), a.kalman_filter.K)
+    assert s[90] == 0.0 and s[91] == 19  # not steady, on the gain schedule: 19 updates
+    np.testing.assert_array_equal(s[92:].reshape(9, 3), a.kalman_filter.K)
     b = ConstantAccelerationFilter(cfg)
     b.set_state(s.copy())
     assert b.initialized
@@ -211,12 +212,31 @@ def test_filter_state_round_trip():
     np.testing.assert_array_equal(a.predict_position(0.25), b.predict_position(0.25))
     out = np.zeros(FILTER_STATE_SIZE)
     assert a.get_state(out=out) is out
-    with pytest.raises(ValueError, match="118"):
+    with pytest.raises(ValueError, match="119"):
         b.set_state(np.zeros(89))
 
 
 def _full_filter(cfg: PredictorConfig) -> ConstantAccelerationFilter:
     return ConstantAccelerationFilter(dataclasses.replace(cfg, steady_state=False))
+
+
+def test_on_its_gain_schedule_the_filter_is_the_full_filter_to_the_bit():
+    """The schedule's updates (x only, with precomputed K and P) give the full filter's x,
+    P and K bit for bit, until the schedule ends in the steady state."""
+    cfg = PredictorConfig()
+    schedule = gain_schedule(cfg)
+    assert schedule.converged and 50 < len(schedule.K) < 300
+    rng = np.random.default_rng(11)
+    fast, full = ConstantAccelerationFilter(cfg), _full_filter(cfg)
+    true = _ballistic(np.array([0.5, 0.0, 1.0]), np.array([1.5, -2.0, 4.0]))
+    for k in range(len(schedule.K) + 1):  # the initialization, then every scheduled update
+        z = true(k * fast.dt) + rng.normal(0.0, 0.005, 3)
+        assert fast.step(z) == full.step(z)
+        assert fast.scheduled and not full.scheduled
+        np.testing.assert_array_equal(fast.get_state()[:90], full.get_state()[:90])
+        np.testing.assert_array_equal(fast.kalman_filter.K, full.kalman_filter.K)
+    assert fast.steady  # the schedule's last K from now on
+    assert not full.steady  # (the full filter never goes steady)
 
 
 def test_filter_goes_steady_and_tracks_as_the_full_filter():
@@ -268,6 +288,19 @@ def test_a_period_without_an_update_leaves_the_steady_state(gap):
         steady.step(z), full.step(z)
         np.testing.assert_allclose(steady.position, full.position, rtol=0, atol=1e-9)
     assert steady.steady
+
+
+def test_a_gap_on_the_schedule_goes_on_as_the_full_filter_to_the_bit():
+    """A missed period at update 30: the schedule's P is the full filter's, so after the
+    full prediction the two filters go on with the same numbers."""
+    cfg = PredictorConfig()
+    fast, full = ConstantAccelerationFilter(cfg), _full_filter(cfg)
+    rng = np.random.default_rng(2)
+    for k in range(90):
+        z = None if k == 30 else np.array([0.02 * k, -0.01 * k, 1.0]) + rng.normal(0, 0.005, 3)
+        assert fast.step(z) == full.step(z)
+        assert fast.scheduled == (k < 30)
+        np.testing.assert_array_equal(fast.get_state()[:90], full.get_state()[:90])
 
 
 def test_the_steady_state_can_be_switched_off():
