@@ -433,10 +433,10 @@ class ObstaclePredictor(LeafSystem):
     A dropped track is re-acquired by a measurement at least 3 measurement stds
     above ``drop_below_height_m``.
 
-    State (one discrete group, size ``121 N + 5``): for obstacle i, the block
-    ``[121 i, 121 i + 121)`` = [x (9: p, v, a), P (81, row-major), steady, K (27,
-    row-major), initialized, t_last_accepted, dropped]; then [accepted,
-    rejected_nonfinite, rejected_jump, dropped] counters and t_last_update.
+    State (one discrete group, size ``122 N + 5``): for obstacle i, the block
+    ``[122 i, 122 i + 122)`` = [x (9: p, v, a), P (81, row-major), steady, the gain
+    schedule's step, K (27, row-major), initialized, t_last_accepted, dropped]; then
+    [accepted, rejected_nonfinite, rejected_jump, dropped] counters and t_last_update.
 
     The filterpy objects kept as members are scratch (loaded from and written back
     to the Context at each update), so a single instance must not be updated from
@@ -527,7 +527,7 @@ class ObstaclePredictor(LeafSystem):
 
     @property
     def state_size(self) -> int:
-        """Size of the discrete state group: 121 N + 5."""
+        """Size of the discrete state group: 122 N + 5."""
         return self._state_size
 
     def get_filter_state(self, context: Context, i: int) -> np.ndarray:

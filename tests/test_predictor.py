@@ -412,6 +412,7 @@ def test_system_ports_and_state_layout():
     context = sys.CreateDefaultContext()
     assert context.num_discrete_state_groups() == 1
     assert context.get_discrete_state(0).size() == TRACK_STATE_SIZE * n + 5 == sys.state_size
+    assert TRACK_STATE_SIZE == 122  # as the docstring lays it out
     assert sys.num_obstacles == n
     # Before any update every track is invalid and at the sentinel.
     sys.get_input_port(0).FixValue(context, np.full(3 * n, np.nan))
