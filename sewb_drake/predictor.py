@@ -108,12 +108,14 @@ class PredictorConfig:
     max_jump_m: float = 0.5  # innovation gate: reject a measurement this far from prediction [m]
     stale_after_s: float = 0.3  # no accepted measurement for this long -> track invalid [s]
     drop_below_height_m: float | None = None  # estimate below this z -> track dropped [m]
-    # The gains a track's updates take from its reset on, precomputed until they converge
-    # (K changes by at most steady_state_tol, relative to its largest entry, from one update
-    # to the next), then the steady-state filter; a period without an accepted measurement
-    # goes back to the full filter until its gain converges again. false: the full filter.
+    # The gains a track's updates take from its reset on, precomputed until they converge,
+    # then the steady-state filter; a period without an accepted measurement goes back to
+    # the full filter until its gain converges again. false: the full filter throughout.
+    # Converged: the covariance P is a fixed point of the update, to the bit (then the
+    # steady state is the full filter to the bit), or, with steady_state_tol > 0, K changes
+    # by at most that much, relative to its largest entry, from one update to the next.
     steady_state: bool = True
-    steady_state_tol: float = 1e-12
+    steady_state_tol: float = 0.0
 
     def validate(self) -> None:
         """Raises ValueError naming the first invalid field, its value and the expectation."""
@@ -142,7 +144,7 @@ class PredictorConfig:
         if self.drop_below_height_m is not None:
             real("drop_below_height_m")
         check("steady_state", isinstance(self.steady_state, bool), "true or false")
-        check("steady_state_tol", real("steady_state_tol") > 0.0, "> 0")
+        check("steady_state_tol", real("steady_state_tol") >= 0.0, ">= 0")
 
 
 class ConstantAccelerationFilter:
@@ -165,15 +167,18 @@ class ConstantAccelerationFilter:
     not depend on the measurements, only on which periods have one. So the gains K and
     posteriors P of the updates after a reset, one every period, are the same for every
     track: they are computed once per configuration, with filterpy's ``predict`` and
-    ``update`` from P0 (:func:`gain_schedule`), until an update changes K by at most
-    ``steady_state_tol`` relative to its largest entry (about 110 updates, 1.1 s, at
-    the defaults). A track's update k after its reset takes filterpy's
-    ``predict_steadystate`` and ``update_steadystate`` (x only) with the schedule's K:
-    the same arithmetic on x as the full filter's, so the same numbers to the bit, in 22
-    instead of 74 us here; after the schedule, its last K (the steady state). A period
-    without an accepted measurement (missing, non-finite, or gated out) leaves the
-    schedule: the full ``predict`` from the schedule's P, and the full filter until its
-    own gain converges (then :attr:`steady` again) or the next reset.
+    ``update`` from P0 (:func:`gain_schedule`), until they converge: by default until an
+    update leaves P as it was, to the bit (after 111-295 updates, 1.1-3 s, for the
+    scenarios' settings), from which on every later P and K are the same too. A track's
+    update k after its reset takes filterpy's ``predict_steadystate`` and
+    ``update_steadystate`` (x only) with the schedule's K: the same arithmetic on x as
+    the full filter's, so the same numbers to the bit, in 22 instead of 74 us here;
+    after the schedule, its last K (the steady state, also the full filter to the bit).
+    A period without an accepted measurement (missing, non-finite, or gated out) leaves
+    the schedule: the full ``predict`` from the schedule's P, and the full filter until
+    it converges again (then :attr:`steady`) or the next reset. ``steady_state_tol`` > 0
+    also takes a K that changes by at most that, relative to its largest entry, as
+    converged: sooner, and no longer the full filter's numbers to the bit.
 
     The whole state (x, P, the steady flag, the schedule step and K) can be
     stored/restored as :data:`FILTER_STATE_SIZE` numbers with :meth:`get_state` /
@@ -314,7 +319,7 @@ class ConstantAccelerationFilter:
             kf.predict()
             self._steady = False
             return "no_measurement" if z is None else "rejected_nonfinite"
-        x_before = kf.x
+        x_before, P_before = kf.x, kf.P
         x_only = self._steady or self._step >= 0  # P is the schedule's, or converged
         if x_only:
             kf.predict_steadystate()  # x only (a new array: x_before is kept)
@@ -345,10 +350,9 @@ class ConstantAccelerationFilter:
                 self._step = self._step if schedule.converged else -1
             return "accepted"
         K_before = kf.K
-        kf.update(zc)  # a new K (K_before is kept)
+        kf.update(zc)  # a new K and P (K_before and P_before are kept)
         if self._steady_tol is not None:
-            change = float(np.max(np.abs(kf.K - K_before)))
-            self._steady = change <= self._steady_tol * float(np.max(np.abs(kf.K)))
+            self._steady = converged(P_before, kf.P, K_before, kf.K, self._steady_tol)
         return "accepted"
 
     def predict_position(self, tau_s: float) -> np.ndarray:
@@ -654,7 +658,7 @@ class GainSchedule(typing.NamedTuple):
 
     K: np.ndarray  # (N, 9, 3) the gain of update k + 1 (read-only)
     P: np.ndarray  # (N, 9, 9) the posterior covariance after update k + 1 (read-only)
-    converged: bool  # K[N - 1] is within steady_state_tol of K[N - 2]: the steady state
+    converged: bool  # the last update converged (:func:`converged`): the steady state
 
 
 _SCHEDULES: dict[tuple, GainSchedule] = {}
@@ -662,31 +666,38 @@ _SCHEDULES: dict[tuple, GainSchedule] = {}
 
 def gain_schedule(config: PredictorConfig) -> GainSchedule:
     """The gain schedule of ``config``'s filter (computed once per model and kept): from
-    P0, filterpy's ``predict`` and ``update`` with a measurement every period until K
-    changes by at most ``steady_state_tol`` relative to its largest entry, or for
-    MAX_SCHEDULED_UPDATES updates."""
+    P0, filterpy's ``predict`` and ``update`` with a measurement every period until an
+    update has :func:`converged`, or for MAX_SCHEDULED_UPDATES updates."""
     key = (float(config.rate_hz), float(config.process_noise),
            float(config.measurement_noise_m), float(config.steady_state_tol))
     if key not in _SCHEDULES:
         filt = ConstantAccelerationFilter(dataclasses.replace(config, steady_state=False))
         filt.reset(np.zeros(3))
         kf, z = filt.kalman_filter, np.zeros((3, 1))
-        gains, posteriors, converged = [], [], False
-        for _ in range(MAX_SCHEDULED_UPDATES):
-            K_before = kf.K
+        gains, posteriors = [], []
+        done = False
+        while not done and len(gains) < MAX_SCHEDULED_UPDATES:
+            K_before, P_before = kf.K, kf.P
             kf.predict()
             kf.update(z)  # P and K do not depend on z
             gains.append(kf.K)
             posteriors.append(kf.P)
-            change = float(np.max(np.abs(kf.K - K_before)))
-            if len(gains) > 1 and change <= config.steady_state_tol * float(
-                    np.max(np.abs(kf.K))):
-                converged = True
-                break
+            done = converged(P_before, kf.P, K_before, kf.K, config.steady_state_tol)
         K, P = np.array(gains), np.array(posteriors)
         K.flags.writeable = P.flags.writeable = False
-        _SCHEDULES[key] = GainSchedule(K, P, converged)
+        _SCHEDULES[key] = GainSchedule(K, P, done)
     return _SCHEDULES[key]
+
+
+def converged(P_before: np.ndarray, P: np.ndarray, K_before: np.ndarray, K: np.ndarray,
+              tol: float) -> bool:
+    """Whether an update from posterior ``P_before`` to ``P`` (gains ``K_before`` to ``K``)
+    has converged: P is a fixed point of the update, to the bit (then every later P and
+    K are these), or, with ``tol`` > 0, K changed by at most tol relative to its largest
+    entry."""
+    if np.array_equal(P, P_before):
+        return True
+    return tol > 0.0 and float(np.max(np.abs(K - K_before))) <= tol * float(np.max(np.abs(K)))
 
 
 @numba.njit(cache=True)

@@ -12,6 +12,7 @@ from pydrake.systems.framework import BasicVector, DiagramBuilder, LeafSystem
 from sewb_drake.predictor import (
     FILTER_STATE_SIZE,
     INVALID_POSITION,
+    MAX_SCHEDULED_UPDATES,
     TRACK_STATE_SIZE,
     VERDICTS,
     ConstantAccelerationFilter,
@@ -239,32 +240,44 @@ def test_on_its_gain_schedule_the_filter_is_the_full_filter_to_the_bit():
     assert not full.steady  # (the full filter never goes steady)
 
 
-def test_filter_goes_steady_and_tracks_as_the_full_filter():
-    """Once the gain has converged the filter skips P's update; its estimate stays the
-    full filter's (to 1e-9 m), and it is steady within 1.5 s of updates."""
+def test_filter_goes_steady_and_stays_the_full_filter_to_the_bit():
+    """Once P is a fixed point of the update the filter skips P's update; its state stays
+    the full filter's, bit for bit, and it is steady within 3 s of updates."""
     cfg = PredictorConfig()
     rng = np.random.default_rng(3)
     steady, full = ConstantAccelerationFilter(cfg), _full_filter(cfg)
     true = _ballistic(np.array([0.0, 0.0, 1.0]), np.array([2.0, -1.0, 3.0]))
     went_steady = None
-    for k in range(400):
+    for k in range(600):
         z = true(k * steady.dt) + rng.normal(0.0, 0.005, 3)
         assert steady.step(z) == full.step(z)
         assert not full.steady
         if steady.steady and went_steady is None:
             went_steady = k
-        np.testing.assert_allclose(steady.get_state()[:9], full.get_state()[:9], rtol=0,
-                                   atol=1e-9)
-    assert went_steady is not None and went_steady * steady.dt < 1.5, went_steady
-    # P stays at the converged posterior, the full filter's to 1e-10 of its size
-    P, P_full = steady.covariance, full.covariance
-    assert np.abs(P - P_full).max() <= 1e-10 * np.abs(P_full).max()
+        np.testing.assert_array_equal(steady.get_state()[:90], full.get_state()[:90])
+        np.testing.assert_array_equal(steady.kalman_filter.K, full.kalman_filter.K)
+    assert went_steady is not None and went_steady * steady.dt < 3.0, went_steady
+
+
+def test_with_a_tolerance_the_filter_goes_steady_sooner_and_close():
+    """steady_state_tol > 0: steady once K changes by at most that, relative; the estimate
+    stays within 1e-9 m of the full filter's."""
+    cfg = PredictorConfig(steady_state_tol=1e-12)
+    assert len(gain_schedule(cfg).K) < len(gain_schedule(PredictorConfig()).K)
+    rng = np.random.default_rng(3)
+    steady, full = ConstantAccelerationFilter(cfg), _full_filter(cfg)
+    for k in range(400):
+        z = np.array([0.02 * k, 0.5, 1.0]) + rng.normal(0.0, 0.005, 3)
+        steady.step(z), full.step(z)
+        np.testing.assert_allclose(steady.position, full.position, rtol=0, atol=1e-9)
+    assert steady.steady
 
 
 @pytest.mark.parametrize("gap", ["missing", "nonfinite", "jump"])
 def test_a_period_without_an_update_leaves_the_steady_state(gap):
-    """A missing, non-finite or gated-out measurement: the full prediction (P grows, as
-    the full filter's), then the gain converges again before the filter is steady."""
+    """A missing, non-finite or gated-out measurement: the full prediction from the
+    steady P, then the full filter until P is a fixed point again: bit for bit the full
+    filter's throughout."""
     cfg = PredictorConfig()
     rng = np.random.default_rng(5)
     steady, full = ConstantAccelerationFilter(cfg), _full_filter(cfg)
@@ -280,13 +293,11 @@ def test_a_period_without_an_update_leaves_the_steady_state(gap):
                                          "nonfinite": "rejected_nonfinite",
                                          "jump": "rejected_jump"}[gap]
     assert not steady.steady
-    np.testing.assert_allclose(steady.covariance, full.covariance, rtol=1e-9, atol=0)
-    assert np.trace(steady.covariance) > np.trace(full.covariance) * 0.999  # grown
-    np.testing.assert_allclose(steady.position, full.position, rtol=0, atol=1e-9)
-    for k in range(301, 700):
+    np.testing.assert_array_equal(steady.get_state()[:90], full.get_state()[:90])
+    for k in range(301, 800):
         z = true(k * steady.dt) + rng.normal(0.0, 0.005, 3)
         steady.step(z), full.step(z)
-        np.testing.assert_allclose(steady.position, full.position, rtol=0, atol=1e-9)
+        np.testing.assert_array_equal(steady.get_state()[:90], full.get_state()[:90])
     assert steady.steady
 
 
@@ -303,13 +314,28 @@ def test_a_gap_on_the_schedule_goes_on_as_the_full_filter_to_the_bit():
         np.testing.assert_array_equal(fast.get_state()[:90], full.get_state()[:90])
 
 
+def test_a_schedule_that_does_not_converge_ends_in_the_full_filter():
+    """A model whose P never settles to the bit (it keeps changing in its last bits): the
+    schedule stops at MAX_SCHEDULED_UPDATES, unconverged, and the filter goes on as the
+    full filter, to the bit."""
+    cfg = PredictorConfig(rate_hz=120.0, measurement_noise_m=0.001, process_noise=200.0)
+    schedule = gain_schedule(cfg)
+    assert not schedule.converged and len(schedule.K) == MAX_SCHEDULED_UPDATES
+    fast, full = ConstantAccelerationFilter(cfg), _full_filter(cfg)
+    for k in range(MAX_SCHEDULED_UPDATES + 20):
+        z = np.array([0.01 * k, 0.0, 1.0])
+        fast.step(z), full.step(z)
+    assert not fast.scheduled and not fast.steady
+    np.testing.assert_array_equal(fast.get_state()[:90], full.get_state()[:90])
+
+
 def test_the_steady_state_can_be_switched_off():
     f = _full_filter(PredictorConfig())
     for k in range(400):
         f.step(np.array([0.01 * k, 0.0, 1.0]))
     assert not f.steady
-    with pytest.raises(ValueError, match="steady_state_tol = 0.0: expected > 0"):
-        PredictorConfig(steady_state_tol=0.0).validate()
+    with pytest.raises(ValueError, match="steady_state_tol = -1.0: expected >= 0"):
+        PredictorConfig(steady_state_tol=-1.0).validate()
     with pytest.raises(ValueError, match="steady_state = 1: expected true or false"):
         PredictorConfig(steady_state=1).validate()
 
@@ -342,7 +368,7 @@ def test_config_defaults_and_yaml():
     loaded = yaml_load_typed(schema=PredictorConfig, data="drop_below_height_m: null\n")
     assert loaded.drop_below_height_m is None
     loaded.validate()
-    assert cfg.steady_state and cfg.steady_state_tol == 1e-12
+    assert cfg.steady_state and cfg.steady_state_tol == 0.0
     off = yaml_load_typed(schema=PredictorConfig, data="steady_state: false\n")
     assert off.steady_state is False
     # the run folder's scenario.yaml keeps it (a dumped null would read back as the default)
