@@ -168,8 +168,8 @@ class ConstantAccelerationFilter:
     posteriors P of the updates after a reset, one every period, are the same for every
     track: they are computed once per configuration, with filterpy's ``predict`` and
     ``update`` from P0 (:func:`gain_schedule`), until they converge: by default until an
-    update leaves P as it was, to the bit (after 111-295 updates, 1.1-3 s, for the
-    scenarios' settings), from which on every later P and K are the same too. A track's
+    update leaves P as it was, to the bit (after 139-177 updates, 1.4-1.8 s, for the
+    scenarios' settings and the defaults), from which on every later P and K are the same. A track's
     update k after its reset takes filterpy's ``predict_steadystate`` and
     ``update_steadystate`` (x only) with the schedule's K: the same arithmetic on x as
     the full filter's, so the same numbers to the bit, in 22 instead of 74 us here;
