@@ -209,7 +209,6 @@ class ConstantAccelerationFilter:
         self._kf = kf
         self._initialized = False
         self._steady = False
-        self._steady_tol = config.steady_state_tol if config.steady_state else None
         # Cached initial covariance of reset() and scratch buffers.
         sigma = float(config.measurement_noise_m)
         self._P0 = np.diag(
@@ -351,8 +350,9 @@ class ConstantAccelerationFilter:
             return "accepted"
         K_before = kf.K
         kf.update(zc)  # a new K and P (K_before and P_before are kept)
-        if self._steady_tol is not None:
-            self._steady = converged(P_before, kf.P, K_before, kf.K, self._steady_tol)
+        if self._schedule is not None:  # steady_state: converged again, after a gap?
+            self._steady = converged(P_before, kf.P, K_before, kf.K,
+                                     self._config.steady_state_tol)
         return "accepted"
 
     def predict_position(self, tau_s: float) -> np.ndarray:
