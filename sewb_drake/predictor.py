@@ -170,10 +170,12 @@ class ConstantAccelerationFilter:
     ``update`` from P0 (:func:`gain_schedule`), until they converge: by default until an
     update leaves P as it was, to the bit (after 139-177 updates, 1.4-1.8 s, for the
     scenarios' settings and the defaults), from which on every later P and K are the same. A track's
-    update k after its reset takes filterpy's ``predict_steadystate`` and
-    ``update_steadystate`` (x only) with the schedule's K: the same arithmetic on x as
-    the full filter's, so the same numbers to the bit, in 22 instead of 74 us here;
-    after the schedule, its last K (the steady state, also the full filter to the bit).
+    update k after its reset is the arithmetic of filterpy's ``predict_steadystate`` and
+    ``update_steadystate`` on x (x = F x, then x + K (z - H x), with the schedule's K;
+    the same numpy calls, without their copies of what else they keep): the same
+    arithmetic on x as the full filter's, so the same numbers to the bit, in about 12
+    instead of 74 us here; after the schedule, its last K (the steady state, also the
+    full filter to the bit).
     A period without an accepted measurement (missing, non-finite, or gated out) leaves
     the schedule: the full ``predict`` from the schedule's P, and the full filter until
     it converges again (then :attr:`steady`) or the next reset. ``steady_state_tol`` > 0
@@ -234,7 +236,9 @@ class ConstantAccelerationFilter:
 
     @property
     def kalman_filter(self) -> KalmanFilter:
-        """The underlying filterpy filter (x has shape (9, 1))."""
+        """The underlying filterpy filter (x has shape (9, 1)). Its x, P and K are the
+        track's; on the schedule and in the steady state its other attributes (y, z,
+        x_prior, x_post, ...) are not kept up to date."""
         return self._kf
 
     @property
@@ -320,8 +324,8 @@ class ConstantAccelerationFilter:
             return "no_measurement" if z is None else "rejected_nonfinite"
         x_before, P_before = kf.x, kf.P
         x_only = self._steady or self._step >= 0  # P is the schedule's, or converged
-        if x_only:
-            kf.predict_steadystate()  # x only (a new array: x_before is kept)
+        if x_only:  # filterpy's predict_steadystate (no control input): x only
+            kf.x = np.dot(kf.F, x_before)  # a new array: x_before is kept
         else:
             kf.predict()
         px, py, pz = kf.x[0:3, 0].tolist()
@@ -337,12 +341,12 @@ class ConstantAccelerationFilter:
         zc[1, 0] = z1
         zc[2, 0] = z2
         if self._steady:
-            kf.update_steadystate(zc)
+            self._update_x(zc)
             return "accepted"
         if self._step >= 0:  # update k + 1 since the reset: the schedule's K and P
             k, schedule = self._step, self._schedule
             kf.K, kf.P = schedule.K[k], schedule.P[k]
-            kf.update_steadystate(zc)
+            self._update_x(zc)
             self._step = k + 1
             if self._step == len(schedule.K):  # its end: steady, or the full filter
                 self._steady = schedule.converged
@@ -354,6 +358,13 @@ class ConstantAccelerationFilter:
             self._steady = converged(P_before, kf.P, K_before, kf.K,
                                      self._config.steady_state_tol)
         return "accepted"
+
+    def _update_x(self, z: np.ndarray) -> None:
+        """filterpy's ``update_steadystate`` of x with measurement z (3, 1): x + K (z - H x),
+        the same numpy calls in the same order (so the same bits), without what it keeps
+        besides x (y, a deep copy of z, x_post, P_post): 3 instead of 25 us here."""
+        kf = self._kf
+        kf.x = kf.x + np.dot(kf.K, z - np.dot(kf.H, kf.x))
 
     def predict_position(self, tau_s: float) -> np.ndarray:
         """Closed-form constant-acceleration extrapolation p + v tau + a tau^2 / 2 [m]."""
