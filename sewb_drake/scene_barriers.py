@@ -97,7 +97,9 @@ def softmin_delta(config: ControllerConfig, m_arm: int) -> float:
 
 def _assemble(d, grad, nhat_W, v_pairs, counts, index, p_WO, arm, margin: float,
               num_spheres: int) -> Barriers:
-    """The barrier objects from the sorted pairs (:func:`_sort_pairs`' outputs)."""
+    """The barrier objects from the sorted pairs (:func:`_sort_pairs`' outputs). ``d``,
+    ``grad``, ``nhat_W``, ``v_pairs`` and ``p_WO`` are read by pair index only: arrays over
+    the pairs, or lists of their rows."""
 
     def barrier(k: int, i: int, j: int) -> BaseBarrier:
         # A static obstacle is where it is now; a sphere whose prediction left the cut-off
@@ -119,7 +121,21 @@ def _assemble(d, grad, nhat_W, v_pairs, counts, index, p_WO, arm, margin: float,
 @numba.njit(cache=True)
 def _sort_pairs(part, obstacle, predicted, distance, grad, p_WC, nhat_W, v_pairs,
                 num_spheres, margin, z, m_arm, delta_s):
-    """The barriers' pairs, in one loop. Returns (counts, index, p_WO, arm):
+    """:func:`_sort_pairs_into` into new arrays; returns (counts, index, p_WO, arm)."""
+    P, nu = distance.shape[0], grad.shape[1]
+    counts, index = np.zeros(3, np.int64), np.empty((6, obstacle.max() + 1), np.int64)
+    p_WO, arm = np.empty((P, 3)), np.zeros(3 + 2 * nu)
+    _sort_pairs_into(part, obstacle, predicted, distance, grad, p_WC, nhat_W, v_pairs,
+                     num_spheres, margin, z, m_arm, delta_s, counts, index, p_WO, arm)
+    return counts, index, p_WO, arm
+
+
+@numba.njit(cache=True)
+def _sort_pairs_into(part, obstacle, predicted, distance, grad, p_WC, nhat_W, v_pairs,
+                     num_spheres, margin, z, m_arm, delta_s, counts, index, p_WO, arm):
+    """The barriers' pairs, in one loop, into (counts, index, p_WO, arm), the first P rows
+    of p_WO; ``index`` has a column per obstacle index at least, arm is written only when
+    there are arm pairs (counts[2] > 0):
 
     - ``index`` (6 x obstacles): per obstacle k, rows 2-5 its closest base pair now and at
       the predicted position, its closest pair of any part now and predicted (-1: none);
@@ -131,10 +147,7 @@ def _sort_pairs(part, obstacle, predicted, distance, grad, p_WC, nhat_W, v_pairs
       at the predicted positions (statics where they are).
     """
     P, nu = distance.shape[0], grad.shape[1]
-    index = np.full((6, obstacle.max() + 1), -1, np.int64)
-    p_WO = np.empty((P, 3))
-    arm = np.zeros(3 + 2 * nu)
-    counts = np.zeros(3, np.int64)
+    index[:] = -1
     n_base = n_any = n_now = n_future = 0
     arm_now = np.empty(P, np.int64)
     arm_future = np.empty(P, np.int64)
@@ -164,7 +177,7 @@ def _sort_pairs(part, obstacle, predicted, distance, grad, p_WC, nhat_W, v_pairs
                 n_future += 1
     counts[0], counts[1], counts[2] = n_base, n_any, n_now
     if n_now == 0:
-        return counts, index, p_WO, arm
+        return
     d = np.empty(n_now)
     g = np.empty((n_now, nu))
     dh_dd = np.empty(n_now)
@@ -191,7 +204,6 @@ def _sort_pairs(part, obstacle, predicted, distance, grad, p_WC, nhat_W, v_pairs
             d[j] = distance[i] - margin
             g[j] = grad[i]
         arm_barrier_into(d, g, z, m_arm, delta_s, arm[3 + nu:], np.empty(n_future))
-    return counts, index, p_WO, arm
 
 
 class PairBarriers:
@@ -208,6 +220,18 @@ class PairBarriers:
         rows = len(self._outputs[0])  # the most pairs there can be
         self._grad = np.zeros((rows, NU))
         self._v_pairs = np.zeros((rows, 3))
+        # _sort_pairs_into's outputs
+        self._counts = np.zeros(3, np.int64)
+        self._index = np.zeros((6, world.num_spheres + world.num_static), np.int64)
+        self._p_WO = np.zeros((rows, 3))
+        self._arm = np.zeros(3 + 2 * NU)
+        # What _assemble takes a row of, as lists of row views (a list's item instead of a
+        # new view of the array for each), and per pair count the PairSet and the
+        # gradients' and velocities' views: the arrays are the same at every call.
+        distance, nhat_W = self._outputs[3], self._outputs[6]
+        self._rows = tuple(list(a) for a in (self._grad, nhat_W, self._v_pairs, self._p_WO))
+        self._views = [(PairSet(*(a[:n] for a in self._outputs)), self._grad[:n],
+                        self._v_pairs[:n], distance[:n]) for n in range(rows + 1)]
         self._num_spheres, self._margin = world.num_spheres, config.safety_margin_m
         # _sort_pairs' parameters
         self._params = (self._num_spheres, self._margin, config.softmin_z, m_arm,
@@ -225,38 +249,40 @@ class PairBarriers:
         (P x 3), the barriers) for the robot at q (10), the spheres at p and pred (n x 3,
         non-finite ones out of the scene), ``v_obstacles`` per obstacle (n + statics, 3)."""
         self._world.obstacle_poses(p, pred)
-        n, counts, index, p_WO, arm = _pair_barriers(
+        n = _pair_barriers(
             *self._outputs, kin.J_u, kin.p_axle, kin.heading, kin.p_WE, v_obstacles, p, pred,
-            self._world.pole_of, self._grad, self._v_pairs, *self._params,
-            np.ascontiguousarray(q, dtype=float), *self._kernel, self._used, cutoff)
-        pairs = PairSet(*(a[:n] for a in self._outputs))
-        grad, v_pairs = self._grad[:n], self._v_pairs[:n]
+            self._world.pole_of, self._grad, self._v_pairs, *self._params, self._counts,
+            self._index, self._p_WO, self._arm, np.ascontiguousarray(q, dtype=float),
+            *self._kernel, self._used, cutoff)
+        pairs, grad, v_pairs, distance = self._views[n]
         if n == 0:
             return pairs, grad, v_pairs, Barriers([], None)
-        return pairs, grad, v_pairs, _assemble(pairs.distance, grad, pairs.nhat_W, v_pairs,
-                                               counts, index, p_WO, arm, self._margin,
-                                               self._num_spheres)
+        grad_rows, nhat_rows, v_rows, p_WO_rows = self._rows
+        return pairs, grad, v_pairs, _assemble(distance.tolist(), grad_rows, nhat_rows, v_rows,
+                                               self._counts, self._index, p_WO_rows, self._arm,
+                                               self._margin, self._num_spheres)
 
 
 @numba.njit(cache=True)
 def _pair_barriers(part, obstacle, predicted, distance, joints, p_WC, nhat_W, J_u, p_axle,
                    heading, p_WE, v_obstacles, p_spheres, p_predicted, pole_of, grad, v_pairs,
-                   num_spheres, margin, z, m_arm, delta_s, q, *kernel):
+                   num_spheres, margin, z, m_arm, delta_s, counts, index, p_WO, arm, q,
+                   *kernel):
     """:class:`PairBarriers`' call: ``pairs_into(q, *kernel)``, which writes the pairs into
     the first n rows of ``part`` ... ``nhat_W`` (PrimitiveDistances.output_arrays, among
-    its arrays), then _gradient_rows, pair_velocities_into and _sort_pairs on them;
-    returns (n, _sort_pairs' outputs), empty ones when n = 0."""
+    its arrays), then _gradient_rows, pair_velocities_into and _sort_pairs_into (into
+    counts, index, p_WO and arm) on them; returns n (when 0, nothing but the pairs is
+    written)."""
     n = pairs_into(q, *kernel)
     if n == 0:
-        return (n, np.zeros(3, np.int64), np.zeros((6, 0), np.int64), np.zeros((0, 3)),
-                np.zeros(3 + 2 * grad.shape[1]))
+        return n
     _gradient_rows(J_u, p_axle, heading, p_WE, p_WC[:n], nhat_W[:n], joints[:n], grad[:n])
     pair_velocities_into(obstacle[:n], predicted[:n], p_WC[:n], distance[:n], nhat_W[:n],
                          v_obstacles, p_spheres, p_predicted, True, pole_of, v_pairs[:n])
-    counts, index, p_WO, arm = _sort_pairs(
-        part[:n], obstacle[:n], predicted[:n], distance[:n], grad[:n], p_WC[:n], nhat_W[:n],
-        v_pairs[:n], num_spheres, margin, z, m_arm, delta_s)
-    return n, counts, index, p_WO, arm
+    _sort_pairs_into(part[:n], obstacle[:n], predicted[:n], distance[:n], grad[:n], p_WC[:n],
+                     nhat_W[:n], v_pairs[:n], num_spheres, margin, z, m_arm, delta_s, counts,
+                     index, p_WO, arm)
+    return n
 
 
 def compile_barriers(config: ControllerConfig) -> None:
