@@ -127,7 +127,9 @@ class SewbPolicy:
                       self._x, self._counts)
         _out_of_reach(self.problem.A, self.problem.lower, self.problem.lb, self.problem.ub, 0,
                       self._row_family, np.zeros(1, bool), FEASIBILITY_TOL)
-        self.last_failure: tuple[NoSolutionFound, QpProblem] | None = None  # for diagnosis
+        # the last failure (for diagnosis, see last_failure) and its problem's numbers
+        self._failure: NoSolutionFound | None = None
+        self._failure_problem = QpProblem.allocate(nx, self.problem.num_rows)
 
     def rows(self, tick: Tick) -> list[Rows]:
         return [f.compute_qp_inequalities(tick) for f in self.families]
@@ -266,14 +268,32 @@ class SewbPolicy:
             status = e.status
         return Outcome(np.zeros(NU), Fallback.STOP, status, {}, self._num_used)
 
+    @property
+    def last_failure(self) -> tuple[NoSolutionFound, QpProblem] | None:
+        """The last failure and a copy of its problem, for diagnosis (None: no failure
+        yet); each read is a copy of its own."""
+        if self._failure is None:
+            return None
+        p = self._failure_problem
+        return self._failure, dc.replace(
+            p, **{f.name: getattr(p, f.name).copy() for f in dc.fields(p)})
+
     def _keep_failure(self, error: NoSolutionFound, p: QpProblem) -> None:
-        """The last failure and a copy of its problem, for diagnosis. The error is kept
-        without its traceback: its frames reach the Drake update that called the policy,
-        and would keep that update's Context and DiscreteValues wrappers alive past the
-        simulator that owns them (a use after free: a later controller built in the same
-        process crashed)."""
-        self.last_failure = (error.with_traceback(None), dc.replace(
-            p, **{f.name: getattr(p, f.name).copy() for f in dc.fields(p)}))
+        """Keeps the failure and its problem's numbers (copied into arrays of the policy's
+        own: a fallback tick's copy is 7 array copies, not 7 new arrays and a problem).
+        The error is kept without its traceback: its frames reach the Drake update that
+        called the policy, and would keep that update's Context and DiscreteValues
+        wrappers alive past the simulator that owns them (a use after free: a later
+        controller built in the same process crashed)."""
+        self._failure = error.with_traceback(None)
+        kept = self._failure_problem  # p is self.problem: the same shapes
+        np.copyto(kept.H, p.H)
+        np.copyto(kept.f, p.f)
+        np.copyto(kept.lb, p.lb)
+        np.copyto(kept.ub, p.ub)
+        np.copyto(kept.A, p.A)
+        np.copyto(kept.lower, p.lower)
+        np.copyto(kept.upper, p.upper)
 
     def _active(self, p: QpProblem, x: np.ndarray, margin: np.ndarray) -> dict[str, int]:
         """Rows at their bound per family (a soft ACI row counts while it is relaxed too)."""

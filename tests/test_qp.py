@@ -523,6 +523,16 @@ def test_policy_keeps_a_failed_solve_without_its_frames(kin_eval):
     assert "out of reach" not in error.status  # a solve failed, it was not the bounds
     assert error.__traceback__ is None and error.__context__ is None
     assert problem is not policy.problem
+    np.testing.assert_array_equal(problem.A, policy.problem.A)  # the failed problem's numbers
+    np.testing.assert_array_equal(problem.lower, policy.problem.lower)
+    # a later tick that solves (no rows) rewrites the policy's problem, not the kept one
+    assert policy(Tick(kin=kin, barriers=Barriers([], None), u_d=np.zeros(NU),
+                       memory=Memory(np.zeros(2), np.zeros(NU)))).fallback == Fallback.NONE
+    assert not np.array_equal(policy.problem.A, problem.A)
+    again = policy.last_failure[1]
+    assert again is not problem
+    np.testing.assert_array_equal(again.A, problem.A)
+    np.testing.assert_array_equal(again.lower, problem.lower)
 
 
 def test_policy_goes_to_the_brake_without_solving_when_a_cbf_row_is_out_of_reach(kin_eval):
