@@ -283,29 +283,57 @@ class SoftBrakeSolver:
         self._p.A[:, n:] = np.eye(m)
         self._p.lb[n:] = 0.0
         self._ones = np.ones(m)
+        self._all_rows = np.arange(m)
         self.last_status = ""
+        # compiled (or loaded from numba's cache) here, not in the first fallback tick
+        _soft_rows(self._p.A[:, :n].copy(), np.full(m, -INF), self._all_rows, self._ones,
+                   np.zeros((m, n + m)), np.zeros(m), np.zeros(n + m), n)
 
     def solve(self, p: QpProblem, row_weight: np.ndarray | None = None,
-              base_box: tuple[float, float, float, float] | None = None) -> np.ndarray:
+              base_box: tuple[float, float, float, float] | None = None,
+              rows: np.ndarray | None = None, ub: np.ndarray | None = None) -> np.ndarray:
         """``row_weight`` (m,) scales rows (A and lower alike): the same constraint, its
         violation costing that much more. ``base_box`` (v_lo, v_hi, omega_lo, omega_hi)
-        narrows the bounds of x_0 and x_1 (the base's inputs) to it, within p's."""
+        narrows the bounds of x_0 and x_1 (the base's inputs) to it, within p's.
+        ``rows``: the rows of p to take, in their order (int array; None: all of them),
+        weighted by row_weight's first len(rows) entries; the problem is the same as one
+        whose first rows are these and whose others are unused. ``ub`` (n,): x's upper
+        bounds instead of p's."""
         n, q = self._n, self._p
         w = self._ones if row_weight is None else row_weight
-        q.lb[:n], q.ub[:n] = p.lb, p.ub
+        q.lb[:n], q.ub[:n] = p.lb, p.ub if ub is None else ub
         if base_box is not None:
             v_lo, v_hi, w_lo, w_hi = base_box
             q.lb[0], q.ub[0] = max(q.lb[0], v_lo), min(q.ub[0], v_hi)
             q.lb[1], q.ub[1] = max(q.lb[1], w_lo), min(q.ub[1], w_hi)
             if not (q.lb[0] <= q.ub[0] and q.lb[1] <= q.ub[1]):  # then: stop
                 raise NoSolutionFound(self.name, f"base box {base_box} outside the bounds")
-        used = p.lower > -INF / 2
-        np.multiply(p.A, w[:, None], out=q.A[:, :n])
-        q.lower[:] = np.where(used, p.lower * w, -INF)
-        q.ub[n:] = np.where(used, INF, 0.0)  # unused rows: no slack
+        _soft_rows(p.A, p.lower, self._all_rows if rows is None else rows, w, q.A, q.lower,
+                   q.ub, n)
         x = self._inner.solve(q)
         self.last_status = self._inner.last_status
         return np.clip(x[:n], q.lb[:n], q.ub[:n])
+
+
+@numba.njit(cache=True)
+def _soft_rows(A, lower, rows, w, qA, q_lower, q_ub, n):
+    """The soft brake's rows: row i of q is row rows[i] of (A, lower) scaled by w[i], for i
+    < len(rows), the others unused; a used row (finite lower bound) gets its slack (upper
+    bound +inf), an unused one none (0)."""
+    k = rows.shape[0]
+    for i in range(qA.shape[0]):
+        used = False
+        if i < k:
+            r = rows[i]
+            for j in range(n):
+                qA[i, j] = A[r, j] * w[i]
+            used = lower[r] > -INF / 2
+            q_lower[i] = lower[r] * w[i] if used else -INF
+        else:
+            for j in range(n):
+                qA[i, j] = 0.0
+            q_lower[i] = -INF
+        q_ub[n + i] = INF if used else 0.0
 
 
 def solve_checked(solver, p: QpProblem, tol: float = 1e-6) -> np.ndarray:

@@ -101,6 +101,8 @@ class SewbPolicy:
         self.problem.lb[NU:] = self.problem.ub[NU:] = 0.0
         self._solver = make_solver(config.solver, nx, self.problem.num_rows)
         self._soft = SoftBrakeSolver(nx, self.problem.num_rows)
+        self._soft_ub = self.problem.ub.copy()  # the soft brake's: no slack columns open
+        self._soft_ub[NU:] = 0.0
         self._urgency = np.ones(self.problem.num_rows)  # row weights of the soft brake
         self._num_used = 0  # rows used by the last build_qp, from row 0
         self._layout: tuple = ()  # (family, rows) per block of the last build_qp
@@ -255,18 +257,21 @@ class SewbPolicy:
                 tick.memory.brake_ticks[0] = 0.0
                 return Outcome(x[:NU], fallback, self._solver.last_status,
                                self._active(p, x, margin), self._num_used, slack)
+        # The soft brake: the rows built last (the full QP's, or the CBF-only fallback's)
+        # but the directional ones, in their order, with no slack columns of the primary
+        # QP: the problem the build without the directional families gives, without that
+        # build (and the slack columns' rewrites it and the next tick's build would make).
         skip = ARM_DIRECTIONAL + BASE_DIRECTIONAL
-        p = self.build_qp(tick, blocks, skip)
+        rows = np.flatnonzero(~self._directional[self._row_family[:self._num_used]])
         tick.memory.brake_ticks[0] += 1.0
         arc = self.escape.bounds(tick) if self.escape is not None else None
         try:
-            x = self._soft.solve(p, self._row_urgency(blocks, skip), arc)
-            return Outcome(x[:NU], Fallback.SOFT_BRAKE, self._soft.last_status, {},
-                           self._num_used,
+            x = self._soft.solve(p, self._row_urgency(blocks, skip), arc, rows, self._soft_ub)
+            return Outcome(x[:NU], Fallback.SOFT_BRAKE, self._soft.last_status, {}, len(rows),
                            escape_arc=int(tick.memory.escape_arc[0]) if arc is not None else 0)
         except NoSolutionFound as e:
             status = e.status
-        return Outcome(np.zeros(NU), Fallback.STOP, status, {}, self._num_used)
+        return Outcome(np.zeros(NU), Fallback.STOP, status, {}, len(rows))
 
     @property
     def last_failure(self) -> tuple[NoSolutionFound, QpProblem] | None:

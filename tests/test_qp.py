@@ -606,6 +606,43 @@ def test_braking_fallback_with_urgency_spares_the_nearer_threat(kin_eval):
         assert np.all(np.isfinite(out.u)) and np.all(np.abs(out.u) <= LIMITS.u_max + 1e-12)
 
 
+@pytest.mark.parametrize("seed", range(4))
+def test_soft_brake_takes_the_rows_built_but_the_directional_ones(kin_eval, seed):
+    """A tick with a base row out of reach goes to the soft brake, which takes the rows
+    of the build it has (the full QP's) but the directional ones, in their order: its
+    command is, to the bit, that of the soft brake on a build without the directional
+    families (the problem as it was made before), and so is its row count."""
+    from sewb_drake.constraints import ARM_DIRECTIONAL, BASE_DIRECTIONAL
+
+    rng = np.random.default_rng(40 + seed)
+    skip = ARM_DIRECTIONAL + BASE_DIRECTIONAL
+    kin = kin_eval(_q_home(0.3 * seed, -0.2 * seed, 0.5 * seed))
+    bars = _hand_made_barriers(kin, rng)
+    grad = np.zeros(NU)
+    grad[0] = -1.0  # -u_0 >= 4: out of reach (|u_0| <= 1.5)
+    bars.base.append(BaseBarrier(obstacle=1, h=-2.0, grad=grad, grad_predicted=grad.copy(),
+                                 nhat_W=np.array([-1.0, 0.0, 0.0]),
+                                 p_WO=kin.p_axle + [0.5, 0.0, 0.2], v_obstacle=np.zeros(3)))
+    u_d = rng.uniform(-1.0, 1.0, NU) * LIMITS.u_max
+
+    def tick():
+        return Tick(kin=kin, barriers=bars, u_d=u_d, memory=Memory(np.zeros(2), np.zeros(NU)))
+
+    policy = SewbPolicy(config=CONFIG, limits=LIMITS, num_obstacles=2)
+    out = policy(tick())
+    assert out.fallback == Fallback.SOFT_BRAKE
+    ref = SewbPolicy(config=CONFIG, limits=LIMITS, num_obstacles=2)
+    t = tick()
+    blocks = ref.rows(t)
+    assert any(b.family in skip and len(b.h) for b in blocks)  # rows to leave out
+    p = ref.build_qp(t, blocks, skip)
+    ref_ub = p.ub.copy()
+    x = ref._soft.solve(p, ref._row_urgency(blocks, skip))
+    np.testing.assert_array_equal(out.u, x[:NU])
+    assert out.num_rows == ref._num_used
+    np.testing.assert_array_equal(policy._soft_ub, ref_ub)  # no slack column open
+
+
 def test_soft_brake_row_weights_scale_the_violation_not_the_rows():
     """Two rows that cannot both hold (x >= 1 and x <= -1, i.e. -x >= 1): equal weights
     split the violation, a heavier row is violated less; a feasible problem's answer does
