@@ -173,9 +173,9 @@ class ConstantAccelerationFilter:
     update k after its reset is the arithmetic of filterpy's ``predict_steadystate`` and
     ``update_steadystate`` on x (x = F x, then x + K (z - H x), with the schedule's K;
     the same numpy calls, without their copies of what else they keep): the same
-    arithmetic on x as the full filter's, so the same numbers to the bit, in about 12
-    instead of 74 us here; after the schedule, its last K (the steady state, also the
-    full filter to the bit).
+    arithmetic on x as the full filter's, so the same numbers to the bit (a step in the
+    tick here: 22 us, against 45 us with filterpy's two calls); after the schedule, its
+    last K (the steady state, also the full filter to the bit).
     A period without an accepted measurement (missing, non-finite, or gated out) leaves
     the schedule: the full ``predict`` from the schedule's P, and the full filter until
     it converges again (then :attr:`steady`) or the next reset. ``steady_state_tol`` > 0
@@ -362,7 +362,7 @@ class ConstantAccelerationFilter:
     def _update_x(self, z: np.ndarray) -> None:
         """filterpy's ``update_steadystate`` of x with measurement z (3, 1): x + K (z - H x),
         the same numpy calls in the same order (so the same bits), without what it keeps
-        besides x (y, a deep copy of z, x_post, P_post): 3 instead of 25 us here."""
+        besides x (y, a deep copy of z, x_post, P_post): 9 instead of 25 us in the tick here."""
         kf = self._kf
         kf.x = kf.x + np.dot(kf.K, z - np.dot(kf.H, kf.x))
 
