@@ -163,23 +163,82 @@ def choose_arc(stay: float, clearance: np.ndarray, locked: int) -> int:
     return best
 
 
+# What _obstacle_track makes of each obstacle
+_NONE = 0  # not read: skipped, not in the scene, or a rigid pole's tip (its shaft's)
+_BALL = 1  # a ball: its centre at each sample
+_RIGID = 2  # a pole read as a rigid body (the marker): its marker and marker-to-tip
+_SHAFT = 3  # a shaft read end to end (the marker): from p, v, a at each sample and arc
+
+
 @numba.njit(cache=True)
 def _clearances(arcs, out, x0, y0, phi0, offset, R, top, p, v, a, radius, shaft_tip, rigid,
                 skip, cylinders, boxes, grown, horizon):
     """Every arc's C into ``out``, and C_0 (standing, the moving obstacles alone): one
-    compiled call, not one per arc (each call unboxes sixteen arguments)."""
+    compiled call, not one per arc (each call unboxes sixteen arguments); the obstacles'
+    motion, the same for every arc, once (_obstacle_track)."""
     grad = np.empty(2)  # scratch of the distance to a box
+    kind, track = _obstacle_track(p, v, a, radius, shaft_tip, rigid, skip, horizon)
     for i in range(arcs.shape[0]):
-        out[i] = _arc_clearance(arcs[i, 0], arcs[i, 1], x0, y0, phi0, offset, R, top, p, v,
-                                a, radius, shaft_tip, rigid, skip, cylinders, boxes, grown,
-                                horizon, True, grad)
-    return _arc_clearance(0.0, 0.0, x0, y0, phi0, offset, R, top, p, v, a, radius, shaft_tip,
-                          rigid, skip, cylinders, boxes, grown, horizon, False, grad)
+        out[i] = _arc_clearance_on(arcs[i, 0], arcs[i, 1], x0, y0, phi0, offset, R, top, p,
+                                   v, a, radius, shaft_tip, cylinders, boxes, grown, horizon,
+                                   True, grad, kind, track)
+    return _arc_clearance_on(0.0, 0.0, x0, y0, phi0, offset, R, top, p, v, a, radius,
+                             shaft_tip, cylinders, boxes, grown, horizon, False, grad, kind,
+                             track)
 
 
 @numba.njit(cache=True)
 def _arc_clearance(v_base, w_base, x0, y0, phi0, offset, R, top, p, v, a, radius, shaft_tip,
                    rigid, skip, cylinders, boxes, grown, horizon, with_statics, grad):
+    """C of one arc (v_base, w_base) [m]: the least distance of the deck, driven along it,
+    to the obstacles (and, ``with_statics``, the statics' outlines) over the horizon."""
+    kind, track = _obstacle_track(p, v, a, radius, shaft_tip, rigid, skip, horizon)
+    return _arc_clearance_on(v_base, w_base, x0, y0, phi0, offset, R, top, p, v, a, radius,
+                             shaft_tip, cylinders, boxes, grown, horizon, with_statics, grad,
+                             kind, track)
+
+
+@numba.njit(cache=True)
+def _obstacle_track(p, v, a, radius, shaft_tip, rigid, skip, horizon):
+    """(kind (n,), track (SAMPLES, n, 6)): what the clearance reads of each obstacle k
+    (_NONE, _BALL, _RIGID, _SHAFT) and, at sample i (tau = horizon (i + 1) / SAMPLES), a
+    ball's centre (x, y, z; z not below its radius), a rigid pole's marker m and
+    marker-to-tip e (m, e). The obstacles move the same whatever the deck does: this is
+    worked out once for every arc."""
+    n = p.shape[0]
+    kind = np.zeros(n, np.int64)
+    track = np.zeros((SAMPLES, n, 6))
+    for k in range(n):
+        tip = shaft_tip[k]
+        if skip[k] or (tip < 0 and rigid[k]):  # a rigid pole's tip is its shaft's
+            continue
+        if tip < 0:
+            if p[k, 2] > PARKED_BELOW_M:  # else not in the scene (parked), or not finite
+                kind[k] = _BALL
+        elif not rigid[k]:
+            kind[k] = _SHAFT
+        elif _rigid_pose(p[tip], v[tip], p[k], v[k], 0.0, track[0, k]):  # else not in it
+            kind[k] = _RIGID
+    for i in range(1, SAMPLES + 1):  # from the first sample on: tau = 0 is the same for all
+        tau = horizon * i / SAMPLES
+        h = 0.5 * tau * tau
+        for k in range(n):
+            g = track[i - 1, k]
+            if kind[k] == _BALL:  # as _point
+                g[0] = p[k, 0] + v[k, 0] * tau + a[k, 0] * h
+                g[1] = p[k, 1] + v[k, 1] * tau + a[k, 1] * h
+                g[2] = max(p[k, 2] + v[k, 2] * tau + a[k, 2] * h, radius[k])
+            elif kind[k] == _RIGID:
+                tip = shaft_tip[k]
+                _rigid_pose(p[tip], v[tip], p[k], v[k], tau, g)
+    return kind, track
+
+
+@numba.njit(cache=True)
+def _arc_clearance_on(v_base, w_base, x0, y0, phi0, offset, R, top, p, v, a, radius,
+                      shaft_tip, cylinders, boxes, grown, horizon, with_statics, grad, kind,
+                      track):
+    """:func:`_arc_clearance` with the obstacles' track (:func:`_obstacle_track`) given."""
     best = math.inf
     n = p.shape[0]
     for i in range(1, SAMPLES + 1):  # from the first sample on: tau = 0 is the same for all
@@ -196,16 +255,17 @@ def _arc_clearance(v_base, w_base, x0, y0, phi0, offset, R, top, p, v, a, radius
         if with_statics:
             best = min(best, _static_distance(bx, by, cylinders, boxes, grown, grad))
         for k in range(n):
-            if skip[k]:
+            c = kind[k]
+            if c == _NONE:
+                continue
+            if c == _BALL:
+                best = min(best, _at(track[i - 1, k, 0], track[i - 1, k, 1],
+                                     track[i - 1, k, 2], bx, by, R, top, radius[k]))
                 continue
             tip = shaft_tip[k]
-            if tip < 0:
-                if not rigid[k]:  # a rigid pole's tip is its shaft's
-                    best = min(best, _point(p[k], v[k], a[k], tau, bx, by, R, top, radius[k]))
-                continue
-            if rigid[k]:
-                best = min(best, _rigid_shaft(p[tip], v[tip], p[k], v[k], tau, bx, by, R, top,
-                                              radius[tip], radius[k]))
+            if c == _RIGID:
+                best = min(best, _rigid_distance(track, i - 1, k, bx, by, R, top, radius[tip],
+                                                 radius[k]))
                 continue
             # a shaft (tip to marker): its point nearest the deck's axis on the floor plan,
             # and its two ends (a steep shaft's lower end can be nearer the deck's top)
@@ -225,18 +285,28 @@ def _arc_clearance(v_base, w_base, x0, y0, phi0, offset, R, top, p, v, a, radius
 
 @numba.njit(cache=True)
 def _rigid_shaft(pt, vt, pe, ve, tau, bx, by, R, top, r_tip, r_shaft):
-    """Distance [m] of a pole read as a rigid body to the deck at tau: its marker (the
-    hands) at pe + ve tau, the shaft r = pt - pe turning at omega = r x (vt - ve) / |r|^2
-    about it and growing at r_hat . (vt - ve); the tip a ball of radius r_tip, the shaft's
-    point nearest the deck's axis on the floor plan and the marker r_shaft ones. inf for a
-    pole not in the scene: an end parked far below, or not finite, or its velocity."""
-    if not (pt[2] > PARKED_BELOW_M and pe[2] > PARKED_BELOW_M):
+    """Distance [m] of a pole read as a rigid body to the deck at tau (:func:`_rigid_pose`,
+    :func:`_rigid_distance`); inf for a pole not in the scene."""
+    g = np.empty((1, 1, 6))
+    if not _rigid_pose(pt, vt, pe, ve, tau, g[0, 0]):
         return math.inf
+    return _rigid_distance(g, 0, 0, bx, by, R, top, r_tip, r_shaft)
+
+
+@numba.njit(cache=True)
+def _rigid_pose(pt, vt, pe, ve, tau, out):
+    """A pole read as a rigid body at tau: its marker (the hands) at pe + ve tau, the shaft
+    r = pt - pe turning at omega = r x (vt - ve) / |r|^2 about it and growing at
+    r_hat . (vt - ve). Writes (marker m, marker-to-tip e) into ``out`` (6); False (out not
+    written) for a pole not in the scene: an end parked far below, or not finite, or its
+    velocity."""
+    if not (pt[2] > PARKED_BELOW_M and pe[2] > PARKED_BELOW_M):
+        return False
     r0, r1, r2 = pt[0] - pe[0], pt[1] - pe[1], pt[2] - pe[2]
     u0, u1, u2 = vt[0] - ve[0], vt[1] - ve[1], vt[2] - ve[2]
     length2 = r0 * r0 + r1 * r1 + r2 * r2
     if not length2 > 1e-6:
-        return math.inf
+        return False
     length = math.sqrt(length2)
     w0 = (r1 * u2 - r2 * u1) / length2
     w1 = (r2 * u0 - r0 * u2) / length2
@@ -245,7 +315,7 @@ def _rigid_shaft(pt, vt, pe, ve, tau, bx, by, R, top, r_tip, r_shaft):
     w = math.sqrt(w0 * w0 + w1 * w1 + w2 * w2)
     if not (math.isfinite(w) and math.isfinite(grow) and math.isfinite(ve[0])
             and math.isfinite(ve[1]) and math.isfinite(ve[2])):
-        return math.inf  # a velocity not known: not in the scene, as a ball's (_point)
+        return False  # a velocity not known: not in the scene, as a ball's (_point)
     if w > 1e-9:  # Rodrigues: r turned by w tau about w_hat
         k0, k1, k2 = w0 / w, w1 / w, w2 / w
         c, sn = math.cos(w * tau), math.sin(w * tau)
@@ -256,8 +326,18 @@ def _rigid_shaft(pt, vt, pe, ve, tau, bx, by, R, top, r_tip, r_shaft):
     else:
         x0, x1, x2 = r0, r1, r2
     scale = max(length + grow * tau, 0.0) / length
-    m0, m1, m2 = pe[0] + ve[0] * tau, pe[1] + ve[1] * tau, pe[2] + ve[2] * tau
-    e0, e1, e2 = x0 * scale, x1 * scale, x2 * scale  # marker to tip
+    out[0], out[1], out[2] = pe[0] + ve[0] * tau, pe[1] + ve[1] * tau, pe[2] + ve[2] * tau
+    out[3], out[4], out[5] = x0 * scale, x1 * scale, x2 * scale
+    return True
+
+
+@numba.njit(cache=True)
+def _rigid_distance(track, i, k, bx, by, R, top, r_tip, r_shaft):
+    """Distance [m] of a rigid pole posed at track[i, k] = (m, e) (:func:`_rigid_pose`) to
+    the deck: the tip a ball of radius r_tip, the shaft's point nearest the deck's axis on
+    the floor plan and the marker r_shaft ones."""
+    m0, m1, m2 = track[i, k, 0], track[i, k, 1], track[i, k, 2]
+    e0, e1, e2 = track[i, k, 3], track[i, k, 4], track[i, k, 5]
     best = _at(m0 + e0, m1 + e1, max(m2 + e2, r_tip), bx, by, R, top, r_tip)
     best = min(best, _at(m0, m1, max(m2, r_shaft), bx, by, R, top, r_shaft))
     f = _nearest_fraction(bx, by, m0, m1, e0, e1)
