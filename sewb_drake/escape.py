@@ -284,16 +284,6 @@ def _arc_clearance_on(v_base, w_base, x0, y0, phi0, offset, R, top, p, v, a, rad
 
 
 @numba.njit(cache=True)
-def _rigid_shaft(pt, vt, pe, ve, tau, bx, by, R, top, r_tip, r_shaft):
-    """Distance [m] of a pole read as a rigid body to the deck at tau (:func:`_rigid_pose`,
-    :func:`_rigid_distance`); inf for a pole not in the scene."""
-    g = np.empty((1, 1, 6))
-    if not _rigid_pose(pt, vt, pe, ve, tau, g[0, 0]):
-        return math.inf
-    return _rigid_distance(g, 0, 0, bx, by, R, top, r_tip, r_shaft)
-
-
-@numba.njit(cache=True)
 def _rigid_pose(pt, vt, pe, ve, tau, out):
     """A pole read as a rigid body at tau: its marker (the hands) at pe + ve tau, the shaft
     r = pt - pe turning at omega = r x (vt - ve) / |r|^2 about it and growing at

@@ -56,6 +56,7 @@ from sewb_drake.scene_barriers import ArmBarrier, Barriers
 
 FEASIBILITY_TOL = 1e-6
 SOFT_FAMILIES = BASE_DIRECTIONAL + ARM_DIRECTIONAL  # soft with ControllerConfig.aci_soft_weight
+_PROBLEM_FIELDS = tuple(f.name for f in dc.fields(QpProblem))  # H, f, lb, ub, A, ...
 
 
 class Fallback(enum.IntEnum):
@@ -281,7 +282,7 @@ class SewbPolicy:
             return None
         p = self._failure_problem
         return self._failure, dc.replace(
-            p, **{f.name: getattr(p, f.name).copy() for f in dc.fields(p)})
+            p, **{name: getattr(p, name).copy() for name in _PROBLEM_FIELDS})
 
     def _keep_failure(self, error: NoSolutionFound, p: QpProblem) -> None:
         """Keeps the failure and its problem's numbers (copied into arrays of the policy's
@@ -292,13 +293,8 @@ class SewbPolicy:
         controller built in the same process crashed)."""
         self._failure = error.with_traceback(None)
         kept = self._failure_problem  # p is self.problem: the same shapes
-        np.copyto(kept.H, p.H)
-        np.copyto(kept.f, p.f)
-        np.copyto(kept.lb, p.lb)
-        np.copyto(kept.ub, p.ub)
-        np.copyto(kept.A, p.A)
-        np.copyto(kept.lower, p.lower)
-        np.copyto(kept.upper, p.upper)
+        for name in _PROBLEM_FIELDS:
+            np.copyto(getattr(kept, name), getattr(p, name))
 
     def _active(self, p: QpProblem, x: np.ndarray, margin: np.ndarray) -> dict[str, int]:
         """Rows at their bound per family (a soft ACI row counts while it is relaxed too)."""

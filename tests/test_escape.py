@@ -360,7 +360,15 @@ def test_a_rigid_pole_turns_about_its_hands_and_a_stab_runs_along_its_shaft():
     """The tip of a pole turning at omega = |r x v| / |r|^2 about the still hands is at the
     hands + R(omega tau) r; a pole pushed along its shaft grows at that speed. The deck
     placed 1 m beyond that tip, on the line from the hands, is that far from it."""
-    from sewb_drake.escape import _rigid_shaft
+    from sewb_drake.escape import _rigid_distance, _rigid_pose
+
+    def _rigid_shaft(pt, vt, pe, ve, tau, bx, by, R, top, r_tip, r_shaft):
+        """The pole's distance to the deck at tau, as the escape reads it (inf: not in
+        the scene)."""
+        g = np.empty((1, 1, 6))
+        if not _rigid_pose(pt, vt, pe, ve, tau, g[0, 0]):
+            return math.inf
+        return _rigid_distance(g, 0, 0, bx, by, R, top, r_tip, r_shaft)
 
     R = DECK.radius_m
     pe, ve = np.array([0.0, 0.0, 0.25]), np.zeros(3)
