@@ -272,6 +272,11 @@ class ConstantAccelerationFilter:
         return self._steady
 
     @property
+    def schedule(self) -> "GainSchedule | None":
+        """The gain schedule its updates take after a reset (None: the full filter)."""
+        return self._schedule
+
+    @property
     def scheduled(self) -> bool:
         """True while the updates since the reset take the gain schedule's K and P."""
         return self._step >= 0
@@ -443,7 +448,13 @@ class ObstaclePredictor(LeafSystem):
 
     The filters run in a periodic discrete update (period 1/rate_hz, offset 0)
     that reads the input; outputs depend only on state and time (no direct
-    feedthrough). A stale track is re-initialized by the next finite measurement
+    feedthrough). The updates that take the gain schedule's K (or the steady
+    state's) and accept their measurement, most of them, run in one compiled loop
+    over the tracks on the state itself (:func:`_accept_on_schedule`), with the
+    numbers the filterpy filters give (the tests compare them bit for bit); the
+    others go through the filters. Exp 1's update of two tracks, in the tick:
+    p50 96 us through the filters, 29 us so.
+    A stale track is re-initialized by the next finite measurement
     (this is also how a track recovers after a real jump larger than the gate).
     A dropped track is re-acquired by a measurement at least 3 measurement stds
     above ``drop_below_height_m``.
@@ -459,7 +470,11 @@ class ObstaclePredictor(LeafSystem):
     """
 
     def __init__(self, *, num_obstacles: int, config: PredictorConfig,
-                 on_update_ns: typing.Callable[[float, int], None] | None = None):
+                 on_update_ns: typing.Callable[[float, int], None] | None = None,
+                 compiled_schedule: bool = True):
+        """``compiled_schedule``: the updates on the gain schedule (and in the steady state)
+        in one compiled loop over the tracks (:func:`_accept_on_schedule`; the same
+        numbers); False: every update through the tracks' filterpy filters."""
         super().__init__()
         self._on_update_ns = on_update_ns  # called with (t [s], wall time of the update [ns])
         if (
@@ -529,6 +544,19 @@ class ObstaclePredictor(LeafSystem):
         _extrapolate(xd, 0.0, n, self._t_update_index, self._stale, self._horizon,
                      value[:9 * n], value[9 * n:])
         inverse_3x3(np.eye(3))
+        # The compiled loop's model and schedule (None: every update through the filters)
+        self._left = np.ones(n, bool)  # per track: its update is left to its filter
+        schedule = self._filters[0].schedule if n > 0 else None
+        self._batch = None
+        if compiled_schedule and schedule is not None:
+            kf = self._filters[0].kalman_filter
+            self._batch = (kf.F, kf.H, schedule.K, schedule.P, schedule.converged,
+                           float(config.max_jump_m) ** 2, self._stale,
+                           math.nan if self._drop_h is None else self._drop_h)
+            # compiled here, not in the first update; as the input port's Eval gives the
+            # measurements: writable
+            _accept_on_schedule(np.zeros(self._state_size), np.zeros(3 * n), 0.0, n,
+                                self._counters_index, *self._batch, self._left)
 
 
     # ----------------------------------------------------------------- accessors
@@ -567,53 +595,64 @@ class ObstaclePredictor(LeafSystem):
         n = self._n
         if n > 0:
             meas = self._input.Eval(context)
-            c = self._counters_index
-            stale = self._stale
-            drop_h = self._drop_h
-            for i in range(n):
-                b = TRACK_STATE_SIZE * i
-                z = meas[3 * i : 3 * i + 3]
-                z0, z1, z2 = z.tolist()
-                finite = math.isfinite(z0) and math.isfinite(z1) and math.isfinite(z2)
-                none = (not finite) and math.isnan(z0) and math.isnan(z1) and math.isnan(z2)
-                initialized = xd[b + _INITIALIZED] > 0.5
-                if initialized and t - xd[b + _T_LAST_ACCEPT] > stale:
-                    xd[b + _INITIALIZED] = 0.0  # stale: lost track
-                    initialized = False
-                if not initialized:
-                    if none:
-                        continue
-                    if not finite:
-                        xd[c + 1] += 1.0
-                        continue
-                    if drop_h is not None:
-                        threshold = self._reacquire_h if xd[b + _DROPPED] > 0.5 else drop_h
-                        if z2 < threshold:
-                            continue  # cannot (re-)acquire below the height
-                    f = self._filters[i]
-                    f.reset(z)
-                    f.get_state(out=xd[b : b + FILTER_STATE_SIZE])
-                    xd[b + _INITIALIZED] = 1.0
-                    xd[b + _T_LAST_ACCEPT] = t
-                    xd[b + _DROPPED] = 0.0
-                    xd[c + 0] += 1.0
-                    continue
-                f = self._filters[i]
-                f.set_state(xd[b : b + FILTER_STATE_SIZE])
-                verdict = f.step(None if none else z)
-                f.get_state(out=xd[b : b + FILTER_STATE_SIZE])
-                if verdict == "accepted":
-                    xd[b + _T_LAST_ACCEPT] = t
-                    xd[c + 0] += 1.0
-                elif verdict == "rejected_nonfinite":
-                    xd[c + 1] += 1.0
-                elif verdict == "rejected_jump":
-                    xd[c + 2] += 1.0
-                if drop_h is not None and xd[b + 2] < drop_h:
-                    xd[b + _INITIALIZED] = 0.0
-                    xd[b + _DROPPED] = 1.0
-                    xd[c + 3] += 1.0
+            left = self._left
+            if self._batch is not None and _accept_on_schedule(
+                    xd, meas, t, n, self._counters_index, *self._batch, left) == 0:
+                xd[self._t_update_index] = t
+                return  # every track's update taken on the gain schedule
+            if self._batch is None:
+                left[:] = True
+            for i in np.flatnonzero(left).tolist():
+                self._update_track(i, t, xd, meas)
         xd[self._t_update_index] = t
+
+    def _update_track(self, i: int, t: float, xd: np.ndarray, meas: np.ndarray) -> None:
+        """Track i's update through its filterpy filter (loaded from and written back to
+        its block of the state ``xd``), with measurement row i of ``meas``."""
+        b = TRACK_STATE_SIZE * i
+        c = self._counters_index
+        z = meas[3 * i : 3 * i + 3]
+        z0, z1, z2 = z.tolist()
+        finite = math.isfinite(z0) and math.isfinite(z1) and math.isfinite(z2)
+        none = (not finite) and math.isnan(z0) and math.isnan(z1) and math.isnan(z2)
+        initialized = xd[b + _INITIALIZED] > 0.5
+        if initialized and t - xd[b + _T_LAST_ACCEPT] > self._stale:
+            xd[b + _INITIALIZED] = 0.0  # stale: lost track
+            initialized = False
+        drop_h = self._drop_h
+        if not initialized:
+            if none:
+                return
+            if not finite:
+                xd[c + 1] += 1.0
+                return
+            if drop_h is not None:
+                threshold = self._reacquire_h if xd[b + _DROPPED] > 0.5 else drop_h
+                if z2 < threshold:
+                    return  # cannot (re-)acquire below the height
+            f = self._filters[i]
+            f.reset(z)
+            f.get_state(out=xd[b : b + FILTER_STATE_SIZE])
+            xd[b + _INITIALIZED] = 1.0
+            xd[b + _T_LAST_ACCEPT] = t
+            xd[b + _DROPPED] = 0.0
+            xd[c + 0] += 1.0
+            return
+        f = self._filters[i]
+        f.set_state(xd[b : b + FILTER_STATE_SIZE])
+        verdict = f.step(None if none else z)
+        f.get_state(out=xd[b : b + FILTER_STATE_SIZE])
+        if verdict == "accepted":
+            xd[b + _T_LAST_ACCEPT] = t
+            xd[c + 0] += 1.0
+        elif verdict == "rejected_nonfinite":
+            xd[c + 1] += 1.0
+        elif verdict == "rejected_jump":
+            xd[c + 2] += 1.0
+        if drop_h is not None and xd[b + 2] < drop_h:
+            xd[b + _INITIALIZED] = 0.0
+            xd[b + _DROPPED] = 1.0
+            xd[c + 3] += 1.0
 
     # ------------------------------------------------------------------- outputs
     def _extrapolate_at(self, context: Context, out: np.ndarray, valid: np.ndarray) -> None:
@@ -709,6 +748,70 @@ def converged(P_before: np.ndarray, P: np.ndarray, K_before: np.ndarray, K: np.n
     if np.array_equal(P, P_before):
         return True
     return tol > 0.0 and float(np.max(np.abs(K - K_before))) <= tol * float(np.max(np.abs(K)))
+
+
+@numba.njit(cache=True)
+def _accept_on_schedule(xd, meas, t, n, c, F, H, schedule_K, schedule_P, converged,
+                        max_jump_sq, stale, drop_h, left):
+    """The tracks' updates that take the gain schedule's K (or the steady state's) and
+    accept their measurement, in one compiled loop over the state ``xd`` (the
+    ObstaclePredictor's layout) with measurements ``meas`` (3 n) at time t: what
+    :meth:`ConstantAccelerationFilter.step` (x = F x, the gate, x + K (z - H x), the
+    schedule's step) and the system's bookkeeping (the counters c.., the time of the last
+    accepted measurement, the drop below ``drop_h``, NaN: none) do with them, with the same
+    ``np.dot`` calls (numba's call the same BLAS as numpy's: the same bits). Every other
+    track (not initialized, stale, no finite measurement, off the schedule, or gated out)
+    is left as it was and marked in ``left``; returns how many."""
+    num_left = 0
+    x = np.empty(9)
+    z = np.empty(3)
+    K = np.empty((9, 3))
+    for i in range(n):
+        b = TRACK_STATE_SIZE * i
+        z[0], z[1], z[2] = meas[3 * i], meas[3 * i + 1], meas[3 * i + 2]
+        steady = xd[b + _STEADY] > 0.5
+        step = int(xd[b + _STEP])
+        left[i] = not (math.isfinite(z[0]) and math.isfinite(z[1]) and math.isfinite(z[2])
+                       and xd[b + _INITIALIZED] > 0.5 and not t - xd[b + _T_LAST_ACCEPT] > stale
+                       and (steady or step >= 0))
+        if left[i]:
+            num_left += 1
+            continue
+        for k in range(9):
+            x[k] = xd[b + k]
+        prior = np.dot(F, x)
+        if ((z[0] - prior[0]) ** 2 + (z[1] - prior[1]) ** 2 + (z[2] - prior[2]) ** 2
+                > max_jump_sq):
+            left[i] = True  # gated out: the filter's full predict, off the schedule
+            num_left += 1
+            continue
+        if steady:  # the track's own K (the schedule's last, or the full filter's)
+            for k in range(27):
+                K[k // 3, k % 3] = xd[b + _GAIN + k]
+        else:
+            K[:, :] = schedule_K[step]
+        x_post = prior + np.dot(K, z - np.dot(H, prior))
+        for k in range(9):
+            xd[b + k] = x_post[k]
+        if not steady:  # update step + 1 of the schedule: its P and K
+            for r in range(9):
+                for k in range(9):
+                    xd[b + 9 + 9 * r + k] = schedule_P[step, r, k]
+                for k in range(3):
+                    xd[b + _GAIN + 3 * r + k] = schedule_K[step, r, k]
+            step += 1
+            if step == schedule_K.shape[0]:  # its end: steady, or the full filter
+                steady = converged
+                step = step if converged else -1
+            xd[b + _STEADY] = 1.0 if steady else 0.0
+            xd[b + _STEP] = step
+        xd[b + _T_LAST_ACCEPT] = t
+        xd[c] += 1.0
+        if x_post[2] < drop_h:
+            xd[b + _INITIALIZED] = 0.0
+            xd[b + _DROPPED] = 1.0
+            xd[c + 3] += 1.0
+    return num_left
 
 
 @numba.njit(cache=True)

@@ -470,10 +470,10 @@ class _ScriptedMeasurements(LeafSystem):
         output.SetFromVector(np.asarray(self._fn(context.get_time()), float).reshape(-1))
 
 
-def _build(n, fn, config):
+def _build(n, fn, config, **kwargs):
     builder = DiagramBuilder()
     src = builder.AddSystem(_ScriptedMeasurements(n, fn))
-    pred = builder.AddSystem(ObstaclePredictor(num_obstacles=n, config=config))
+    pred = builder.AddSystem(ObstaclePredictor(num_obstacles=n, config=config, **kwargs))
     builder.Connect(src.get_output_port(0), pred.get_input_port(0))
     diagram = builder.Build()
     simulator = Simulator(diagram)
@@ -702,3 +702,57 @@ def test_system_state_matches_filter():
     np.testing.assert_allclose(out["p"][0], f.predict_position(0.01), atol=1e-9)
     np.testing.assert_allclose(out["pred"][0], f.predict_position(0.26), atol=1e-9)
     np.testing.assert_allclose(out["v"][0], f.velocity + 0.01 * f.acceleration, atol=1e-9)
+
+
+def _eventful_tracks(t):
+    """Three tracks over 4 s, 2 mm noise: 0 falls below 0.5 m at about 1.1 s and a new
+    ball appears at 1.5 m at 2.5 s; 1 moves at constant velocity with a gap of missing
+    measurements (0.8-0.9 s), a 1 m outlier (1.5 s), an inf row (1.8 s) and a partly NaN
+    row (2.2 s); 2 is first measured at 0.5 s and goes stale (2.0-2.4 s)."""
+    rows = np.empty((3, 3))
+    rows[0] = (0.3, 0.1, 2.0 - 0.5 * 9.81 * (t - 0.5) ** 2 if t > 0.5 else 2.0)
+    if t >= 2.495:
+        rows[0] = (0.0, 0.5, 1.5)
+    rows[1] = np.array([0.2, -0.5, 1.0]) + np.array([1.5, 0.8, 0.0]) * t
+    if _in(t, 0.795, 0.895):
+        rows[1] = np.nan
+    elif _in(t, 1.495, 1.505):
+        rows[1, 0] += 1.0
+    elif _in(t, 1.795, 1.805):
+        rows[1, 2] = np.inf
+    elif _in(t, 2.195, 2.205):
+        rows[1, 1] = np.nan
+    rows[2] = (-1.0 + 0.3 * t, 2.0, 1.0)
+    if t < 0.495 or _in(t, 1.995, 2.395):
+        rows[2] = np.nan
+    return rows + _EVENTFUL_NOISE(t)
+
+
+_EVENTFUL_NOISE = _MeasurementNoise(0.002, 5)  # one draw per time, the same for each reader
+
+
+@pytest.mark.parametrize("config", [PredictorConfig(drop_below_height_m=0.5),
+                                    PredictorConfig(steady_state_tol=1e-3)],
+                         ids=["to_the_bit", "with_a_tolerance"])
+def test_the_compiled_schedule_is_the_filters_update_to_the_bit(config):
+    """The updates on the gain schedule and in the steady state, in the compiled loop, give
+    the state (every track's x, P, K, flags and the counters) that the tracks' filterpy
+    filters give, bit for bit, at every update: through the schedule, the steady state, a
+    drop and a re-acquisition, a gap, an outlier, non-finite rows and a stale track. And
+    the compiled loop takes them: the filters update only the rest."""
+    fast_sim, fast, fast_ctx = _build(3, _eventful_tracks, config)
+    full_sim, full, full_ctx = _build(3, _eventful_tracks, config, compiled_schedule=False)
+    by_filter = []
+    fast._update_track = lambda i, *a, f=fast._update_track: by_filter.append(i) or f(i, *a)
+    for k in range(1, 401):
+        fast_sim.AdvanceTo(0.01 * k)
+        full_sim.AdvanceTo(0.01 * k)
+        np.testing.assert_array_equal(fast_ctx.get_discrete_state_vector().value(),
+                                      full_ctx.get_discrete_state_vector().value())
+    status = fast.GetOutputPort("predictor.status").Eval(fast_ctx)
+    assert status[0] > 900 and status[1:3].min() >= 1  # accepted; both rejections
+    assert status[3] == (config.drop_below_height_m is not None)  # the drop
+    # Of the 1200 updates, the filters take those of the tracks not yet (or no longer)
+    # acquired, the (re-)initializations and, after each period without an accepted
+    # measurement, the full filter's until its gain converges again: 527 here.
+    assert 0 < len(by_filter) < 600
