@@ -16,6 +16,14 @@ control period: the wall time of advancing the controller diagram by one control
 every system's update and Drake's event dispatch included (what a robot's loop waits
 for).
 
+``--floor`` (with ``--alone``) replays the controller once more with every system's
+callbacks reduced to their Drake reads and writes: the same port evaluations, state
+accesses and update events as a tick makes, and no arithmetic (the SEWB system's tick
+reads its three inputs and commands zero; the nominal's calc reads its two and takes its
+output; the sequencer and the predictor read their state and input). What is left is
+what Drake's systems and their Python callbacks cost the tick by themselves: the floor
+under any change of the controller's own code.
+
 ``--evict-mb MB`` (with ``--alone``) replays the controller once more, writing MB
 megabytes of memory between its ticks: what the work between two ticks does to the
 controller's caches. In the simulation, the simulator's own work between ticks (the
@@ -31,6 +39,7 @@ of this project's kind than on another: README, "Speed").
 from __future__ import annotations
 
 import argparse
+import contextlib
 import json
 import math
 import sys
@@ -43,9 +52,10 @@ sys.path.insert(0, str(Path(__file__).resolve().parent.parent))
 
 from pydrake.systems.analysis import Simulator  # noqa: E402
 
-from sewb_drake import host  # noqa: E402
+from sewb_drake import host, predictor, systems  # noqa: E402
 from sewb_drake.controller import MakeController  # noqa: E402
 from sewb_drake.profiling import TickProfiler  # noqa: E402
+from sewb_drake.robot import NU  # noqa: E402
 from sewb_drake.run import build_diagram, simulate  # noqa: E402
 from sewb_drake.scenario import load_scenario, with_controller  # noqa: E402
 
@@ -103,6 +113,51 @@ def controller_alone(scenario, duration_s: float, evict_mb: float = 0.0,
             "ticks": len(profiler.times), "recorded": len(recorded), "evict_mb": evict_mb}
 
 
+def _floor_sequence(self, context, discrete_state) -> None:
+    discrete_state.get_mutable_value(self._index)
+    discrete_state.get_mutable_value(self._since)
+    self._state_in.Eval(context)
+
+
+def _floor_nominal(self, context, output) -> None:
+    self._state_in.Eval(context)
+    self._target_in.Eval(context)
+    output.get_mutable_value()
+
+
+def _floor_tick(self, context, memory, status, prof) -> np.ndarray:
+    self._state_in.Eval(context)
+    self._estimate_in.Eval(context)
+    self._nominal_in.Eval(context)
+    return np.zeros(NU)
+
+
+def _floor_predictor(self, context, discrete_state) -> None:
+    discrete_state.get_mutable_value(self._state_index)
+    self._input.Eval(context)
+    context.get_time()
+
+
+_FLOOR = ((systems.TaskSequencer, "_sequence", _floor_sequence),
+          (systems.NominalController, "_calc", _floor_nominal),
+          (systems.SewbController, "_tick", _floor_tick),
+          (predictor.ObstaclePredictor, "_do_update", _floor_predictor))
+
+
+@contextlib.contextmanager
+def dispatch_floor():
+    """Within it, the controller's systems built do only their Drake reads and writes
+    (module docstring, ``--floor``)."""
+    kept = [(cls, name, getattr(cls, name)) for cls, name, _ in _FLOOR]
+    try:
+        for cls, name, floor in _FLOOR:
+            setattr(cls, name, floor)
+        yield
+    finally:
+        for cls, name, method in kept:
+            setattr(cls, name, method)
+
+
 def _print_host(machine: dict, reference: list[float]) -> None:
     libpython = machine["python_libpython"] or "libpython built in"
     print(f"host: {machine['cpu']} (family {machine['cpu_family']}, model "
@@ -139,12 +194,17 @@ def main(argv: list[str] | None = None) -> int:
     parser.add_argument("--evict-mb", type=float, default=0.0,
                         help="with --alone: replay once more, writing this many MB of memory "
                              "between ticks")
+    parser.add_argument("--floor", action="store_true",
+                        help="with --alone: replay once more, every system doing only its "
+                             "Drake reads and writes")
     parser.add_argument("--json", action="store_true", help="print JSON instead of a table")
     args = parser.parse_args(argv)
     if not (math.isfinite(args.evict_mb) and args.evict_mb >= 0):
         parser.error(f"--evict-mb {args.evict_mb}: expected a size >= 0 [MB]")
     if args.evict_mb > 0 and not args.alone:
         parser.error("--evict-mb replays the controller alone: give --alone too")
+    if args.floor and not args.alone:
+        parser.error("--floor replays the controller alone: give --alone too")
     scenario = with_controller(load_scenario(args.scenario, overrides=args.set),
                                args.controller)
     scenario = type(scenario)(**{**scenario.__dict__, "random_seed": args.seed})
@@ -161,6 +221,10 @@ def main(argv: list[str] | None = None) -> int:
         if args.evict_mb > 0:
             results["controller_alone_evicted"] = controller_alone(
                 scenario, metrics["simulated_s"], args.evict_mb, recorded)
+        if args.floor:
+            with dispatch_floor():
+                results["dispatch_floor"] = controller_alone(
+                    scenario, metrics["simulated_s"], recorded=recorded)
     reference.append(host.reference_us())
     ref = sum(reference) / 2
     for r in results.values():
@@ -179,6 +243,9 @@ def main(argv: list[str] | None = None) -> int:
     if "controller_alone_evicted" in results:
         _print(f"the controller alone, {args.evict_mb:g} MB of memory written between ticks:",
                results["controller_alone_evicted"], ref)
+    if "dispatch_floor" in results:
+        _print("the controller's systems doing only their Drake reads and writes:",
+               results["dispatch_floor"], ref)
     return 0
 
 

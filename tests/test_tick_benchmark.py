@@ -127,3 +127,29 @@ def test_host_names_the_machine_and_times_the_reference_workload():
     for units, repeats in ((0, 3), (10, 0)):
         with pytest.raises(ValueError, match=f"units = {units}, repeats = {repeats}"):
             host.reference_us(units=units, repeats=repeats)
+
+
+def test_tick_benchmark_measures_the_dispatch_floor(capsys):
+    """--floor replays the same inputs with every system doing only its Drake reads and
+    writes: the same ticks, none of the controller's parts, a fraction of the full tick;
+    the systems' own methods are back afterwards. Without --alone it is refused."""
+    import pytest
+
+    from sewb_drake import predictor, systems
+
+    own = (systems.TaskSequencer._sequence, systems.NominalController._calc,
+           systems.SewbController._tick, predictor.ObstaclePredictor._do_update)
+    tick = _tick_module()
+    assert tick.main(["--duration", "0.4", "--alone", "--floor", "--json"]) == 0
+    out = json.loads(capsys.readouterr().out)
+    alone, floor = out["controller_alone"], out["dispatch_floor"]
+    assert floor["ticks"] == alone["ticks"] == 201
+    for part in ("kinematics", "distances", "nominal", "primary_qp"):
+        assert floor["parts"][part]["max"] == 0.0 < alone["parts"][part]["max"]
+    assert 0 < floor["tick"]["p50"] < 0.5 * alone["tick"]["p50"]
+    assert (systems.TaskSequencer._sequence, systems.NominalController._calc,
+            systems.SewbController._tick, predictor.ObstaclePredictor._do_update) == own
+    with pytest.raises(SystemExit) as raised:
+        tick.main(["--duration", "0.1", "--floor"])
+    assert raised.value.code == 2
+    assert "give --alone too" in capsys.readouterr().err
