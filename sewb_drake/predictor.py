@@ -487,6 +487,9 @@ class ObstaclePredictor(LeafSystem):
             )
         if not isinstance(config, PredictorConfig):
             raise TypeError(f"ObstaclePredictor: config = {config!r}: expected a PredictorConfig")
+        if not isinstance(compiled_schedule, bool):
+            raise TypeError(f"ObstaclePredictor: compiled_schedule = {compiled_schedule!r}: "
+                            "expected True or False")
         config.validate()
         n = int(num_obstacles)
         self._n = n

@@ -417,6 +417,11 @@ def test_system_num_obstacles_validation(bad):
         ObstaclePredictor(num_obstacles=bad, config=PredictorConfig())
 
 
+def test_system_compiled_schedule_must_be_a_bool():
+    with pytest.raises(TypeError, match=r"compiled_schedule = 'no': expected True or False"):
+        ObstaclePredictor(num_obstacles=1, config=PredictorConfig(), compiled_schedule="no")
+
+
 def test_system_requires_keywords():
     with pytest.raises(TypeError):
         ObstaclePredictor(2, PredictorConfig())  # keyword-only
