@@ -710,7 +710,7 @@ def test_system_state_matches_filter():
 
 
 def _eventful_tracks(t):
-    """Three tracks over 4 s, 2 mm noise: 0 falls below 0.5 m at about 1.1 s and a new
+    """Three tracks over 4 s, 2 mm noise: 0 falls below 0.5 m at about 1.05 s and a new
     ball appears at 1.5 m at 2.5 s; 1 moves at constant velocity with a gap of missing
     measurements (0.8-0.9 s), a 1 m outlier (1.5 s), an inf row (1.8 s) and a partly NaN
     row (2.2 s); 2 is first measured at 0.5 s and goes stale (2.0-2.4 s)."""
