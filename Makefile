@@ -1,6 +1,6 @@
 # Set-up is part of every target: a fresh clone needs only `make run` or `make test`.
 # The venvs' interpreter: Debian's python3.11 where it can make a venv (PGO and LTO,
-# libpython built in: the tick's p50 9-12 % lower than in pyenv's 3.11.7, README "Speed";
+# libpython built in: the tick's p50 9-12 % lower than in pyenv's 3.11.7, docs/speed_history.md;
 # its venv module is the python3.11-venv package), else the python3 on the PATH.
 # `make PYTHON=...` picks another.
 DEBIAN_PYTHON := /usr/bin/python3.11
