@@ -598,15 +598,12 @@ class ObstaclePredictor(LeafSystem):
         n = self._n
         if n > 0:
             meas = self._input.Eval(context)
-            left = self._left
-            if self._batch is not None and _accept_on_schedule(
-                    xd, meas, t, n, self._counters_index, *self._batch, left) == 0:
-                xd[self._t_update_index] = t
-                return  # every track's update taken on the gain schedule
-            if self._batch is None:
-                left[:] = True
-            for i in np.flatnonzero(left).tolist():
-                self._update_track(i, t, xd, meas)
+            # the compiled loop takes the updates on the schedule and marks the others in
+            # self._left (without it, all of them stay marked)
+            if self._batch is None or _accept_on_schedule(
+                    xd, meas, t, n, self._counters_index, *self._batch, self._left) > 0:
+                for i in np.flatnonzero(self._left).tolist():
+                    self._update_track(i, t, xd, meas)
         xd[self._t_update_index] = t
 
     def _update_track(self, i: int, t: float, xd: np.ndarray, meas: np.ndarray) -> None:
