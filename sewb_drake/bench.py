@@ -187,14 +187,21 @@ def table_markdown(summary: dict) -> str:
 
 
 def _progress(done: int, total: int, started: float, stream=sys.stderr) -> None:
+    """One bar redrawn in place on a terminal; into a file or a pipe (a log, CI) a line at
+    every tenth of the runs instead, so that the log holds ten lines, not one per run."""
+    on_terminal = stream.isatty()
+    if not on_terminal and done != total and done * 10 // total == (done - 1) * 10 // total:
+        return
     elapsed = time.perf_counter() - started
     eta = elapsed / done * (total - done) if done else float("nan")
     bar = "#" * int(30 * done / total) + "." * (30 - int(30 * done / total))
     eta_text = "?" if math.isnan(eta) else f"{int(eta // 60)}m{int(eta % 60):02d}s"
-    stream.write(f"\r[{bar}] {done}/{total}  elapsed {int(elapsed)}s  ETA {eta_text}  ")
+    text = f"[{bar}] {done}/{total}  elapsed {int(elapsed)}s  ETA {eta_text}"
+    if on_terminal:
+        stream.write(f"\r{text}  " + ("\n" if done == total else ""))
+    else:
+        stream.write(text + "\n")
     stream.flush()
-    if done == total:
-        stream.write("\n")
 
 
 def bench(scenario: str, controllers: Iterable[str], trials: int, seed: int, jobs: int,

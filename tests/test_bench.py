@@ -1,11 +1,12 @@
 """The benchmark's aggregation, table and crash handling (no simulation but one tiny run)."""
 
 import csv
+import io
 import json
 
 import pytest
 
-from sewb_drake.bench import Trial, bench, flatten, summarize, table_markdown
+from sewb_drake.bench import Trial, _progress, bench, flatten, summarize, table_markdown
 
 
 def _row(controller, trial, success, t=30.0, length=25.0, dmin=0.05, collisions=0, hz=1500.0,
@@ -164,3 +165,22 @@ def test_stalled_runs_are_counted_and_named_in_the_table():
     s = summarize(rows)
     assert s["cbf"]["stalled"] == 2 and s["sewb"]["stalled"] == 0
     assert "ended early: cbf 2." in table_markdown(s)
+
+
+class _Terminal(io.StringIO):
+    def isatty(self):
+        return True
+
+
+def test_progress_is_ten_lines_in_a_log_and_one_bar_on_a_terminal():
+    log, terminal = io.StringIO(), _Terminal()
+    for done in range(1, 38):
+        _progress(done, 37, started=0.0, stream=log)
+        _progress(done, 37, started=0.0, stream=terminal)
+    lines = log.getvalue().splitlines()
+    assert "\r" not in log.getvalue()
+    assert len(lines) == 10 and lines[-1].startswith("[" + "#" * 30 + "] 37/37")
+    assert [int(line.split("] ")[1].split("/")[0]) for line in lines] == [
+        4, 8, 12, 15, 19, 23, 26, 30, 34, 37]
+    assert terminal.getvalue().count("\r") == 37 and terminal.getvalue().endswith("\n")
+    assert terminal.getvalue().count("\n") == 1
