@@ -36,6 +36,7 @@ import numpy as np
 
 from sewb_drake import aci, barriers
 from sewb_drake.kinematics import Kinematics
+from sewb_drake.predictor import PredictorConfig
 from sewb_drake.robot import NU, RobotLimits
 from sewb_drake.scenario import ControllerConfig
 from sewb_drake.scene_barriers import Barriers, BaseBarrier
@@ -234,7 +235,9 @@ class BaseLanding:
 class BaseAci:
     config: ControllerConfig
     lookahead_m: float = 0.35  # control point ahead of the axle for the circulation sense [m]
-    horizon_s: float = 0.25  # "lookahead" point: the obstacle's predicted point, this far ahead [s]
+    # "lookahead" point: the obstacle's point this far ahead, p_WO + horizon_s v_obstacle (the
+    # predictor's Δt, make_families) [s]
+    horizon_s: float = PredictorConfig.horizon_s
     _out: RowBuffer = _buffer()
 
     def compute_qp_inequalities(self, tick: Tick) -> Rows:
@@ -441,13 +444,15 @@ def _reach_row(p_WE, J_u, p_axle, phi, p_max, gamma, G, h):
     h[0] = -gamma * b
 
 
-def make_families(config: ControllerConfig, limits: RobotLimits) -> list:
-    """The families of a controller configuration, in row order."""
+def make_families(config: ControllerConfig, limits: RobotLimits,
+                  predictor_horizon_s: float = PredictorConfig.horizon_s) -> list:
+    """The families of a controller configuration, in row order; the base ACI's predicted
+    point is the obstacle's ``predictor_horizon_s`` (the predictor's Δt [s]) ahead."""
     families: list = [BaseCbf(config)]
     if config.base_landing:
         families.append(BaseLanding(config))
     if config.aci_base:
-        families.append(BaseAci(config))
+        families.append(BaseAci(config, horizon_s=predictor_horizon_s))
     families.append(ArmCbf(config))
     if config.aci_arm:
         directions = (aci.sample_directions(NU, config.l_star_samples)

@@ -49,6 +49,7 @@ from sewb_drake.constraints import (
 from sewb_drake.double_cbf import shape_nominal
 from sewb_drake.errors import NoSolutionFound
 from sewb_drake.kinematics import Kinematics
+from sewb_drake.predictor import PredictorConfig
 from sewb_drake.qp import INF, QpProblem, SoftBrakeSolver, make_solver
 from sewb_drake.robot import NQ, NU, RobotLimits
 from sewb_drake.scenario import ControllerConfig
@@ -83,12 +84,12 @@ class SewbPolicy:
     """Builds and solves the primary QP; see the module docstring."""
 
     def __init__(self, *, config: ControllerConfig, limits: RobotLimits, num_obstacles: int,
-                 escape=None):
+                 escape=None, predictor_horizon_s: float = PredictorConfig.horizon_s):
         self.config = config
         # the brake's escape and the nominal's steering (escape.BrakeEscape), or None
         self.escape = escape
         self.limits = limits
-        self.families = make_families(config, limits)
+        self.families = make_families(config, limits, predictor_horizon_s)
         # Variables: u (9), then one slack per possible ACI row (num_obstacles base + 1 arm)
         # when the ACI rows are soft (aci_soft_weight > 0): l.u + s >= T, s >= 0, cost rho s^2.
         self._num_slack = (directional_rows(config, num_obstacles)

@@ -32,6 +32,7 @@ from sewb_drake.landing import (
 from sewb_drake.mpc import MpcPolicy
 from sewb_drake.neo import NeoPolicy
 from sewb_drake.nominal import HolisticNominal
+from sewb_drake.predictor import PredictorConfig
 from sewb_drake.primitive_distances import PrimitiveDistances
 from sewb_drake.profiling import TickProfiler
 from sewb_drake.qp import all_finite
@@ -303,7 +304,8 @@ class SewbController(LeafSystem):
 
     def __init__(self, *, config: ControllerConfig, limits: RobotLimits, world: WorldModel,
                  kinematics: KinematicsEvaluator, profiler: TickProfiler | None = None,
-                 nominal: NominalConfig | None = None, predictor_horizon_s: float = 0.25):
+                 nominal: NominalConfig | None = None,
+                 predictor_horizon_s: float = PredictorConfig.horizon_s):
         super().__init__()
         self._config = config
         # Baselines with the same ports and world model: NEO's single QP or the MPC instead
@@ -345,7 +347,8 @@ class SewbController(LeafSystem):
         self._num_obstacles = n_spheres + world.num_static
         self._policy = SewbPolicy(config=config, limits=limits,
                                   num_obstacles=self._num_obstacles,
-                                  escape=self._make_escape(config, world, limits))
+                                  escape=self._make_escape(config, world, limits),
+                                  predictor_horizon_s=self._horizon)
         self._cutoff = cutoff_distance(config)
         self._m_arm = max(1, world.num_arm_geometries * self._num_obstacles)
         # with the analytic backend, the pairs, their gradients and velocities and the

@@ -2,6 +2,7 @@
 2-D point-robot pseudo-equilibrium example (paper §3.3, §4.1)."""
 
 import math
+from pathlib import Path
 
 import numpy as np
 import pytest
@@ -445,9 +446,10 @@ def test_point_robot_offset_start_cbf_alone_is_much_slower():
 
 # --- the base ACI on a control point ahead of the axle ("lookahead") ----------------------
 
-def _base_aci_row(point: str, obstacle_xy, u_d_base):
-    """The base ACI row for a round base at the origin heading +x, with a static obstacle
-    whose closest point is at ``obstacle_xy``, 0.1 m inside d_b."""
+def _base_aci_row(point: str, obstacle_xy, u_d_base, v_obstacle=(0.0, 0.0), horizon_s=0.25):
+    """The base ACI row for a round base at the origin heading +x, with an obstacle whose
+    closest point is at ``obstacle_xy``, 0.1 m inside d_b, moving at ``v_obstacle`` [m/s]
+    (static by default); ``horizon_s``: the predictor's Δt."""
     from sewb_drake.constraints import BaseAci, Memory, Tick
     from sewb_drake.kinematics import Kinematics
     from sewb_drake.robot import NU
@@ -461,11 +463,11 @@ def _base_aci_row(point: str, obstacle_xy, u_d_base):
     grad = np.zeros(NU)
     grad[0] = nhat @ kin.heading  # d h / d v; d h / d omega = 0 for a base round the axle
     b = BaseBarrier(obstacle=0, h=config.d_b - 0.1, grad=grad, grad_predicted=grad,
-                    nhat_W=nhat, p_WO=o, v_obstacle=np.zeros(3))
+                    nhat_W=nhat, p_WO=o, v_obstacle=np.array([*v_obstacle, 0.0]))
     u_d = np.zeros(NU)
     u_d[:2] = u_d_base
     tick = Tick(kin, Barriers([b], None, [b]), u_d, Memory(np.zeros(1), np.zeros(NU)))
-    rows = BaseAci(config).compute_qp_inequalities(tick)
+    rows = BaseAci(config, horizon_s=horizon_s).compute_qp_inequalities(tick)
     return rows.G[:, :2], rows.h
 
 
@@ -479,6 +481,30 @@ def test_lookahead_aci_turns_in_front_of_an_obstacle_and_drives_along_beside_it(
     assert G[0, 0] == pytest.approx(1.0) and abs(G[0, 1]) < 1e-9
     G, _ = _base_aci_row("lookahead", (0.35, 0.6), (-1.0, 0.0))
     assert G[0, 0] == pytest.approx(-1.0)
+
+
+def test_lookahead_aci_predicts_the_obstacle_by_the_predictors_horizon():
+    """The lookahead ACI's predicted point is the obstacle's p_WO + Δt v, Δt the predictor's
+    horizon, which the controller hands down from the scenario's ``predictor.horizon_s``."""
+    from sewb_drake.constraints import BaseAci
+    from sewb_drake.controller import MakeController
+    from sewb_drake.scenario import load_scenario
+
+    # an obstacle ahead on the right, crossing to the left at 0.2 m/s: predicted 0.25 s
+    # ahead the base turns one way round it, 0.5 s ahead the other; a static obstacle gives
+    # the same row at any horizon
+    crossing = [_base_aci_row("lookahead", (0.8, -0.3), (1.0, 0.0), (0.0, 0.2), dt)[0]
+                for dt in (0.25, 0.5)]
+    assert crossing[0][0, 1] > 0.2 and crossing[1][0, 1] < -0.2
+    static = [_base_aci_row("lookahead", (0.8, -0.3), (1.0, 0.0), (0.0, 0.0), dt)[0]
+              for dt in (0.25, 0.5)]
+    np.testing.assert_array_equal(static[0], static[1])
+    for horizon in (0.25, 0.4):
+        scenario = load_scenario(Path(__file__).parents[1] / "diagrams" / "exp1_dynamic.yaml",
+                                 overrides=f"predictor: {{horizon_s: {horizon}}}")
+        families = MakeController(scenario).sewb.policy.families
+        (base_aci,) = [f for f in families if isinstance(f, BaseAci)]
+        assert base_aci.horizon_s == horizon
 
 
 def test_witness_aci_has_no_direction_beside_an_obstacle():
