@@ -113,7 +113,8 @@ def reach_barrier(p_WE: np.ndarray, J_E: np.ndarray, p_WB: np.ndarray, J_B: np.n
 
 @numba.njit(cache=True)
 def base_point_jacobian(phi: float) -> np.ndarray:
-    """d p_axle / du (3 x 9): the base centre moves with v along its heading."""
+    """d p_axle / du (3 x 9): the axle's midpoint (base_link; p_b of the reach barrier) moves
+    with v along its heading."""
     J = np.zeros((3, NU))
     J[0, 0], J[1, 0] = math.cos(phi), math.sin(phi)
     return J
