@@ -270,6 +270,58 @@ def test_theorem_1_cbf_and_aci_rows_are_jointly_solvable():
         assert p.violation(u) <= 1e-9
 
 
+def _base_rows(config, grad_vw, h, u_d_base, p_WO=(0.8, 0.0)):
+    """The deployed base rows (BaseCbf, BaseAci) of :func:`_base_tick`'s obstacle, static."""
+    from sewb_drake.constraints import BaseAci, BaseCbf
+
+    tick = _base_tick(p_WO, grad_vw, h, u_d_base)
+    cbf = BaseCbf(config).compute_qp_inequalities(tick)
+    cbf = (cbf.G.copy(), cbf.h.copy())
+    aci = BaseAci(config).compute_qp_inequalities(tick)
+    return cbf, (aci.G.copy(), aci.h.copy())
+
+
+def test_theorem_1_holds_for_the_deployed_base_rows_of_the_papers_form():
+    """The rows BaseCbf and BaseAci write, in the paper's form (witness l*, a static
+    obstacle's CBF row): u = beta l*_b keeps both, for every beta >= T_b."""
+    from sewb_drake.scenario import ControllerConfig
+
+    config = ControllerConfig(base_aci_point="witness", time_varying=False)
+    rng = np.random.default_rng(7)
+    checked = 0
+    for _ in range(200):
+        grad_vw = rng.normal(size=2) * rng.uniform(0.05, 2.0)
+        h = rng.uniform(0.0, config.d_b - 1e-3)
+        (G_cbf, h_cbf), (G_aci, T) = _base_rows(config, grad_vw, h, rng.normal(size=2))
+        assert G_cbf.shape[0] == 1 and G_aci.shape[0] == 1
+        ell = G_aci[0]
+        assert np.linalg.norm(ell) == pytest.approx(1.0) and not ell[2:].any()
+        for beta in (T[0], 2.0 * T[0], 10.0 * T[0]):
+            u = beta * ell
+            assert G_cbf[0] @ u >= h_cbf[0] - 1e-12
+            assert ell @ u >= T[0] - 1e-12
+            checked += 1
+    assert checked == 600
+
+
+def test_theorem_1_does_not_carry_over_to_the_lookahead_point():
+    """README, "Soft ACI rows": the lookahead l*_b is perpendicular to the normal at the
+    control point, not to grad h_b. Beside and a little ahead of an obstacle it drives on
+    along it, which closes h_b: large enough a beta breaks the CBF row."""
+    from sewb_drake.scenario import ControllerConfig
+
+    config = ControllerConfig(base_aci_point="lookahead", time_varying=False)
+    o = np.array([0.35, 0.6])
+    grad_vw = np.array([-o[0] / np.linalg.norm(o), 0.0])  # round base: d h / d v only
+    (G_cbf, h_cbf), (G_aci, T) = _base_rows(config, grad_vw, config.d_b - 0.1, (1.0, 0.0),
+                                            p_WO=o)
+    ell = G_aci[0]
+    assert ell[0] == pytest.approx(1.0) and G_cbf[0] @ ell < 0
+    u = 1.0 * ell  # inside the base's speed limit, and beta = 1 >= T_b
+    assert ell @ u >= T[0]
+    assert G_cbf[0] @ u < h_cbf[0]
+
+
 # --------------------------------------------------------------------------- side lock
 # A differential-drive base at the origin heading +x; an obstacle straight ahead.
 PHI = 0.0
@@ -446,27 +498,37 @@ def test_point_robot_offset_start_cbf_alone_is_much_slower():
 
 # --- the base ACI on a control point ahead of the axle ("lookahead") ----------------------
 
+def _base_tick(p_WO, grad_vw, h, u_d_base, v_obstacle=(0.0, 0.0)):
+    """A tick with one obstacle at the base: the base at the origin heading +x, the
+    obstacle's closest point at ``p_WO`` (x, y) [m] moving at ``v_obstacle`` [m/s], h_b
+    = ``h`` with the gradient ``grad_vw`` in (v, omega)."""
+    from sewb_drake.constraints import Memory, Tick
+    from sewb_drake.kinematics import Kinematics
+    from sewb_drake.robot import NU
+    from sewb_drake.scene_barriers import Barriers, BaseBarrier
+
+    kin = Kinematics.make(np.zeros(10), np.array([0.3, 0.0, 1.0]), np.zeros((6, NU)))
+    o = np.array([*p_WO, 0.2])
+    grad = np.zeros(NU)
+    grad[:2] = grad_vw
+    b = BaseBarrier(obstacle=0, h=h, grad=grad, grad_predicted=grad.copy(),
+                    nhat_W=-o / np.linalg.norm(o), p_WO=o, v_obstacle=np.array([*v_obstacle, 0.0]))
+    u_d = np.zeros(NU)
+    u_d[:2] = u_d_base
+    return Tick(kin, Barriers([b], None, [b]), u_d, Memory(np.zeros(1), np.zeros(NU)))
+
+
 def _base_aci_row(point: str, obstacle_xy, u_d_base, v_obstacle=(0.0, 0.0), horizon_s=0.25):
     """The base ACI row for a round base at the origin heading +x, with an obstacle whose
     closest point is at ``obstacle_xy``, 0.1 m inside d_b, moving at ``v_obstacle`` [m/s]
     (static by default); ``horizon_s``: the predictor's Δt."""
-    from sewb_drake.constraints import BaseAci, Memory, Tick
-    from sewb_drake.kinematics import Kinematics
-    from sewb_drake.robot import NU
+    from sewb_drake.constraints import BaseAci
     from sewb_drake.scenario import ControllerConfig
-    from sewb_drake.scene_barriers import Barriers, BaseBarrier
 
     config = ControllerConfig(base_aci_point=point)
-    kin = Kinematics.make(np.zeros(10), np.array([0.3, 0.0, 1.0]), np.zeros((6, NU)))
-    o = np.array([*obstacle_xy, 0.2])
-    nhat = -o / np.linalg.norm(o)  # from the obstacle to the base
-    grad = np.zeros(NU)
-    grad[0] = nhat @ kin.heading  # d h / d v; d h / d omega = 0 for a base round the axle
-    b = BaseBarrier(obstacle=0, h=config.d_b - 0.1, grad=grad, grad_predicted=grad,
-                    nhat_W=nhat, p_WO=o, v_obstacle=np.array([*v_obstacle, 0.0]))
-    u_d = np.zeros(NU)
-    u_d[:2] = u_d_base
-    tick = Tick(kin, Barriers([b], None, [b]), u_d, Memory(np.zeros(1), np.zeros(NU)))
+    nhat = -np.asarray(obstacle_xy) / np.linalg.norm([*obstacle_xy, 0.2])
+    # d h / d v = nhat . heading; d h / d omega = 0 for a base round the axle
+    tick = _base_tick(obstacle_xy, (nhat[0], 0.0), config.d_b - 0.1, u_d_base, v_obstacle)
     rows = BaseAci(config, horizon_s=horizon_s).compute_qp_inequalities(tick)
     return rows.G[:, :2], rows.h
 
