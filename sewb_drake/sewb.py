@@ -32,6 +32,7 @@ from __future__ import annotations
 
 import dataclasses as dc
 import enum
+import math
 
 import numba
 import numpy as np
@@ -127,6 +128,7 @@ class SewbPolicy:
         _linear_cost(np.zeros(NU), np.zeros(nx))
         _violation(self.problem.A, self.problem.lower, self.problem.lb, self.problem.ub,
                    self._x, 0, self._margin, self._x.copy())
+        _first_nonfinite(self.problem.A, self.problem.lower, 0)
         _count_active(self._margin[:0], self._row_family, self.problem.lb, self.problem.ub,
                       self._x, self._counts)
         _out_of_reach(self.problem.A, self.problem.lower, self.problem.lb, self.problem.ub, 0,
@@ -236,6 +238,12 @@ class SewbPolicy:
         blocks = self.rows(tick)
         status = ""
         p = self.build_qp(tick, blocks)
+        bad = _first_nonfinite(p.A, p.lower, self._num_used)
+        if bad >= 0:  # a barrier that could not be evaluated: the solvers would skip its row
+            family = self._family_names[self._row_family[bad]]
+            self._keep_failure(NoSolutionFound("rows", f"row {bad} ({family}) not finite"), p)
+            return Outcome(np.zeros(NU), Fallback.STOP, f"{family} row not finite", {},
+                           self._num_used)
         row = _out_of_reach(p.A, p.lower, p.lb, p.ub, self._num_used, self._row_family,
                             self._directional, FEASIBILITY_TOL)
         if row >= 0:  # a row every QP below keeps that no command within the bounds meets
@@ -348,6 +356,20 @@ def _count_active(margin, family, lb, ub, x, counts):
         if x[j] <= lb[j] + 1e-7 or x[j] >= ub[j] - 1e-7:
             bounds += 1
     return bounds
+
+
+@numba.njit(cache=True)
+def _first_nonfinite(A, lower, n):
+    """The first of the n used rows G x >= h with a NaN or an infinite entry, -1 when there
+    is none (a used row's h is finite: only unused rows have -inf). DAQP and the answer
+    check would pass over such a row, leaving its constraint out."""
+    for i in range(n):
+        if not math.isfinite(lower[i]):
+            return i
+        for j in range(A.shape[1]):
+            if not math.isfinite(A[i, j]):
+                return i
+    return -1
 
 
 @numba.njit(cache=True)

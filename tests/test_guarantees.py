@@ -42,7 +42,8 @@ def _record(monkeypatch) -> list:
 
 
 def _check(ticks, hard_directional: bool) -> dict:
-    counts = {"solved": 0, "safety_rows": 0}
+    """Checks every tick; returns the ticks solved and the safety rows checked per family."""
+    counts = {"solved": 0, **{family: 0 for family in SAFETY}}
     for blocks, outcome, u_max in ticks:
         u = outcome.u
         assert np.all(np.isfinite(u)) and np.all(np.abs(u) <= u_max * (1 + 1e-9))
@@ -55,7 +56,7 @@ def _check(ticks, hard_directional: bool) -> dict:
             slack = b.G @ u - b.h
             scale = 1 + np.abs(b.h)
             if b.family in SAFETY:
-                counts["safety_rows"] += len(b.h)
+                counts[b.family] += len(b.h)
                 assert np.all(slack >= -TOL * scale), (b.family, slack.min(), outcome.fallback)
             elif hard_directional and outcome.fallback == Fallback.NONE:
                 assert np.all(slack >= -TOL * scale), (b.family, slack.min())
@@ -70,7 +71,8 @@ def test_safety_rows_hold_at_every_solved_tick_in_experiment_1(controller, monke
     simulate(scenario, duration_s=3.0)
     counts = _check(ticks, hard_directional=False)
     assert counts["solved"] > 0.9 * len(ticks) > 1000  # 500 Hz for 3 s
-    assert counts["safety_rows"] > 0  # obstacles and limits were near: rows were checked
+    # the obstacles came near base and arm: their rows were checked, not only the limits'
+    assert counts["base_cbf"] > 0 and counts["arm_cbf"] > 0, counts
 
 
 def test_hard_aci_rows_hold_too_when_the_tick_kept_them(monkeypatch):
@@ -86,3 +88,39 @@ def test_hard_aci_rows_hold_too_when_the_tick_kept_them(monkeypatch):
     aci_ticks = sum(1 for blocks, outcome, _ in ticks if outcome.fallback == Fallback.NONE
                     and any(b.family in ("arm_aci", "base_aci") and len(b.h) for b in blocks))
     assert aci_ticks > 0  # the attack engaged the ACI
+
+
+def test_a_row_that_is_not_finite_stops_the_robot_instead_of_being_left_out():
+    """A barrier that could not be evaluated (a NaN h_b, or a NaN obstacle velocity in the
+    time-varying term) makes a row that DAQP and the answer check would pass over, so that
+    the command would be the nominal's: the policy stops instead, naming the row."""
+    from sewb_drake.constraints import Memory, Tick
+    from sewb_drake.kinematics import Kinematics
+    from sewb_drake.robot import NU, RobotLimits
+    from sewb_drake.scenario import ControllerConfig, RobotConfig
+    from sewb_drake.scene_barriers import Barriers, BaseBarrier
+
+    policy = SewbPolicy(config=ControllerConfig(), limits=RobotLimits.from_config(RobotConfig()),
+                        num_obstacles=1)
+    q = np.array([0.0, 0.0, 0.0, 0.0, -0.785, 0.0, -2.356, 0.0, 1.571, 0.785])
+    kin = Kinematics.make(q, np.zeros(3), np.zeros((6, NU)))  # the arm inside its limits
+    grad = np.zeros(NU)
+    grad[0] = -1.0  # driving ahead closes h_b: the row is -v >= -a h_b + n . v_obstacle
+    u_d = np.zeros(NU)
+    u_d[0] = 1.0
+
+    def command(h, v_obstacle):
+        base = BaseBarrier(0, h, grad, grad, np.array([-1.0, 0.0, 0.0]),
+                           np.array([0.6, 0.0, 0.3]), np.asarray(v_obstacle, float))
+        return policy(Tick(kin, Barriers([base], None, [base]), u_d,
+                           Memory(np.zeros(1), np.zeros(NU))))
+
+    held = command(0.1, [0.0, 0.0, 0.0])
+    assert held.fallback == Fallback.NONE and held.u[0] == pytest.approx(0.2)  # a h_b
+    for h, v in ((np.nan, [0.0, 0.0, 0.0]), (0.1, [np.nan, 0.0, 0.0])):
+        out = command(h, v)
+        assert out.fallback == Fallback.STOP and not out.u.any(), (h, v, out.u)
+        assert "base_cbf" in out.status
+        error, _ = policy.last_failure
+        assert "row 0 (base_cbf) not finite" in str(error)
+    assert command(0.1, [0.0, 0.0, 0.0]).u[0] == pytest.approx(0.2)  # and back
