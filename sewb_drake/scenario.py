@@ -29,6 +29,7 @@ from sewb_drake.obstacles import (
     shaft_links,
 )
 from sewb_drake.predictor import PredictorConfig
+from sewb_drake.yaml_fields import misfit
 
 HOME_ARM_Q = [0.0, -0.785, 0.0, -2.356, 0.0, 1.571, 0.785]  # Franka "ready"
 
@@ -266,20 +267,25 @@ def project_root() -> Path:
 def load_scenario(filename: str | Path | None = None, *, overrides: str = "") -> Scenario:
     """Loads a scenario file, then YAML ``overrides`` on top (``--set`` text), validated."""
     scenario = Scenario()
-    try:
-        if filename is not None:
-            path = Path(filename)
-            if not path.exists():
-                raise ScenarioError(f"scenario file {str(filename)!r} does not exist")
-            scenario = yaml_load_typed(schema=Scenario, filename=str(path), defaults=scenario)
-        if overrides.strip():
-            scenario = yaml_load_typed(schema=Scenario, data=overrides, defaults=scenario)
-    except ScenarioError:
-        raise
-    except (RuntimeError, ValueError, TypeError) as e:
-        raise ScenarioError(f"{filename or 'scenario'}: {e}") from e
+    if filename is not None:
+        path = Path(filename)
+        if not path.exists():
+            raise ScenarioError(f"scenario file {str(filename)!r} does not exist")
+        scenario = _load_typed(path.read_text(), str(filename), scenario)
+    if overrides.strip():
+        scenario = _load_typed(overrides, "--set", scenario)
     validate_scenario(scenario)
     return scenario
+
+
+def _load_typed(text: str, source: str, defaults: Scenario) -> Scenario:
+    """``text`` read into a Scenario on top of ``defaults``; a field that does not fit is a
+    ScenarioError naming ``source`` (the file, or --set), the field, its value and what was
+    expected (yaml_fields.misfit), else pydrake's own message."""
+    try:
+        return yaml_load_typed(schema=Scenario, data=text, defaults=defaults)
+    except (RuntimeError, ValueError, TypeError, AssertionError) as e:
+        raise ScenarioError(f"{source}: {misfit(Scenario, text) or e}") from e
 
 
 def with_controller(scenario: Scenario, name: str) -> Scenario:

@@ -124,11 +124,55 @@ def test_unknown_motion_tag_is_an_error():
         load_scenario(STALL, overrides="{obstacles: [{name: b, motion: !Teleport {}}]}")
 
 
-@pytest.mark.xfail(strict=True, reason="library: a value of the wrong type (zeta: abc) gives "
-                   "pydrake's 'could not convert string to float' without the field's name")
-def test_wrong_type_names_the_field():
-    with pytest.raises(ScenarioError, match="zeta"):
-        load_scenario(STALL, overrides="controller: {zeta: abc}")
+@pytest.mark.parametrize("overrides, message", [
+    ("controller: {zeta: abc}", "--set: controller.zeta = 'abc': expected a number"),
+    ("task: {targets: [[1, 2, x]]}", "--set: task.targets[0][2] = 'x': expected a number"),
+    ("random_seed: 1.5", "--set: random_seed = 1.5: expected an integer"),
+    ("controller: {aci_base: maybe}",
+     "--set: controller.aci_base = 'maybe': expected true or false"),
+    ("controller: {zeta: [1, 2]}", "--set: controller.zeta = [1, 2]: expected a number"),
+    ("predictor: {drop_below_height_m: abc}",
+     "--set: predictor.drop_below_height_m = 'abc': expected a number"),
+    ("controller: {zetaa: 0.5}",
+     "--set: controller.zetaa = 0.5: expected a field of ControllerConfig (did you mean 'zeta'?)"),
+    ("controller: [1]",
+     "--set: controller = [1]: expected a mapping of ControllerConfig's fields"),
+    ("static_obstacles: [!Cylinder {name: a, center_xy: [0, q], radius: 1, height: 1}]",
+     "--set: static_obstacles[0].center_xy[1] = 'q': expected a number"),
+    ("static_obstacles: [!Cone {name: a}]",
+     "--set: static_obstacles[0] = '!Cone': expected one of !Cylinder, !Box"),
+    ("{obstacles: [{name: b, radius: 0.1, motion: !BackAndForth {a: [0, 0, 1], b: [1, 1, 1], "
+     "speed: fast}}]}", "--set: obstacles[0].motion.speed = 'fast': expected a number"),
+    ("driver: !RosDriver {command_rate_hz: fast}",
+     "--set: driver.command_rate_hz = 'fast': expected a number"),
+])
+def test_a_value_of_the_wrong_type_names_its_field_its_value_and_the_type(overrides, message):
+    """pydrake's own message for these lacks the field ("could not convert string to
+    float: 'abc'") or its path; the scenario loader names both (yaml_fields.misfit)."""
+    with pytest.raises(ScenarioError) as e:
+        load_scenario(STALL, overrides=overrides)
+    assert str(e.value) == message
+
+
+def test_a_wrong_type_in_a_file_names_the_file(tmp_path):
+    bad = tmp_path / "bad.yaml"
+    bad.write_text("name: bad\ntask:\n  targets: [[1, 0, 0.7]]\ncontroller:\n  zeta: abc\n")
+    with pytest.raises(ScenarioError) as e:
+        load_scenario(bad)
+    assert str(e.value) == f"{bad}: controller.zeta = 'abc': expected a number"
+
+
+def test_numbers_pyyaml_reads_as_strings_are_not_misfits():
+    """1e-3 is a number to yaml_load_typed, a string to PyYAML: the misfit search, which
+    reads with PyYAML, must not blame it (only the wrong field, which comes after it)."""
+    from sewb_drake.scenario import ControllerConfig
+    from sewb_drake.yaml_fields import misfit
+
+    assert load_scenario(STALL, overrides="controller: {cutoff_m: 1e-3}").controller.cutoff_m \
+        == 1e-3
+    assert misfit(ControllerConfig, "{cutoff_m: 1e-3, zeta: abc}") == \
+        "zeta = 'abc': expected a number"
+    assert misfit(ControllerConfig, "{cutoff_m: 1e-3, zeta: 0.5}") is None
 
 
 def test_overrides_apply_on_top_of_the_file():
