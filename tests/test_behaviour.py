@@ -162,7 +162,8 @@ def test_exp1_metrics_keys(exp1_sewb):
         assert key in m, key
     assert m["targets_total"] == 4
     assert isinstance(m["qp_failures"], int) and m["qp_failures"] >= 0
-    assert isinstance(m["fallbacks"], int) and m["fallbacks"] >= m["qp_failures"]
+    assert isinstance(m["fallbacks"], int) and m["fallbacks"] > 0  # the balls force some
+    assert sum(m["fallback_ticks"].values()) == m["fallbacks"]  # every one under its kind
     ticks = m["tick_time_us"]
     assert 0 < ticks["p50"] <= ticks["p99"]
     assert all(math.isfinite(ticks[k]) for k in ("p50", "p99"))

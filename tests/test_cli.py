@@ -4,6 +4,7 @@ import csv
 import json
 from pathlib import Path
 
+import numpy as np
 import pytest
 
 from sewb_drake.cli import main
@@ -35,10 +36,13 @@ def test_run_writes_the_run_folder(tmp_path, monkeypatch, capsys):
     with open(out / "log.csv", newline="") as f:
         table = list(csv.reader(f))
     assert table[0] == RunMonitor.columns(len(written.obstacles))
-    assert len(table) >= 2
     assert all(len(row) == len(table[0]) for row in table[1:])
-    t = [float(row[0]) for row in table[1:]]
-    assert t[0] == 0.0 and t[-1] <= 0.5
+    t = np.array([float(row[0]) for row in table[1:]])
+    # a row every 1 / log_rate_hz (50 Hz) from 0 on; the run stops at 0.5 s, before the
+    # monitor's update there
+    assert len(t) == round(0.5 * written.log_rate_hz) == 25
+    np.testing.assert_allclose(np.diff(t), 1.0 / written.log_rate_hz, atol=1e-9)
+    assert t[0] == 0.0 and t[-1] == pytest.approx(0.48)
 
     metrics = json.loads((out / "metrics.json").read_text())
     for key in METRIC_KEYS:

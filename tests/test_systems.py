@@ -470,9 +470,11 @@ def test_fallback_ticks_are_counted_by_kind():
     from sewb_drake.sewb import Fallback
 
     scenario = with_controller(load_scenario(ROOT / "diagrams" / "exp1_dynamic.yaml"), "sewb")
-    _, m = simulate(scenario, duration_s=1.0)
+    _, m = simulate(scenario, duration_s=2.0)  # the first fallbacks come at about 1.4 s
+    assert m["fallbacks"] > 0
     assert set(m["fallback_ticks"]) <= {f.name.lower() for f in Fallback if f}
     assert all(isinstance(v, int) and v > 0 for v in m["fallback_ticks"].values())
+    assert sum(m["fallback_ticks"].values()) == m["fallbacks"]
 
 
 _NO_COMPILE_IN_A_RUN = """
