@@ -204,6 +204,12 @@ def test_limit_command_clamps_velocity_then_acceleration():
     assert r.acceleration_hits[0] and r.acceleration_hits[1] and not r.acceleration_hits[2]
     r = limit_command(np.full(9, 0.001), np.zeros(9), 0.01, V_MAX, A_MAX)
     assert np.allclose(r.u, 0.001) and not r.acceleration_hits.any() and not r.nonfinite
+    # near the limit the velocity clamp is what binds: from 1.49 m/s the step would allow
+    # 1.52, the clamp gives 1.5 (and -2.0 rad/s from -1.99, not -2.05)
+    prev = np.array([1.49, -1.99, *[0.0] * 7])
+    r = limit_command(np.array([5.0, -9.0, *[0.0] * 7]), prev, 0.01, V_MAX, A_MAX)
+    assert r.u[0] == 1.5 and r.u[1] == -2.0
+    assert r.velocity_hits[:2].all() and not r.acceleration_hits[:2].any()
 
 
 def test_nonfinite_command_ramps_to_zero():
@@ -279,6 +285,31 @@ def test_watchdog_sends_zero_when_ticks_stop():
         assert np.allclose(sent[-1], 0.1)
     finally:
         dog.close()
+
+
+def test_watchdog_is_late_exactly_after_its_timeout_on_the_senders_clock():
+    """The watchdog's rule without its thread or real time: on the sender's clock, late
+    from just past timeout_s after the last tick (not before the first tick), one trip per
+    stall however many zeros, and a tick ends the stall."""
+    sent, clock = [], Clock()
+    sender = _sender(sent, clock=clock)
+    dog = Watchdog(sender=sender, timeout_s=0.02, period_s=0.005)  # not started
+    assert not dog.late()  # no tick yet
+    sender.tick(np.full(9, 0.1), fresh=True)
+    clock.t += 0.019
+    assert not dog.late()
+    clock.t += 0.002
+    assert dog.late()
+    for _ in range(3):  # what the thread does while late
+        sender.watchdog_zero()
+        clock.t += 0.005
+    assert [u.any() for u in sent[-3:]] == [False] * 3
+    assert sender.counters.watchdog_trips == 1 and sender.counters.watchdog_zero_commands == 3
+    sender.tick(np.full(9, 0.1), fresh=True)
+    assert not dog.late()
+    clock.t += 0.03
+    sender.watchdog_zero()
+    assert sender.counters.watchdog_trips == 2  # a new stall
 
 
 def test_watchdog_thread_is_stopped_by_close():

@@ -333,6 +333,13 @@ def test_state_far_outside_limits_gives_a_bounded_command(exp1, limits, case):
     assert np.all(np.isfinite(u))
     assert np.all(np.abs(u) <= limits.u_max * (1 + 1e-9))
     assert np.all(np.isfinite(rig.status))
+    if case in ("base_far", "huge"):  # implausible: refused at every tick, the robot held
+        assert not u.any() and rig.status[STATUS["fallback"]] == Fallback.STOP
+        assert rig.status[STATUS["bad_inputs"]] == 25  # 500 Hz for 0.05 s
+    else:  # a real, if wild, state: every joint is driven back towards its range
+        assert rig.status[STATUS["bad_inputs"]] == 0
+        toward = -1.0 if case == "joints_above" else 1.0
+        assert np.all(np.sign(u[2:]) == toward), u[2:]
 
 
 # ------------------------------------------------------------------- the sim robot
