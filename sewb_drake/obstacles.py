@@ -135,7 +135,8 @@ class BackAndForth:
         _positive(self.speed, f"{where}.speed")
         _finite(self.phase_s, f"{where}.phase_s")
         if np.linalg.norm(b - a) < 1e-9:
-            raise ScenarioError(f"{where}: a and b are the same point {self.a}; expected a segment")
+            raise ScenarioError(f"{where}.b = {self.b}: expected another point than a "
+                                f"(a segment)")
 
     def _segment(self) -> tuple[np.ndarray, np.ndarray, float, np.ndarray]:
         """(a, b - a, |b - a|, the unit direction), made again only when a or b changed
@@ -183,7 +184,7 @@ class Waypoints:
 
     def validate(self, where: str) -> None:
         if len(self.points) < 2:
-            raise ScenarioError(f"{where}.points has {len(self.points)} points: expected >= 2")
+            raise ScenarioError(f"{where}.points = {self.points}: expected at least 2 points")
         for i, p in enumerate(self.points):
             _vec3(p, f"{where}.points[{i}]")
         _positive(self.speed, f"{where}.speed")
@@ -306,7 +307,7 @@ class Stab:
         _positive(self.shaft_length_m, f"{where}.shaft_length_m")
         rest, aim = _vec3(self.rest, f"{where}.rest"), _vec3(self.aim, f"{where}.aim")
         if np.linalg.norm(aim - rest) < 1e-6:
-            raise ScenarioError(f"{where}: rest and aim are the same point {self.rest}")
+            raise ScenarioError(f"{where}.aim = {self.aim}: expected another point than rest")
         _positive(self.speed, f"{where}.speed")
         _finite(self.start_time_s, f"{where}.start_time_s")
         if not (math.isfinite(self.overshoot_m) and self.overshoot_m >= 0):

@@ -443,7 +443,8 @@ def validate_scenario(s: Scenario) -> None:
     try:
         s.predictor.validate()
     except ValueError as e:
-        raise ScenarioError(f"predictor: {e}") from e
+        # PredictorConfig.field = value: expected ..., as the scenario's field
+        raise ScenarioError(str(e).replace("PredictorConfig.", "predictor.", 1)) from e
     d = s.driver
     if isinstance(d, SimDriver):
         _check(_finite_pos(d.time_step_s), "driver.time_step_s", d.time_step_s, "> 0 [s]")

@@ -86,20 +86,45 @@ def test_typo_names_the_field(overrides, field):
     ("robot: {arm_velocity_scale: 1.5}", "robot.arm_velocity_scale"),
     ("{obstacles: [{name: b, kind: flying}]}", "obstacles[0].kind"),
     ("{obstacles: [{name: b, motion: !BackAndForth {a: [0, 0, 0], b: [0, 0, 0]}}]}",
-     "obstacles[0].motion"),
+     "obstacles[0].motion.b"),
     ("{obstacles: [{name: b, motion: !Straight {velocity: [1, 0]}}]}",
      "obstacles[0].motion.velocity"),
     ("{obstacles: [{name: b, motion: !Waypoints {points: [[0, 0, 0]]}}]}",
      "obstacles[0].motion.points"),
     ("{obstacles: [{name: pillar}]}", "obstacles[].name"),  # clashes with the static one
-    ("predictor: {horizon_s: -1.0}", "horizon_s"),
+    ("predictor: {horizon_s: -1.0}", "predictor.horizon_s"),
     ("driver: {measurement_dropout: 1.0}", "driver.measurement_dropout"),
     ("{monitor_distances: fcl}", "monitor_distances"),
+    ("time_limit_s: 0.0", "time_limit_s"),
+    ("log_rate_hz: -50.0", "log_rate_hz"),
+    ("controller: {rate_hz: .inf}", "controller.rate_hz"),
+    ("robot: {base_v_max: 0.0}", "robot.base_v_max"),
+    ("robot: {base_omega_max: -2.0}", "robot.base_omega_max"),
+    ("nominal: {weight_arm: 0.0}", "nominal.weight_arm"),
+    ("driver: {time_step_s: 0.0}", "driver.time_step_s"),
 ])
 def test_bad_value_names_the_field(overrides, field):
+    """The message names the field and its value, then what was expected."""
     with pytest.raises(ScenarioError) as info:
         load_scenario(STALL, overrides=overrides)
-    assert field in str(info.value)
+    message = str(info.value)
+    assert f"{field} = " in message and ": expected " in message, message
+    assert message.index(f"{field} = ") < message.index(": expected ")
+
+
+@pytest.mark.parametrize("overrides, message", [
+    ("controller: {zeta: 2.0}", "controller.zeta = 2.0: expected in (0, 1)"),
+    ("time_limit_s: 0.0", "time_limit_s = 0.0: expected > 0 [s]"),
+    ("nominal: {weight_arm: 0.0}", "nominal.weight_arm = 0.0: expected > 0 (H must be PD)"),
+    ("{robot: {base_v_max: 0.5}, controller: {landing_escape_speed: 0.6}}",
+     "controller.landing_escape_speed = 0.6: expected < robot.base_v_max = 0.5 [m/s]"),
+    ("controller: {neo_influence_m: 0.01, neo_stop_m: 0.05}",
+     "controller.neo_influence_m = 0.01: expected > neo_stop_m = 0.05 >= 0 [m]"),
+])
+def test_bad_value_message_in_full(overrides, message):
+    with pytest.raises(ScenarioError) as info:
+        load_scenario(STALL, overrides=overrides)
+    assert str(info.value) == message
 
 
 @pytest.mark.parametrize("overrides, field", [

@@ -602,7 +602,7 @@ def test_sphere_kinds_include_the_pole():
     (Thrown(launch=Region([0, 0, 1], [1, 1, 0.5]), aim=Region([2, 0, 1], [2, 0, 1])),
      "launch"),
     (PoleAttack(aim=Region([0, 0, 1], [0, 0, 1]), sweep_deg=400.0), "sweep_deg"),
-    (Stab(rest=[1, 0, 1], aim=[1, 0, 1]), "rest and aim"),
+    (Stab(rest=[1, 0, 1], aim=[1, 0, 1]), r"aim = \[1, 0, 1\]: expected another point than rest"),
     (Swing(withdraw_m=-1.0), "withdraw_m"),
     (ThrowAtRobot(flight_time_range_s=[0.0, 0.5]), "flight_time_range_s"),
     (ThrowAtRobot(min_clearance_m=-1.0), "min_clearance_m"),
