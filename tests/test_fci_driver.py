@@ -33,6 +33,7 @@ from sewb_drake.drivers.fci_arm import (
     ArmState,
     ArmStatus,
     CommandSchedule,
+    FciArm,
     VelocityShaper,
     position_velocity_bounds,
 )
@@ -147,6 +148,63 @@ def test_schedule_ramps_linearly_over_one_controller_period():
     np.testing.assert_allclose(schedule.target(0.0125), 0.25 * b)
     np.testing.assert_allclose(schedule.target(0.02), b)
     np.testing.assert_allclose(schedule.target(0.029), b)  # held once the ramp ends
+
+
+class _FakeFranka:
+    """Just what FciArm._motion uses of pylibfranka: a control whose readOnce hands out a
+    robot state and the period since the last one, from a list, then raises as libfranka
+    does when a motion ends in an error; every JointVelocities written is kept."""
+
+    class ControllerMode:
+        JointImpedance, CartesianImpedance = "joint", "cartesian"
+
+    class JointVelocities(list):
+        motion_finished = False
+
+    class _Period:
+        def __init__(self, s):
+            self.s = s
+
+        def to_sec(self):
+            return self.s
+
+    def __init__(self, periods_s):
+        self.periods_s = list(periods_s)
+        self.written: list[list[float]] = []
+        state = type("State", (), {})()
+        state.q, state.dq = [0.0, -0.785, 0.0, -2.356, 0.0, 1.571, 0.785], [0.0] * 7
+        state.control_command_success_rate = 1.0
+        self.state = state
+
+    def start_joint_velocity_control(self, mode):
+        return self
+
+    def readOnce(self):
+        if not self.periods_s:
+            raise RuntimeError("the fake's motion ends here")
+        return self.state, self._Period(self.periods_s.pop(0))
+
+    def writeOnce(self, command):
+        self.written.append(list(command))
+
+
+def test_a_late_robot_state_zeroes_the_arms_target_cycle_by_cycle():
+    """FciArm's 1 kHz loop against a fake libfranka: while the robot state comes later
+    than state_timeout_s the target is zero, so the arm ramps down (within its limits) and
+    each late cycle is counted; on time again, it ramps back up to the held command."""
+    driver = FciDriver(state_timeout_s=0.01)
+    arm = FciArm(driver=driver, controller_period_s=10.0)  # no watchdog within the test
+    arm.post_command(np.full(7, 0.5))
+    on_time, late = [0.001] * 600, [0.011] * 600
+    franka = _FakeFranka(on_time + late + on_time)
+    arm._motion(franka, franka)
+    sent = np.array(franka.written)
+    assert len(sent) == 1800 and arm.stale_state_cycles == 600
+    assert np.allclose(sent[599], 0.5)  # the command reached on time
+    assert np.all(np.diff(sent[600:1200, 0]) <= 1e-12)  # late: only down
+    assert np.allclose(sent[1199], 0.0)  # and at rest
+    assert np.allclose(sent[-1], 0.5)  # on time again: back to the command
+    assert arm.status() == ArmStatus.ERROR  # the fake's end, as a libfranka error
 
 
 def test_fixed_base_reports_its_pose_and_sees_no_obstacle():
