@@ -145,6 +145,42 @@ def test_mocap_frame_is_checked_when_asked():
         point_from_pose(_pose(1, 2, 3, 0, frame="odom"), "world")
 
 
+def test_a_message_with_nan_is_dropped_and_counted_never_passed_on(monkeypatch):
+    """The route a rospy callback takes (ros_link.subscribe): a pose with a NaN position or
+    odometry with a NaN twist is refused by its reader, counted in the cache with its
+    topic, and the cache keeps what it had; rospy never sees the error."""
+    from sewb_drake.drivers import ros_link
+
+    callbacks = {}
+
+    class FakeRospy:
+        @staticmethod
+        def Subscriber(topic, msg_type, callback, **kwargs):
+            callbacks[topic] = callback
+            return topic
+
+    monkeypatch.setattr(ros_link, "import_rospy", lambda: FakeRospy)
+    clock = Clock()
+    cache = MeasurementCache(num_obstacles=1, clock=clock)
+    ros_link.subscribe("/mocap/ball/pose", None, cache,
+                       lambda m: cache.put_obstacle(0, point_from_pose(m)))
+    ros_link.subscribe("/odom", None, cache,
+                       lambda m: cache.put_base(base_from_odometry(m, [0.0, 0.0, 0.0])))
+    callbacks["/mocap/ball/pose"](_pose(1.0, 2.0, 0.5, 0.0))
+    before = cache.snapshot(state_timeout_s=1, obstacle_timeout_s=1).obstacles.copy()
+    np.testing.assert_array_equal(before, [1.0, 2.0, 0.5])
+    callbacks["/mocap/ball/pose"](_pose(math.nan, 2.0, 0.5, 0.0))
+    assert cache.counts.rejected == 1 and cache.counts.obstacles == [1]
+    assert cache.counts.last_rejection.startswith("/mocap/ball/pose: pose position (nan")
+    after = cache.snapshot(state_timeout_s=1, obstacle_timeout_s=1).obstacles
+    np.testing.assert_array_equal(after, before)
+    odom = NS(pose=NS(pose=_pose(0.0, 0.0, 0.0, 0.0).pose),
+              twist=NS(twist=NS(linear=NS(x=math.nan), angular=NS(z=0.0))))
+    callbacks["/odom"](odom)
+    assert cache.counts.rejected == 2 and cache.counts.base == 0
+    assert cache.counts.last_rejection.startswith("/odom: odometry twist (v nan")
+
+
 def test_twist_carries_v_and_omega_only():
     msg = fill_twist(NS(linear=NS(), angular=NS()), np.arange(1.0, 10.0))
     assert (msg.linear.x, msg.linear.y, msg.angular.z, msg.angular.x) == (1.0, 0.0, 2.0, 0.0)
