@@ -181,6 +181,21 @@ def test_a_message_with_nan_is_dropped_and_counted_never_passed_on(monkeypatch):
     assert cache.counts.last_rejection.startswith("/odom: odometry twist (v nan")
 
 
+def test_not_ready_in_time_names_what_is_missing_and_the_last_dropped_message():
+    from sewb_drake.drivers.ros_link import RosConnectionError, wait_until_ready
+
+    cache = MeasurementCache(num_obstacles=1, clock=Clock())
+    wait_until_ready("ROS driver", lambda: [], cache, timeout_s=0.0)  # ready: returns
+    cache.reject("/odom: odometry twist (v nan, omega 0.0): expected finite numbers")
+    with pytest.raises(RosConnectionError) as e:
+        wait_until_ready("ROS driver", lambda: ["no message on /odom", "no subscriber on "
+                                               "/cmd_vel"], cache, timeout_s=0.05)
+    assert str(e.value) == (
+        "ROS driver not ready after 0.05 s: no message on /odom; no subscriber on /cmd_vel "
+        "(last dropped message: /odom: odometry twist (v nan, omega 0.0): expected finite "
+        "numbers)")
+
+
 def test_twist_carries_v_and_omega_only():
     msg = fill_twist(NS(linear=NS(), angular=NS()), np.arange(1.0, 10.0))
     assert (msg.linear.x, msg.linear.y, msg.angular.z, msg.angular.x) == (1.0, 0.0, 2.0, 0.0)
