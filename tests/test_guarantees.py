@@ -47,6 +47,7 @@ def _check(ticks, hard_directional: bool) -> dict:
     for blocks, outcome, u_max in ticks:
         u = outcome.u
         assert np.all(np.isfinite(u)) and np.all(np.abs(u) <= u_max * (1 + 1e-9))
+        assert "not finite" not in outcome.status  # every row of every tick was finite
         if outcome.fallback in (Fallback.SOFT_BRAKE, Fallback.STOP):
             continue
         counts["solved"] += 1
