@@ -171,8 +171,12 @@ def cmd_run(args: argparse.Namespace) -> int:
              scenario.random_seed, out)
     if args.hardware or not isinstance(scenario.driver, SimDriver):
         return _run_hardware(args, scenario, out)
-    metrics = run_scenario(scenario, out_dir=out, duration_s=args.duration, plots=args.plots,
-                           viz=viz)
+    try:
+        metrics = run_scenario(scenario, out_dir=out, duration_s=args.duration,
+                               plots=args.plots, viz=viz)
+    except KeyboardInterrupt:  # the run up to the Ctrl-C is in its folder
+        log.info("wrote %s (interrupted)", out)
+        raise
     summary = {k: metrics[k] for k in (
         "success", "stalled", "targets_reached", "targets_total", "total_time_s",
         "ee_path_length_m", "min_obstacle_distance_m", "collisions", "fallbacks",

@@ -19,7 +19,7 @@ from pathlib import Path
 
 import numpy as np
 from pydrake.geometry import Meshcat
-from pydrake.systems.analysis import Simulator
+from pydrake.systems.analysis import Simulator, SimulatorStatus
 from pydrake.systems.framework import Diagram, DiagramBuilder, EventStatus
 
 from sewb_drake import host
@@ -96,8 +96,20 @@ def simulate(scenario: Scenario, assembled: Assembled | None = None,
              viz: VisualizationConfig | None = None) -> tuple[Assembled, dict]:
     """Runs until every target is reached or the time limit; returns the metrics.
 
-    With a viewer, the run is paced at its realtime rate and recorded (see ``viz``).
+    With a viewer, the run is paced at its realtime rate and recorded (see ``viz``). A
+    Ctrl-C or an error inside the simulation is raised again here (see
+    :func:`run_scenario`, which first saves the run up to it).
     """
+    a, metrics, stopped = _simulate(scenario, assembled, duration_s, viz)
+    if stopped is not None:
+        raise stopped
+    return a, metrics
+
+
+def _simulate(scenario: Scenario, assembled: Assembled | None, duration_s: float | None,
+              viz: VisualizationConfig | None) -> tuple[Assembled, dict, BaseException | None]:
+    """simulate(), but a Ctrl-C or an error inside the simulation is returned, not raised:
+    the metrics are then those of the run up to it, with ``stopped_by`` saying so."""
     a = assembled or build_diagram(scenario, viz)
     simulator = Simulator(a.diagram)
     viz = a.viewer.config if a.viewer is not None else viz
@@ -125,8 +137,20 @@ def simulate(scenario: Scenario, assembled: Assembled | None = None,
     simulator.Initialize()
     end = scenario.time_limit_s if duration_s is None else min(duration_s, scenario.time_limit_s)
     wall = time.perf_counter()
-    simulator.AdvanceTo(end)
+    stopped: BaseException | None = None
+    try:
+        result = simulator.AdvanceTo(end)
+        stopped_by = (result.message() if result.reason()
+                      == SimulatorStatus.ReturnReason.kReachedTerminationCondition
+                      else "time limit" if end >= scenario.time_limit_s else "duration")
+    except (KeyboardInterrupt, Exception) as e:  # noqa: BLE001 - saved, then raised again
+        stopped = e
+        stopped_by = ("interrupt" if isinstance(e, KeyboardInterrupt)
+                      else f"error: {type(e).__name__}: {e}")
     wall = time.perf_counter() - wall
+    if stopped is not None:
+        (log.warning if isinstance(stopped, KeyboardInterrupt) else log.error)(
+            "run stopped at t = %.3f s by %s", context.get_time(), stopped_by)
     if a.viewer is not None:
         a.viewer.finish_recording()
     status = a.diagram.GetSubsystemByName("controller").GetOutputPort("sewb.status").Eval(
@@ -148,7 +172,10 @@ def simulate(scenario: Scenario, assembled: Assembled | None = None,
     metrics["wall_time_s"] = wall
     metrics["realtime_factor"] = context.get_time() / wall if wall > 0 else math.inf
     metrics["host"] = host.describe()  # what the wall times above were measured on
-    return a, metrics
+    # "all targets reached", "stalled", "time limit", "duration", "interrupt" (Ctrl-C) or
+    # "error: ..." (an exception inside the simulation)
+    metrics["stopped_by"] = stopped_by
+    return a, metrics, stopped
 
 
 def _add_resolved_throws(a: Assembled, context, metrics: dict) -> None:
@@ -212,11 +239,20 @@ def _jsonable(x):
 def run_scenario(scenario: Scenario, out_dir: Path | None = None,
                  duration_s: float | None = None, plots: bool = True,
                  viz: VisualizationConfig | None = None) -> dict:
-    a, metrics = simulate(scenario, duration_s=duration_s, viz=viz)
+    """Runs the scenario and writes its folder into ``out_dir``. A run stopped by Ctrl-C
+    or an error is saved as far as it went (``metrics.json``: ``stopped_by``), then the
+    interrupt or the error is raised again."""
+    a = build_diagram(scenario, viz)
+    if out_dir is not None:  # on disk before the run: whatever happens next
+        Path(out_dir).mkdir(parents=True, exist_ok=True)
+        (Path(out_dir) / "scenario.yaml").write_text(dump_scenario(a.scenario))
+    a, metrics, stopped = _simulate(scenario, a, duration_s, viz)
     if out_dir is not None:  # the run folder holds the motions as drawn
-        write_run(Path(out_dir), a.scenario, a, metrics, plots=plots)
-        if a.viewer is not None and a.viewer.config.replay:
+        write_run(Path(out_dir), a.scenario, a, metrics, plots=plots and stopped is None)
+        if a.viewer is not None and a.viewer.config.replay and stopped is None:
             wall = time.perf_counter()
             size = a.viewer.write_replay(Path(out_dir) / "replay.html")
             log.info("replay.html: %.1f MB in %.2f s", size / 1e6, time.perf_counter() - wall)
+    if stopped is not None:
+        raise stopped
     return metrics

@@ -161,6 +161,7 @@ def test_exp1_metrics_keys(exp1_sewb):
     for key in METRIC_KEYS:
         assert key in m, key
     assert m["targets_total"] == 4
+    assert m["stopped_by"] == "all targets reached"
     assert isinstance(m["qp_failures"], int) and m["qp_failures"] >= 0
     assert isinstance(m["fallbacks"], int) and m["fallbacks"] > 0  # the balls force some
     assert sum(m["fallback_ticks"].values()) == m["fallbacks"]  # every one under its kind

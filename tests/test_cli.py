@@ -151,3 +151,56 @@ def test_no_subcommand_is_rejected(capsys):
         main([])
     assert e.value.code == 2
     capsys.readouterr()
+
+
+def _stop_at(monkeypatch, t_stop: float, error: BaseException) -> None:
+    """The sim robot's step raises ``error`` once simulated time passes ``t_stop``."""
+    from sewb_drake.station import KinematicRobot
+
+    step = KinematicRobot._update
+
+    def stopping(self, context, discrete_state):
+        if context.get_time() > t_stop:
+            raise error
+        step(self, context, discrete_state)
+
+    monkeypatch.setattr(KinematicRobot, "_update", stopping)
+
+
+@pytest.mark.parametrize("error, code, stopped_by", [
+    (KeyboardInterrupt(), 130, "interrupt"),
+    (ZeroDivisionError("in the robot's step"), None,
+     "error: ZeroDivisionError: in the robot's step"),
+])
+def test_a_run_stopped_midway_leaves_its_folder(tmp_path, monkeypatch, capsys, error, code,
+                                                stopped_by):
+    """Ctrl-C (exit code 130) or an error inside the simulation: the run folder still holds
+    the scenario, the log up to there and the metrics, which say why it stopped."""
+    monkeypatch.chdir(tmp_path)
+    _stop_at(monkeypatch, 0.3, error)
+    out = tmp_path / "r"
+    argv = ["run", str(STALL), "--out", str(out), "--no-replay"]
+    if code is None:
+        with pytest.raises(ZeroDivisionError):
+            main(argv)
+    else:
+        assert main(argv) == code
+        assert "sewb: interrupted" in capsys.readouterr().err
+    assert {"scenario.yaml", "log.csv", "metrics.json", "run.log"} <= {
+        p.name for p in out.iterdir()}
+    assert load_scenario(out / "scenario.yaml") == with_controller(load_scenario(STALL), "sewb")
+    metrics = json.loads((out / "metrics.json").read_text())
+    assert metrics["stopped_by"] == stopped_by and metrics["success"] is False
+    assert 0.3 <= metrics["simulated_s"] < 0.31
+    with open(out / "log.csv", newline="") as f:
+        t = [float(row[0]) for row in list(csv.reader(f))[1:]]
+    assert len(t) == 16 and t[-1] == pytest.approx(0.3)  # 50 Hz, 0 to 0.3 s
+    assert "run stopped at t = 0.30" in (out / "run.log").read_text()
+
+
+def test_a_run_to_its_end_says_why_it_ended(tmp_path, monkeypatch):
+    monkeypatch.chdir(tmp_path)
+    assert main(["run", str(STALL), "--out", str(tmp_path / "a"), "--duration", "0.2",
+                 "--no-replay", "--no-plots"]) == 0
+    assert json.loads((tmp_path / "a" / "metrics.json").read_text())["stopped_by"] == \
+        "duration"
