@@ -18,6 +18,7 @@ from __future__ import annotations
 import csv
 import dataclasses as dc
 import json
+import logging
 import math
 import multiprocessing
 import sys
@@ -30,6 +31,7 @@ import numpy as np
 
 from sewb_drake.scenario import CONTROLLER_PRESETS, load_scenario, with_controller
 
+log = logging.getLogger("sewb")
 
 @dc.dataclass(frozen=True)
 class Trial:
@@ -207,7 +209,9 @@ def _progress(done: int, total: int, started: float, stream=sys.stderr) -> None:
 def bench(scenario: str, controllers: Iterable[str], trials: int, seed: int, jobs: int,
           out: Path, overrides: str = "", runner: Callable[[Trial], dict] = run_trial,
           progress: bool = True) -> tuple[list[dict], dict]:
-    """Runs every (controller, trial) pair; writes results.csv, summary.json, table.md."""
+    """Runs every (controller, trial) pair; writes results.csv, summary.json, table.md.
+    On Ctrl-C the runs done so far are written (table.md says how many of how many), then
+    the interrupt is raised again."""
     controllers = list(controllers)
     for c in controllers:
         if c not in CONTROLLER_PRESETS:
@@ -218,32 +222,45 @@ def bench(scenario: str, controllers: Iterable[str], trials: int, seed: int, job
             for k in range(trials) for c in controllers]
     rows: list[dict] = []
     started = time.perf_counter()
-    if jobs <= 1:
-        for trial in work:
-            rows.append(runner(trial))
-            if progress:
-                _progress(len(rows), len(work), started)
-    else:
-        context = multiprocessing.get_context("spawn")
-        with context.Pool(processes=jobs) as pool:
-            for row in pool.imap_unordered(runner, work):
-                rows.append(row)
+    interrupted = False
+    try:
+        if jobs <= 1:
+            for trial in work:
+                rows.append(runner(trial))
                 if progress:
                     _progress(len(rows), len(work), started)
+        else:
+            context = multiprocessing.get_context("spawn")
+            with context.Pool(processes=jobs) as pool:
+                for row in pool.imap_unordered(runner, work):
+                    rows.append(row)
+                    if progress:
+                        _progress(len(rows), len(work), started)
+    except KeyboardInterrupt:
+        interrupted = True
     rows.sort(key=lambda r: (controllers.index(r["controller"]), r["trial"]))
     summary = summarize(rows)
-    write_results(out, rows, summary)
+    if rows:
+        write_results(out, rows, summary, note=(
+            f"Interrupted (Ctrl-C) after {len(rows)} of {len(work)} runs: the table is "
+            f"theirs.\n\n" if interrupted else ""))
+    if interrupted:
+        log.warning("bench interrupted after %d of %d runs; %s", len(rows), len(work),
+                    f"their results are in {out}" if rows else "none to write")
+        raise KeyboardInterrupt
     return rows, summary
 
 
-def write_results(out: Path, rows: list[dict], summary: dict) -> None:
+def write_results(out: Path, rows: list[dict], summary: dict, note: str = "") -> None:
+    """results.csv (a row per run), summary.json, table.md (``note`` first), the plots
+    and, for runs that crashed, errors.txt."""
     columns = list(dict.fromkeys(k for r in rows for k in r if k != "traceback"))
     with open(out / "results.csv", "w", newline="") as f:
         w = csv.DictWriter(f, fieldnames=columns, extrasaction="ignore")
         w.writeheader()
         w.writerows(rows)
     (out / "summary.json").write_text(json.dumps(summary, indent=2) + "\n")
-    (out / "table.md").write_text(table_markdown(summary))
+    (out / "table.md").write_text(note + table_markdown(summary))
     from sewb_drake.plots import write_bench_plots
 
     write_bench_plots(out, rows)

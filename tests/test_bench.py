@@ -68,6 +68,24 @@ def test_bench_survives_a_crashing_trial_and_writes_its_files(tmp_path):
         assert (tmp_path / name).read_bytes()[:8] == b"\x89PNG\r\n\x1a\n"
 
 
+def _interrupted_runner(trial: Trial) -> dict:
+    if trial.index == 2:
+        raise KeyboardInterrupt  # Ctrl-C during the third trial
+    return _row(trial.controller, trial.index, True, t=10.0, seed=trial.seed)
+
+
+def test_an_interrupted_bench_writes_the_runs_it_finished(tmp_path):
+    with pytest.raises(KeyboardInterrupt):
+        bench("diagrams/static_stall.yaml", ["sewb", "cbf"], trials=4, seed=0, jobs=1,
+              out=tmp_path, runner=_interrupted_runner, progress=False)
+    with open(tmp_path / "results.csv") as f:
+        done = [(r["controller"], r["trial"]) for r in csv.DictReader(f)]
+    assert done == [("sewb", "0"), ("sewb", "1"), ("cbf", "0"), ("cbf", "1")]
+    table = (tmp_path / "table.md").read_text()
+    assert table.startswith("Interrupted (Ctrl-C) after 4 of 8 runs: the table is theirs.")
+    assert json.loads((tmp_path / "summary.json").read_text())["sewb"]["trials"] == 2
+
+
 def test_bench_rejects_an_unknown_controller(tmp_path):
     with pytest.raises(ValueError, match="nope"):
         bench("diagrams/static_stall.yaml", ["nope"], 1, 0, 1, tmp_path, progress=False)
