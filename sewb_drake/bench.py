@@ -29,7 +29,7 @@ from pathlib import Path
 
 import numpy as np
 
-from sewb_drake.scenario import CONTROLLER_PRESETS, load_scenario, with_controller
+from sewb_drake.scenario import CONTROLLER_PRESETS, load_scenario
 
 log = logging.getLogger("sewb")
 
@@ -63,9 +63,9 @@ def run_trial(trial: Trial) -> dict:
     row = {"controller": trial.controller, "trial": trial.index, "seed": trial.seed,
            "error": ""}
     try:
-        scenario = load_scenario(trial.scenario, overrides=trial.overrides)
-        scenario = with_controller(dc.replace(scenario, random_seed=trial.seed),
-                                   trial.controller)
+        scenario = load_scenario(trial.scenario, overrides=trial.overrides,
+                                 controller=trial.controller)  # --set over the preset
+        scenario = dc.replace(scenario, random_seed=trial.seed)
         metrics = run_scenario(scenario, out_dir=Path(trial.out_dir), plots=False)
         row.update(flatten(metrics))
     except Exception as e:  # noqa: BLE001 - a crashed trial is data, not the end of the bench

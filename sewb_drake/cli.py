@@ -31,8 +31,8 @@ from sewb_drake.scenario import (
     CONTROLLER_PRESETS,
     SimDriver,
     load_scenario,
+    preset_of,
     project_root,
-    with_controller,
 )
 
 DEFAULT_SCENARIO = "diagrams/exp1_dynamic.yaml"
@@ -83,8 +83,10 @@ def _parser() -> argparse.ArgumentParser:
     sub = parser.add_subparsers(dest="command", required=True)
     run = sub.add_parser("run", help="run one scenario and save the run folder")
     run.add_argument("scenario", nargs="?", default=DEFAULT_SCENARIO)
-    run.add_argument("--controller", default="sewb", choices=sorted(CONTROLLER_PRESETS),
-                     help="sewb = CBF+ACI(b,m), cbf = CBF rows only, cbf_aci_b = ACI on the base")
+    run.add_argument("--controller", default=None, choices=sorted(CONTROLLER_PRESETS),
+                     help="a preset: sewb = CBF+ACI(b,m), cbf = CBF rows only, cbf_aci_b = ACI "
+                     "on the base, ... (default: the scenario file's controller fields; --set "
+                     "applies on top of the preset)")
     run.add_argument("--seed", type=_seed, default=None,
                      help="random seed >= 0 (start pose, noise)")
     run.add_argument("--out", type=Path, default=None, help="run folder (default under runs/)")
@@ -160,14 +162,14 @@ def cmd_run(args: argparse.Namespace) -> int:
     viz = VisualizationConfig(meshcat=args.meshcat, port=args.port,  # validates them
                               realtime_rate=args.realtime_rate, replay=args.replay)
     path = resolve_scenario(args.scenario)
-    scenario = load_scenario(path, overrides=args.set)
+    scenario = load_scenario(path, overrides=args.set, controller=args.controller)
     if args.seed is not None:
         scenario = dc.replace(scenario, random_seed=args.seed)
-    scenario = with_controller(scenario, args.controller)
+    controller = preset_of(scenario.controller) or "custom"  # what the fields make it
     out = args.out or (project_root() / "runs" / scenario.name / (
-        f"{args.controller}-seed{scenario.random_seed}-{time.strftime('%Y%m%d-%H%M%S')}"))
+        f"{controller}-seed{scenario.random_seed}-{time.strftime('%Y%m%d-%H%M%S')}"))
     _setup_logging(args.verbose, out)
-    log.info("scenario %s, controller %s, seed %d -> %s", path, args.controller,
+    log.info("scenario %s, controller %s, seed %d -> %s", path, controller,
              scenario.random_seed, out)
     if args.hardware or not isinstance(scenario.driver, SimDriver):
         return _run_hardware(args, scenario, out)

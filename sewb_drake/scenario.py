@@ -264,14 +264,19 @@ def project_root() -> Path:
     return Path(__file__).resolve().parent.parent
 
 
-def load_scenario(filename: str | Path | None = None, *, overrides: str = "") -> Scenario:
-    """Loads a scenario file, then YAML ``overrides`` on top (``--set`` text), validated."""
+def load_scenario(filename: str | Path | None = None, *, overrides: str = "",
+                  controller: str | None = None) -> Scenario:
+    """Loads a scenario file, then the named ``controller`` preset (``sewb``, ``cbf``, ...;
+    None: the file's own controller fields), then YAML ``overrides`` on top (``--set``
+    text, which so has the last word), validated."""
     scenario = Scenario()
     if filename is not None:
         path = Path(filename)
         if not path.exists():
             raise ScenarioError(f"scenario file {str(filename)!r} does not exist")
         scenario = _load_typed(path.read_text(), str(filename), scenario)
+    if controller is not None:
+        scenario = with_controller(scenario, controller)
     if overrides.strip():
         scenario = _load_typed(overrides, "--set", scenario)
     validate_scenario(scenario)
@@ -296,6 +301,14 @@ def with_controller(scenario: Scenario, name: str) -> Scenario:
         )
     controller = dc.replace(scenario.controller, **CONTROLLER_PRESETS[name])
     return dc.replace(scenario, controller=controller)
+
+
+def preset_of(controller: ControllerConfig) -> str | None:
+    """The name of the controller preset that ``controller`` is (the one with the most
+    fields, all of them as in ``controller``), None when it is none of them."""
+    matching = [(len(fields), name) for name, fields in CONTROLLER_PRESETS.items()
+                if all(getattr(controller, k) == v for k, v in fields.items())]
+    return max(matching)[1] if matching else None
 
 
 def dump_scenario(scenario: Scenario) -> str:

@@ -204,3 +204,24 @@ def test_a_run_to_its_end_says_why_it_ended(tmp_path, monkeypatch):
                  "--no-replay", "--no-plots"]) == 0
     assert json.loads((tmp_path / "a" / "metrics.json").read_text())["stopped_by"] == \
         "duration"
+
+
+def test_set_has_the_last_word_and_a_saved_scenario_reruns_its_controller(tmp_path,
+                                                                          monkeypatch):
+    """--set applies over the --controller preset; without --controller the file's own
+    controller fields stand, so a run folder's scenario.yaml runs the same controller."""
+    monkeypatch.chdir(tmp_path)
+    args = ["--duration", "0.1", "--no-replay", "--no-plots"]
+    assert main(["run", str(STALL), "--controller", "sewb", "--set",
+                 "controller: {aci_arm: false}", "--out", str(tmp_path / "a"), *args]) == 0
+    a = load_scenario(tmp_path / "a" / "scenario.yaml")
+    assert a.controller.aci_arm is False and a.controller.aci_base is True
+    assert "controller cbf_aci_b" in (tmp_path / "a" / "run.log").read_text()  # what it is
+    assert main(["run", str(STALL), "--controller", "cbf", "--out", str(tmp_path / "b"),
+                 *args]) == 0
+    assert main(["run", str(tmp_path / "b" / "scenario.yaml"), "--out", str(tmp_path / "c"),
+                 *args]) == 0
+    b, c = (load_scenario(tmp_path / d / "scenario.yaml") for d in "bc")
+    assert c == b and c.controller.aci_base is False and c.controller.aci_arm is False
+    assert "controller cbf," in (tmp_path / "c" / "run.log").read_text()
+
