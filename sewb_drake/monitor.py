@@ -251,14 +251,16 @@ class RunMonitor(LeafSystem):
         if r.threats:
             self._update_threats(t, distances, cutoff, float(np.linalg.norm(err)),
                                  ~is_absent(p_true))
+        index = int(self._index.Eval(context)[0])
+        r.targets_reached = index
+        if index >= self._num_targets and r.done_time_s is None:
+            # The task sequencer took the last target at the previous tick (on the EE there);
+            # its index shows from this one: done then, with the path up to there.
+            r.done_time_s, r.path_length_at_done_m = r.last_time_s, r.path_length_m
         if self._last_ee is not None and r.done_time_s is None:
             step = p_WE - self._last_ee
             r.path_length_m += math.sqrt(step.dot(step))  # np.linalg.norm's arithmetic
         self._last_ee = p_WE
-        index = int(self._index.Eval(context)[0])
-        r.targets_reached = index
-        if index >= self._num_targets and r.done_time_s is None:
-            r.done_time_s, r.path_length_at_done_m = t, r.path_length_m
         r.last_time_s = t
         if log_row and self._stall[0] is not None and index < self._num_targets:
             self._check_stall(t, index, float(np.linalg.norm(err)))
@@ -346,11 +348,13 @@ class RunMonitor(LeafSystem):
                           bool(present[threat.obstacle]))
 
     def finish(self, t: float, targets_reached: int) -> None:
-        """Closes the record at the end of the simulation (the last tick may not have run)."""
+        """Closes the record at the end of the simulation (the last tick may not have run).
+        A last target the task sequencer took at the monitor's last tick (which ended the
+        run) was reached then, not at the end time ``t`` a step later."""
         r = self.record
         r.targets_reached = max(r.targets_reached, targets_reached)
         if r.targets_reached >= self._num_targets and r.done_time_s is None:
-            r.done_time_s, r.path_length_at_done_m = t, r.path_length_m
+            r.done_time_s, r.path_length_at_done_m = r.last_time_s, r.path_length_m
         r.last_time_s = t
 
     def metrics(self, status: np.ndarray) -> dict:

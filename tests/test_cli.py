@@ -225,3 +225,27 @@ def test_set_has_the_last_word_and_a_saved_scenario_reruns_its_controller(tmp_pa
     assert c == b and c.controller.aci_base is False and c.controller.aci_arm is False
     assert "controller cbf," in (tmp_path / "c" / "run.log").read_text()
 
+
+def test_the_total_time_is_the_tick_the_last_target_was_reached(tmp_path, monkeypatch):
+    """Logged at every tick: total_time_s is the first tick at which the EE is within the
+    tolerance of the last target (the task sequencer's index shows it one tick later),
+    and the EE path is measured up to there."""
+    monkeypatch.chdir(tmp_path)
+    out = tmp_path / "r"
+    assert main(["run", str(STALL), "--out", str(out), "--no-replay", "--no-plots",
+                 "--set", "log_rate_hz: 500"]) == 0
+    scenario = load_scenario(out / "scenario.yaml")
+    metrics = json.loads((out / "metrics.json").read_text())
+    with open(out / "log.csv", newline="") as f:
+        rows = list(csv.DictReader(f))
+    t = np.array([float(r["t"]) for r in rows])
+    err = np.array([float(r["ee_err"]) for r in rows])
+    assert np.allclose(np.diff(t), 0.002)  # every tick
+    first = int(np.argmax(err <= scenario.task.tolerance_m))
+    assert err[first] <= scenario.task.tolerance_m < err[first - 1]
+    assert metrics["success"] and metrics["total_time_s"] == pytest.approx(t[first], abs=1e-9)
+    # that tick is the log's last: the index moves at it, and the run ends at the next step
+    assert first == len(rows) - 1 and float(rows[first]["target_index"]) == 0
+    ee = np.array([[float(r[k]) for k in ("ee_x", "ee_y", "ee_z")] for r in rows[:first + 1]])
+    path = np.linalg.norm(np.diff(ee, axis=0), axis=1).sum()
+    assert metrics["ee_path_length_m"] == pytest.approx(path, rel=1e-4)  # 6 digits logged
