@@ -159,8 +159,9 @@ def table_markdown(summary: dict) -> str:
                                  if s.get("stalled")) + ".")
         lines.append("")
     lines.append("Time and length are averaged over the successful trials only; frequency is "
-                 "1 / mean tick wall time (the rate the controller could run at); min obstacle "
-                 "distance is the true distance from ground truth (< 0 is a collision).")
+                 "each run's 1 / mean tick wall time (the rate the controller could run at), "
+                 "averaged over the runs; min obstacle distance is the true distance from "
+                 "ground truth (< 0 is a collision).")
     with_threats = {k: s for k, s in summary.items() if s.get("threats")}
     if with_threats:
         lines += ["", "| Method | Threats | Recovered | Closest approach (worst) "
@@ -178,7 +179,9 @@ def table_markdown(summary: dict) -> str:
                   "approach of that obstacle; the largest EE error to its target from the "
                   "threat's start until the EE is back; recovered = EE back within 1 cm of its "
                   "target after the threat has passed (of the threats that passed before the "
-                  "run ended); recovery time per run is its slowest threat's."]
+                  "run ended). Per run, the EE deviation is its threats' largest and the "
+                  "recovery time its slowest recovered threat's; mean and worst are over the "
+                  "runs."]
         not_made = {k: s["throws_not_made"] for k, s in with_threats.items()
                     if s.get("throws_not_made")}
         if not_made:
