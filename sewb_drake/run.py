@@ -210,8 +210,9 @@ def _add_resolved_throws(a: Assembled, context, metrics: dict) -> None:
 
 def write_run(out_dir: Path, scenario: Scenario, assembled: Assembled, metrics: dict,
               plots: bool = True) -> None:
+    """log.csv, metrics.json and the plots into ``out_dir`` (scenario.yaml is written
+    before the run, by run_scenario)."""
     out_dir.mkdir(parents=True, exist_ok=True)
-    (out_dir / "scenario.yaml").write_text(dump_scenario(scenario))
     with open(out_dir / "log.csv", "w", newline="") as f:
         w = csv.writer(f)
         w.writerow(RunMonitor.columns(len(scenario.obstacles)))
