@@ -33,6 +33,7 @@ from sewb_drake.scenario import CONTROLLER_PRESETS, load_scenario
 
 log = logging.getLogger("sewb")
 
+
 @dc.dataclass(frozen=True)
 class Trial:
     scenario: str  # path of the scenario file
