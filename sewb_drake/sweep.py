@@ -35,18 +35,30 @@ def sweep(scenario: str, param: str, values: list[float], trials: int, seed: int
         raise ValueError(f"--param {param!r}: expected one of {PARAMS}")
     out.mkdir(parents=True, exist_ok=True)
     result = {}
-    for value in values:
-        text = override_text(param, value)
-        folder = out / f"{param}={value:g}"
-        extra = f"{overrides}\n{text}" if overrides.strip() else text
-        _, summary = bench(scenario, [controller], trials, seed, jobs, folder, extra)
-        result[value] = summary[controller]
+    try:
+        for value in values:
+            text = override_text(param, value)
+            folder = out / f"{param}={value:g}"
+            extra = f"{overrides}\n{text}" if overrides.strip() else text
+            _, summary = bench(scenario, [controller], trials, seed, jobs, folder, extra)
+            result[value] = summary[controller]
+    except KeyboardInterrupt:  # the values done so far are written, then out
+        if result:
+            _write(out, param, list(result), controller, result,
+                   f"Interrupted (Ctrl-C) after {len(result)} of {len(values)} values.\n\n")
+        raise
+    _write(out, param, values, controller, result)
+    return result
+
+
+def _write(out: Path, param: str, values: list[float], controller: str, result: dict,
+           note: str = "") -> None:
+    """sweep_<param>.png, sweep.json and sweep.md (``note`` first)."""
     fig = plot_sweep(out, param, values, controller)
     fig.savefig(out / f"sweep_{param}.png", dpi=110)
     (out / "sweep.json").write_text(json.dumps({str(k): v for k, v in result.items()},
                                                indent=2) + "\n")
-    (out / "sweep.md").write_text(sweep_table(param, result))
-    return result
+    (out / "sweep.md").write_text(note + sweep_table(param, result))
 
 
 def plot_sweep(out: Path, param: str, values: list[float], controller: str) -> Figure:

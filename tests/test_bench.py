@@ -133,6 +133,32 @@ def test_sweep_writes_curves_and_table(tmp_path):
     assert (out / "d_b=0.4" / "runs" / "sewb" / "trial0" / "log.csv").exists()
 
 
+def test_an_interrupted_sweep_writes_the_values_it_finished(tmp_path, monkeypatch):
+    """Ctrl-C during the third value's bench: sweep.md and sweep.json hold the first two,
+    and say it was interrupted; the interrupt goes on."""
+    from sewb_drake import sweep as sweep_module
+
+    calls = []
+
+    def fake_bench(scenario, controllers, trials, seed, jobs, folder, extra):
+        calls.append(extra)
+        if len(calls) == 3:
+            raise KeyboardInterrupt
+        row = _row(controllers[0], 0, True, t=10.0)
+        return [row], summarize([row])
+
+    monkeypatch.setattr(sweep_module, "bench", fake_bench)
+    with pytest.raises(KeyboardInterrupt):
+        sweep_module.sweep("diagrams/static_stall.yaml", "d_b", [0.2, 0.3, 0.4, 0.5], 1, 0, 1,
+                           tmp_path, controller="sewb")
+    assert calls == ["controller: {d_b: 0.2}", "controller: {d_b: 0.3}",
+                     "controller: {d_b: 0.4}"]
+    table = (tmp_path / "sweep.md").read_text()
+    assert table.startswith("Interrupted (Ctrl-C) after 2 of 4 values.")
+    assert "| 0.2 |" in table and "| 0.3 |" in table and "| 0.4 |" not in table
+    assert set(json.loads((tmp_path / "sweep.json").read_text())) == {"0.2", "0.3"}
+
+
 def test_sweep_rejects_bad_values(capsys):
     from sewb_drake.cli import main
 
