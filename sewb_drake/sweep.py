@@ -64,17 +64,20 @@ def _write(out: Path, param: str, values: list[float], controller: str, result: 
 def plot_sweep(out: Path, param: str, values: list[float], controller: str) -> Figure:
     fig = Figure(figsize=(7.5, 3.4), layout="constrained")
     ax = fig.add_subplot()
+    curves = 0  # a value's trial 0 may have no log (crashed, or interrupted)
     for value in values:
         log_path = out / f"{param}={value:g}" / "runs" / controller / "trial0" / "log.csv"
         if log_path.exists():
             log = read_log(log_path)
             ax.plot(log["t"], log["min_distance"], label=f"{param} = {value:g}", gid="curve")
+            curves += 1
     ax.axhline(0.0, color="k", linestyle="--", linewidth=0.8, gid="reference")
     ax.set_xlabel("time t [s]")
     ax.set_ylabel("true min distance [m]")
     ax.set_ylim(bottom=min(-0.05, ax.get_ylim()[0]), top=min(1.5, ax.get_ylim()[1]))
     ax.set_title(f"Min distance over time, trial 0, for each {param}")
-    ax.legend(loc="upper right", fontsize=8)
+    if curves:
+        ax.legend(loc="upper right", fontsize=8)
     ax.grid(alpha=0.3)
     return fig
 
