@@ -15,6 +15,7 @@ error; the others go on. Outputs in the bench folder:
 
 from __future__ import annotations
 
+import contextlib
 import csv
 import dataclasses as dc
 import json
@@ -227,32 +228,32 @@ def bench(scenario: str, controllers: Iterable[str], trials: int, seed: int, job
     rows: list[dict] = []
     started = time.perf_counter()
     interrupted = False
+    pool = (contextlib.nullcontext() if jobs <= 1
+            else multiprocessing.get_context("spawn").Pool(processes=jobs))
     try:
-        if jobs <= 1:
-            for trial in work:
-                rows.append(runner(trial))
+        with pool:
+            done = map(runner, work) if jobs <= 1 else pool.imap_unordered(runner, work)
+            for row in done:
+                rows.append(row)
                 if progress:
                     _progress(len(rows), len(work), started)
-        else:
-            context = multiprocessing.get_context("spawn")
-            with context.Pool(processes=jobs) as pool:
-                for row in pool.imap_unordered(runner, work):
-                    rows.append(row)
-                    if progress:
-                        _progress(len(rows), len(work), started)
     except KeyboardInterrupt:
         interrupted = True
     rows.sort(key=lambda r: (controllers.index(r["controller"]), r["trial"]))
     summary = summarize(rows)
     if rows:
-        write_results(out, rows, summary, note=(
-            f"Interrupted (Ctrl-C) after {len(rows)} of {len(work)} runs: the table is "
-            f"theirs.\n\n" if interrupted else ""))
+        write_results(out, rows, summary,
+                      note=interrupted_note(len(rows), len(work), "runs") if interrupted else "")
     if interrupted:
         log.warning("bench interrupted after %d of %d runs; %s", len(rows), len(work),
                     f"their results are in {out}" if rows else "none to write")
         raise KeyboardInterrupt
     return rows, summary
+
+
+def interrupted_note(done: int, total: int, what: str) -> str:
+    """The line a table written after a Ctrl-C opens with."""
+    return f"Interrupted (Ctrl-C) after {done} of {total} {what}: the table is theirs.\n\n"
 
 
 def write_results(out: Path, rows: list[dict], summary: dict, note: str = "") -> None:

@@ -16,7 +16,7 @@ from pathlib import Path
 import numpy as np
 from matplotlib.figure import Figure
 
-from sewb_drake.bench import bench
+from sewb_drake.bench import bench, interrupted_note
 from sewb_drake.plots import read_log
 
 PARAMS = ("d_b", "d_m", "threat_speed")
@@ -44,17 +44,17 @@ def sweep(scenario: str, param: str, values: list[float], trials: int, seed: int
             result[value] = summary[controller]
     except KeyboardInterrupt:  # the values done so far are written, then out
         if result:
-            _write(out, param, list(result), controller, result,
-                   f"Interrupted (Ctrl-C) after {len(result)} of {len(values)} values.\n\n")
+            _write(out, param, controller, result,
+                   interrupted_note(len(result), len(values), "values"))
         raise
-    _write(out, param, values, controller, result)
+    _write(out, param, controller, result)
     return result
 
 
-def _write(out: Path, param: str, values: list[float], controller: str, result: dict,
-           note: str = "") -> None:
-    """sweep_<param>.png, sweep.json and sweep.md (``note`` first)."""
-    fig = plot_sweep(out, param, values, controller)
+def _write(out: Path, param: str, controller: str, result: dict, note: str = "") -> None:
+    """sweep_<param>.png, sweep.json and sweep.md (``note`` first) for the values in
+    ``result``."""
+    fig = plot_sweep(out, param, list(result), controller)
     fig.savefig(out / f"sweep_{param}.png", dpi=110)
     (out / "sweep.json").write_text(json.dumps({str(k): v for k, v in result.items()},
                                                indent=2) + "\n")

@@ -154,7 +154,7 @@ def test_an_interrupted_sweep_writes_the_values_it_finished(tmp_path, monkeypatc
     assert calls == ["controller: {d_b: 0.2}", "controller: {d_b: 0.3}",
                      "controller: {d_b: 0.4}"]
     table = (tmp_path / "sweep.md").read_text()
-    assert table.startswith("Interrupted (Ctrl-C) after 2 of 4 values.")
+    assert table.startswith("Interrupted (Ctrl-C) after 2 of 4 values: the table is theirs.")
     assert "| 0.2 |" in table and "| 0.3 |" in table and "| 0.4 |" not in table
     assert set(json.loads((tmp_path / "sweep.json").read_text())) == {"0.2", "0.3"}
 
