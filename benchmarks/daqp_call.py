@@ -5,7 +5,7 @@
 Times ``DaqpSolver.solve`` (the problem loaded into DAQP's arrays, updated, solved, the
 answer checked and copied) on random feasible QPs of the primary QP's shape (9 inputs,
 two-sided and one-sided rows around a feasible point), through the C path
-(sewb_drake/daqp_c.py) and through ``daqp.Model``, alternated, and prints µs per solve
+(sewb_drake/control/daqp_c.py) and through ``daqp.Model``, alternated, and prints µs per solve
 and their ratio. Both give the same answers bit for bit (tests/test_qp.py).
 """
 
@@ -20,7 +20,7 @@ import numpy as np
 
 sys.path.insert(0, str(Path(__file__).resolve().parent.parent))
 
-from sewb_drake.qp import INF, DaqpSolver, QpProblem  # noqa: E402
+from sewb_drake.control.qp import INF, DaqpSolver, QpProblem  # noqa: E402
 
 
 def problems(n: int, m: int, count: int, seed: int = 0) -> list[QpProblem]:

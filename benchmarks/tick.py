@@ -30,10 +30,10 @@ controller's caches. In the simulation, the simulator's own work between ticks (
 station, the monitor's ground-truth query) does that to the tick: about 1 MB gives the
 in-simulation figures here.
 
-The host comes first: its CPU and the reference workload's time (``sewb_drake.host``),
+The host comes first: its CPU and the reference workload's time (``sewb_drake.app.host``),
 measured before and after the runs; the tick's p50 is also given as a multiple of it, the
 figure to compare between hosts (the same code ticks three times slower on one machine
-of this project's kind than on another: README, "Speed").
+of this project's kind than on another: docs/speed.md).
 """
 
 from __future__ import annotations
@@ -52,12 +52,14 @@ sys.path.insert(0, str(Path(__file__).resolve().parent.parent))
 
 from pydrake.systems.analysis import Simulator  # noqa: E402
 
-from sewb_drake import host, predictor, systems  # noqa: E402
-from sewb_drake.controller import MakeController  # noqa: E402
-from sewb_drake.profiling import TickProfiler  # noqa: E402
-from sewb_drake.robot import NU  # noqa: E402
-from sewb_drake.run import build_diagram, simulate  # noqa: E402
-from sewb_drake.scenario import load_scenario, with_controller  # noqa: E402
+from sewb_drake.app import host  # noqa: E402
+from sewb_drake.app.run import build_diagram, simulate  # noqa: E402
+from sewb_drake.diagram import systems  # noqa: E402
+from sewb_drake.diagram.controller import MakeController  # noqa: E402
+from sewb_drake.diagram.profiling import TickProfiler  # noqa: E402
+from sewb_drake.model import predictor  # noqa: E402
+from sewb_drake.model.robot import NU  # noqa: E402
+from sewb_drake.scene.scenario import load_scenario, with_controller  # noqa: E402
 
 INPUTS = ("mm.state_measured", "obstacles.measured")
 

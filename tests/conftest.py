@@ -7,10 +7,10 @@ import logging
 import numpy as np
 import pytest
 
-from sewb_drake.kinematics import KinematicsEvaluator
-from sewb_drake.robot import ARM_Q_LOWER, ARM_Q_UPPER, NQ
-from sewb_drake.scenario import RobotConfig
-from sewb_drake.world_model import WorldModel
+from sewb_drake.model.kinematics import KinematicsEvaluator
+from sewb_drake.model.robot import ARM_Q_LOWER, ARM_Q_UPPER, NQ
+from sewb_drake.model.world_model import WorldModel
+from sewb_drake.scene.scenario import RobotConfig
 
 
 @pytest.fixture(scope="session")

@@ -22,8 +22,8 @@ import time
 
 import numpy as np
 
-from sewb_drake.drivers.fci import FciDriver
 from sewb_drake.drivers.fci_arm import ArmStatus, FciArm
+from sewb_drake.scene.fci_driver import FciDriver
 
 SIM_IP = "127.0.0.1"
 SIM_ARM_Q = [0.0, 0.0, 0.0, -1.57, 0.0, 1.57, 0.785]  # franka-sim's start pose [rad]
@@ -44,7 +44,7 @@ def _wait_for(condition, timeout_s: float, poll_s: float = 0.01) -> bool:
 
 def _reach_scenario(name: str):
     """The base stands at the origin (fixed base); the EE target is within the arm's reach."""
-    from sewb_drake.scenario import ControllerConfig, Scenario, StartConfig, TaskConfig
+    from sewb_drake.scene.scenario import ControllerConfig, Scenario, StartConfig, TaskConfig
 
     return Scenario(
         name=name, time_limit_s=30.0,
@@ -63,8 +63,8 @@ def _closed_loop(scenario):
     from pydrake.systems.analysis import Simulator
     from pydrake.systems.framework import DiagramBuilder
 
-    from sewb_drake.controller import MakeController
-    from sewb_drake.station import MakeStation
+    from sewb_drake.diagram.controller import MakeController
+    from sewb_drake.sim.station import MakeStation
 
     station, _ = MakeStation(scenario, hardware=True)
     parts = MakeController(scenario)
@@ -206,7 +206,7 @@ def case_hardware_run() -> dict:
     import tempfile
     from pathlib import Path
 
-    from sewb_drake.hardware_run import run_hardware
+    from sewb_drake.app.hardware_run import run_hardware
 
     scenario = _reach_scenario("fci_hardware_run")
     out = Path(tempfile.mkdtemp(prefix="fci-run-"))

@@ -91,7 +91,7 @@ def case_ros_base() -> dict:
     from sewb_drake.drivers.fci_station import fci_arm, fci_base
     from sewb_drake.drivers.handles import FciHandle
     from sewb_drake.drivers.ros_link import ensure_node
-    from sewb_drake.scenario import load_scenario
+    from sewb_drake.scene.scenario import load_scenario
 
     scenario = load_scenario(EXP1, overrides=OVERRIDES)
     record = Path(tempfile.mkdtemp(prefix="fake-robot-")) / "record.npz"
@@ -152,7 +152,7 @@ def case_ros_base() -> dict:
 def case_ros_ctrl_c() -> dict:
     """``sewb run --hardware`` with ``base_source: ros``, interrupted by SIGINT once moving."""
     from sewb_drake.drivers.ros_link import ensure_node
-    from sewb_drake.scenario import load_scenario
+    from sewb_drake.scene.scenario import load_scenario
 
     scenario = load_scenario(EXP1, overrides=OVERRIDES)
     tmp = Path(tempfile.mkdtemp(prefix="fci-ros-run-"))
@@ -160,7 +160,7 @@ def case_ros_ctrl_c() -> dict:
     ensure_node("sewb_probe")
     probe = TwistProbe(scenario.driver.ros.base_command_topic)
     run = subprocess.Popen(
-        [sys.executable, "-X", "faulthandler", "-m", "sewb_drake.cli", "run", str(EXP1),
+        [sys.executable, "-X", "faulthandler", "-m", "sewb_drake.app.cli", "run", str(EXP1),
          "--set", OVERRIDES, "--hardware", "--out", str(tmp / "run")], stdout=subprocess.PIPE,
         stderr=subprocess.STDOUT, stdin=subprocess.DEVNULL, text=True, cwd=ROOT)
     try:

@@ -1,4 +1,4 @@
-"""Tests of sewb_drake.aci: the ACI direction l*, Theorem 1, the base side lock, and the
+"""Tests of sewb_drake.control.aci: the ACI direction l*, Theorem 1, the base side lock, and the
 2-D point-robot pseudo-equilibrium example (paper §3.3, §4.1)."""
 
 import math
@@ -7,7 +7,7 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from sewb_drake.aci import (
+from sewb_drake.control.aci import (
     arm_l_star,
     base_l_star,
     circulation_sense,
@@ -15,7 +15,7 @@ from sewb_drake.aci import (
     sample_directions,
     sampled_l_star,
 )
-from sewb_drake.qp import DaqpSolver, QpProblem
+from sewb_drake.control.qp import DaqpSolver, QpProblem
 
 
 def _unit(v):
@@ -180,10 +180,10 @@ def test_arm_aci_family_row_is_its_l_star_and_remembers_it(l_star):
     memory cleared."""
     import dataclasses as dc
 
-    from sewb_drake.constraints import ArmAci, Memory, Tick
-    from sewb_drake.kinematics import Kinematics
-    from sewb_drake.scenario import ControllerConfig
-    from sewb_drake.scene_barriers import ArmBarrier, Barriers
+    from sewb_drake.control.constraints import ArmAci, Memory, Tick
+    from sewb_drake.control.scene_barriers import ArmBarrier, Barriers
+    from sewb_drake.model.kinematics import Kinematics
+    from sewb_drake.scene.scenario import ControllerConfig
 
     config = dc.replace(ControllerConfig(), l_star=l_star, arm_aci_inputs="arm_only")
     directions = sample_directions(9, config.l_star_samples) if l_star == "sampling" else None
@@ -272,7 +272,7 @@ def test_theorem_1_cbf_and_aci_rows_are_jointly_solvable():
 
 def _base_rows(config, grad_vw, h, u_d_base, p_WO=(0.8, 0.0)):
     """The deployed base rows (BaseCbf, BaseAci) of :func:`_base_tick`'s obstacle, static."""
-    from sewb_drake.constraints import BaseAci, BaseCbf
+    from sewb_drake.control.constraints import BaseAci, BaseCbf
 
     tick = _base_tick(p_WO, grad_vw, h, u_d_base)
     cbf = BaseCbf(config).compute_qp_inequalities(tick)
@@ -284,7 +284,7 @@ def _base_rows(config, grad_vw, h, u_d_base, p_WO=(0.8, 0.0)):
 def test_theorem_1_holds_for_the_deployed_base_rows_of_the_papers_form():
     """The rows BaseCbf and BaseAci write, in the paper's form (witness l*, a static
     obstacle's CBF row): u = beta l*_b keeps both, for every beta >= T_b."""
-    from sewb_drake.scenario import ControllerConfig
+    from sewb_drake.scene.scenario import ControllerConfig
 
     config = ControllerConfig(base_aci_point="witness", time_varying=False)
     rng = np.random.default_rng(7)
@@ -305,10 +305,10 @@ def test_theorem_1_holds_for_the_deployed_base_rows_of_the_papers_form():
 
 
 def test_theorem_1_does_not_carry_over_to_the_lookahead_point():
-    """README, "Soft ACI rows": the lookahead l*_b is perpendicular to the normal at the
+    """docs/how-it-works.md, "Theorem 1": the lookahead l*_b is perpendicular to the normal at the
     control point, not to grad h_b. Beside and a little ahead of an obstacle it drives on
     along it, which closes h_b: large enough a beta breaks the CBF row."""
-    from sewb_drake.scenario import ControllerConfig
+    from sewb_drake.scene.scenario import ControllerConfig
 
     config = ControllerConfig(base_aci_point="lookahead", time_varying=False)
     o = np.array([0.35, 0.6])
@@ -502,10 +502,10 @@ def _base_tick(p_WO, grad_vw, h, u_d_base, v_obstacle=(0.0, 0.0)):
     """A tick with one obstacle at the base: the base at the origin heading +x, the
     obstacle's closest point at ``p_WO`` (x, y) [m] moving at ``v_obstacle`` [m/s], h_b
     = ``h`` with the gradient ``grad_vw`` in (v, omega)."""
-    from sewb_drake.constraints import Memory, Tick
-    from sewb_drake.kinematics import Kinematics
-    from sewb_drake.robot import NU
-    from sewb_drake.scene_barriers import Barriers, BaseBarrier
+    from sewb_drake.control.constraints import Memory, Tick
+    from sewb_drake.control.scene_barriers import Barriers, BaseBarrier
+    from sewb_drake.model.kinematics import Kinematics
+    from sewb_drake.model.robot import NU
 
     kin = Kinematics.make(np.zeros(10), np.array([0.3, 0.0, 1.0]), np.zeros((6, NU)))
     o = np.array([*p_WO, 0.2])
@@ -522,8 +522,8 @@ def _base_aci_row(point: str, obstacle_xy, u_d_base, v_obstacle=(0.0, 0.0), hori
     """The base ACI row for a round base at the origin heading +x, with an obstacle whose
     closest point is at ``obstacle_xy``, 0.1 m inside d_b, moving at ``v_obstacle`` [m/s]
     (static by default); ``horizon_s``: the predictor's Δt."""
-    from sewb_drake.constraints import BaseAci
-    from sewb_drake.scenario import ControllerConfig
+    from sewb_drake.control.constraints import BaseAci
+    from sewb_drake.scene.scenario import ControllerConfig
 
     config = ControllerConfig(base_aci_point=point)
     nhat = -np.asarray(obstacle_xy) / np.linalg.norm([*obstacle_xy, 0.2])
@@ -548,9 +548,9 @@ def test_lookahead_aci_turns_in_front_of_an_obstacle_and_drives_along_beside_it(
 def test_lookahead_aci_predicts_the_obstacle_by_the_predictors_horizon():
     """The lookahead ACI's predicted point is the obstacle's p_WO + Δt v, Δt the predictor's
     horizon, which the controller hands down from the scenario's ``predictor.horizon_s``."""
-    from sewb_drake.constraints import BaseAci
-    from sewb_drake.controller import MakeController
-    from sewb_drake.scenario import load_scenario
+    from sewb_drake.control.constraints import BaseAci
+    from sewb_drake.diagram.controller import MakeController
+    from sewb_drake.scene.scenario import load_scenario
 
     # an obstacle ahead on the right, crossing to the left at 0.2 m/s: predicted 0.25 s
     # ahead the base turns one way round it, 0.5 s ahead the other; a static obstacle gives

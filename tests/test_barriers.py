@@ -1,12 +1,13 @@
-"""Tests of sewb_drake.barriers: values and analytic gradients against finite differences."""
+"""Tests of sewb_drake.control.barriers: values and analytic gradients against finite
+differences."""
 
 import math
 
 import numpy as np
 import pytest
 
-from sewb_drake import barriers
-from sewb_drake.barriers import (
+from sewb_drake.control import barriers
+from sewb_drake.control.barriers import (
     arm_barrier,
     base_point_jacobian,
     joint_limit_barrier,
@@ -14,13 +15,13 @@ from sewb_drake.barriers import (
     softmin,
     softmin_margin,
 )
-from sewb_drake.robot import ARM_Q_LOWER, ARM_Q_UPPER, NU, input_map
+from sewb_drake.model.robot import ARM_Q_LOWER, ARM_Q_UPPER, NU, input_map
 
 EPS = 1e-6
 
 
 def _softmin_reference(G, z, m):
-    """-z ln((1/m) sum exp(-G/z)), the intended softmin (DESIGN.md), computed naively."""
+    """-z ln((1/m) sum exp(-G/z)), the intended softmin (barriers.py), computed naively."""
     return -z * math.log(np.sum(np.exp(-np.asarray(G) / z)) / m)
 
 

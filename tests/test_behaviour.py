@@ -15,10 +15,10 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from sewb_drake.monitor import RunMonitor
-from sewb_drake.robot import NU, RobotLimits
-from sewb_drake.run import simulate
-from sewb_drake.scenario import load_scenario, with_controller
+from sewb_drake.app.run import simulate
+from sewb_drake.model.robot import NU, RobotLimits
+from sewb_drake.scene.scenario import load_scenario, with_controller
+from sewb_drake.sim.monitor import RunMonitor
 
 ROOT = Path(__file__).resolve().parent.parent
 STALL = ROOT / "diagrams" / "static_stall.yaml"

@@ -6,7 +6,7 @@ import json
 
 import pytest
 
-from sewb_drake.bench import Trial, _progress, bench, flatten, summarize, table_markdown
+from sewb_drake.app.bench import Trial, _progress, bench, flatten, summarize, table_markdown
 
 
 def _row(controller, trial, success, t=30.0, length=25.0, dmin=0.05, collisions=0, hz=1500.0,
@@ -92,7 +92,7 @@ def test_bench_rejects_an_unknown_controller(tmp_path):
 
 
 def test_real_trial_crash_is_a_row_not_an_exception(tmp_path):
-    from sewb_drake.bench import run_trial
+    from sewb_drake.app.bench import run_trial
 
     row = run_trial(Trial("diagrams/does_not_exist.yaml", "", "sewb", 0, 0, str(tmp_path)))
     assert row["success"] is False and "does not exist" in row["error"]
@@ -107,7 +107,7 @@ def test_two_real_trials_in_parallel_processes(tmp_path):
 
 
 def test_bench_plots_have_one_box_per_method():
-    from sewb_drake.plots import plot_bench_min_distance, plot_bench_time
+    from sewb_drake.app.plots import plot_bench_min_distance, plot_bench_time
 
     rows = [_row("sewb", 0, True), _row("sewb", 1, True, dmin=0.07),
             _row("cbf", 0, False, dmin=0.2), _row("mpc", 0, True, dmin=-0.05)]
@@ -120,7 +120,7 @@ def test_bench_plots_have_one_box_per_method():
 
 
 def test_sweep_writes_curves_and_table(tmp_path):
-    from sewb_drake.cli import main
+    from sewb_drake.app.cli import main
 
     out = tmp_path / "sw"
     code = main(["sweep", "diagrams/static_stall.yaml", "--param", "d_b", "--values", "0.2,0.4",
@@ -136,7 +136,7 @@ def test_sweep_writes_curves_and_table(tmp_path):
 def test_an_interrupted_sweep_writes_the_values_it_finished(tmp_path, monkeypatch):
     """Ctrl-C during the third value's bench: sweep.md and sweep.json hold the first two,
     and say it was interrupted; the interrupt goes on."""
-    from sewb_drake import sweep as sweep_module
+    from sewb_drake.app import sweep as sweep_module
 
     calls = []
 
@@ -160,7 +160,7 @@ def test_an_interrupted_sweep_writes_the_values_it_finished(tmp_path, monkeypatc
 
 
 def test_sweep_rejects_bad_values(capsys):
-    from sewb_drake.cli import main
+    from sewb_drake.app.cli import main
 
     assert main(["sweep", "--param", "d_b", "--values", "0.2,abc"]) == 2
     assert "--values" in capsys.readouterr().err
@@ -193,8 +193,8 @@ def test_flatten_leaves_the_per_threat_list_to_metrics_json():
 
 
 def test_sweep_over_threat_speed_sets_the_scenario_field():
-    from sewb_drake.scenario import load_scenario
-    from sewb_drake.sweep import override_text
+    from sewb_drake.app.sweep import override_text
+    from sewb_drake.scene.scenario import load_scenario
 
     text = override_text("threat_speed", 2.5)
     scenario = load_scenario("diagrams/exp3a_single_pole.yaml", overrides=text)

@@ -6,13 +6,13 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from sewb_drake.circulation import ArmCirculation, BaseCirculation, arm_rotation
-from sewb_drake.constraints import Memory, Tick
-from sewb_drake.kinematics import Kinematics
-from sewb_drake.robot import NU
-from sewb_drake.run import simulate
-from sewb_drake.scenario import ControllerConfig, load_scenario, with_controller
-from sewb_drake.scene_barriers import ArmBarrier, Barriers, BaseBarrier
+from sewb_drake.app.run import simulate
+from sewb_drake.baselines.circulation import ArmCirculation, BaseCirculation, arm_rotation
+from sewb_drake.control.constraints import Memory, Tick
+from sewb_drake.control.scene_barriers import ArmBarrier, Barriers, BaseBarrier
+from sewb_drake.model.kinematics import Kinematics
+from sewb_drake.model.robot import NU
+from sewb_drake.scene.scenario import ControllerConfig, load_scenario, with_controller
 
 CONFIG = dc.replace(ControllerConfig(), circulation=True, aci_base=False, aci_arm=False)
 STALL = Path(__file__).resolve().parent.parent / "diagrams" / "static_stall.yaml"
@@ -56,7 +56,7 @@ def test_base_direction_is_fixed_counter_clockwise_whatever_the_heading():
     for phi in (0.0, 0.3, -0.3):
         rows = BaseCirculation(CONFIG).compute_qp_inequalities(_tick([_head_on(0.1)], phi=phi))
         l_b = rows.G[0, :2]
-        from sewb_drake.aci import circulation_sense
+        from sewb_drake.control.aci import circulation_sense
 
         kin = _kin(phi)
         sense = circulation_sense(l_b, phi, kin.p_axle + 0.35 * kin.heading,

@@ -1,4 +1,4 @@
-"""Tests of the ``sewb`` command line (sewb_drake.cli.main)."""
+"""Tests of the ``sewb`` command line (sewb_drake.app.cli.main)."""
 
 import csv
 import json
@@ -7,9 +7,9 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from sewb_drake.cli import main
-from sewb_drake.monitor import RunMonitor
-from sewb_drake.scenario import load_scenario, with_controller
+from sewb_drake.app.cli import main
+from sewb_drake.scene.scenario import load_scenario, with_controller
+from sewb_drake.sim.monitor import RunMonitor
 
 ROOT = Path(__file__).resolve().parent.parent
 STALL = ROOT / "diagrams" / "static_stall.yaml"
@@ -155,7 +155,7 @@ def test_no_subcommand_is_rejected(capsys):
 
 def _stop_at(monkeypatch, t_stop: float, error: BaseException) -> None:
     """The sim robot's step raises ``error`` once simulated time passes ``t_stop``."""
-    from sewb_drake.station import KinematicRobot
+    from sewb_drake.sim.station import KinematicRobot
 
     step = KinematicRobot._update
 

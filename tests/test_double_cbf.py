@@ -6,13 +6,13 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from sewb_drake.constraints import Memory, Tick
-from sewb_drake.double_cbf import rotate_towards_tangent, shape_nominal
-from sewb_drake.kinematics import Kinematics
-from sewb_drake.robot import NU
-from sewb_drake.run import simulate
-from sewb_drake.scenario import ControllerConfig, load_scenario, with_controller
-from sewb_drake.scene_barriers import Barriers, BaseBarrier
+from sewb_drake.app.run import simulate
+from sewb_drake.baselines.double_cbf import rotate_towards_tangent, shape_nominal
+from sewb_drake.control.constraints import Memory, Tick
+from sewb_drake.control.scene_barriers import Barriers, BaseBarrier
+from sewb_drake.model.kinematics import Kinematics
+from sewb_drake.model.robot import NU
+from sewb_drake.scene.scenario import ControllerConfig, load_scenario, with_controller
 
 ROOT = Path(__file__).resolve().parent.parent
 CONFIG = dc.replace(ControllerConfig(), double_cbf=True, aci_base=False, aci_arm=False)

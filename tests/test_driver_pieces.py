@@ -11,9 +11,8 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from sewb_drake.cli import main
+from sewb_drake.app.cli import main
 from sewb_drake.drivers.measurements import MeasurementCache
-from sewb_drake.drivers.ros import RosDriver
 from sewb_drake.drivers.ros_messages import (
     BaseSample,
     MessageError,
@@ -29,7 +28,8 @@ from sewb_drake.drivers.ros_messages import (
 from sewb_drake.drivers.ros_station import make_ros_station
 from sewb_drake.drivers.safety import CommandSender, Watchdog, limit_command
 from sewb_drake.errors import HardwareNotEnabled, ScenarioError
-from sewb_drake.scenario import SimDriver, dump_scenario, load_scenario
+from sewb_drake.scene.ros_driver import RosDriver
+from sewb_drake.scene.scenario import SimDriver, dump_scenario, load_scenario
 
 ROOT = Path(__file__).resolve().parent.parent
 EXP1 = ROOT / "diagrams" / "exp1_dynamic.yaml"

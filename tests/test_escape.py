@@ -1,4 +1,4 @@
-"""The brake's escape (sewb_drake/escape.py): its geometry against hand-computed values,
+"""The brake's escape (sewb_drake/control/escape.py): its geometry against hand-computed values,
 its choice of arc, its rows, and the soft brake held to them."""
 
 import dataclasses as dc
@@ -7,9 +7,8 @@ import math
 import numpy as np
 import pytest
 
-from sewb_drake.constraints import Memory, Tick
-from sewb_drake.controller import MakeController
-from sewb_drake.escape import (
+from sewb_drake.control.constraints import Memory, Tick
+from sewb_drake.control.escape import (
     ARC_TURNS,
     STEER_CLEAR_M,
     STEER_FRACTIONS,
@@ -21,13 +20,14 @@ from sewb_drake.escape import (
     accelerations,
     choose_arc,
 )
-from sewb_drake.kinematics import Kinematics
-from sewb_drake.landing import SENSE_SWITCH_M, BaseFootprint, LandingBarrier, StaticFootprints
-from sewb_drake.robot import NU, RobotLimits
-from sewb_drake.scenario import ControllerConfig, RobotConfig, load_scenario, project_root
-from sewb_drake.scene_barriers import Barriers, BaseBarrier
-from sewb_drake.sewb import Fallback, SewbPolicy
-from sewb_drake.world_model import FAR_BELOW
+from sewb_drake.control.landing import SENSE_SWITCH_M, LandingBarrier, StaticFootprints
+from sewb_drake.control.scene_barriers import Barriers, BaseBarrier
+from sewb_drake.control.sewb import Fallback, SewbPolicy
+from sewb_drake.diagram.controller import MakeController
+from sewb_drake.model.kinematics import Kinematics
+from sewb_drake.model.robot import NU, RobotLimits
+from sewb_drake.model.world_model import FAR_BELOW, BaseFootprint
+from sewb_drake.scene.scenario import ControllerConfig, RobotConfig, load_scenario, project_root
 
 DECK = BaseFootprint(offset_m=0.1, radius_m=0.35, top_m=0.4)
 MARGIN = 0.05
@@ -360,7 +360,7 @@ def test_a_rigid_pole_turns_about_its_hands_and_a_stab_runs_along_its_shaft():
     """The tip of a pole turning at omega = |r x v| / |r|^2 about the still hands is at the
     hands + R(omega tau) r; a pole pushed along its shaft grows at that speed. The deck
     placed 1 m beyond that tip, on the line from the hands, is that far from it."""
-    from sewb_drake.escape import _rigid_distance, _rigid_pose
+    from sewb_drake.control.escape import _rigid_distance, _rigid_pose
 
     def _rigid_shaft(pt, vt, pe, ve, tau, bx, by, R, top, r_tip, r_shaft):
         """The pole's distance to the deck at tau, as the escape reads it (inf: not in
@@ -462,8 +462,8 @@ def test_the_steering_sets_the_base_s_nominal_to_its_arc_and_lets_go_when_clear(
 def test_exp3b_seed_23_s_base_swing_is_dodged_with_the_steering(tmp_path, steer):
     """Exp 3b seed 23: the base pole swung from behind-left (the hands 1.3 m off). With
     the steering the base drives out of the sweep and is not hit; without it, it backs
-    into the sweep and is hit (session 12: -0.114 m)."""
-    from sewb_drake.run import simulate
+    into the sweep and is hit (-0.114 m when measured)."""
+    from sewb_drake.app.run import simulate
 
     overrides = "controller: {escape_steer_kinds: " + ("[pole, shaft]" if steer else "[]") + "}"
     scenario = load_scenario(project_root() / "diagrams" / "exp3b_two_poles.yaml",

@@ -28,7 +28,7 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from sewb_drake.drivers.fci import FciDriver, FixedBase, make_base_source, validate_fci_driver
+from sewb_drake.drivers.base_source import FixedBase
 from sewb_drake.drivers.fci_arm import (
     ArmState,
     ArmStatus,
@@ -37,13 +37,14 @@ from sewb_drake.drivers.fci_arm import (
     VelocityShaper,
     position_velocity_bounds,
 )
-from sewb_drake.drivers.fci_station import FciStation, make_fci_station
-from sewb_drake.drivers.ros import MocapObstacle as RosMocapObstacle
-from sewb_drake.drivers.ros import RosDriver
+from sewb_drake.drivers.fci_station import FciStation, make_base_source, make_fci_station
 from sewb_drake.drivers.ros_link import RosConnectionError
 from sewb_drake.errors import HardwareNotEnabled, ScenarioError
-from sewb_drake.scenario import Scenario, SimDriver, dump_scenario, load_scenario
-from sewb_drake.station import MakeStation
+from sewb_drake.scene.fci_driver import FciDriver, validate_fci_driver
+from sewb_drake.scene.ros_driver import MocapObstacle as RosMocapObstacle
+from sewb_drake.scene.ros_driver import RosDriver
+from sewb_drake.scene.scenario import Scenario, SimDriver, dump_scenario, load_scenario
+from sewb_drake.sim.station import MakeStation
 
 ROOT = Path(__file__).resolve().parent.parent
 SIM_SERVER = Path(os.environ.get("FRANKA_SIM_SERVER",
@@ -315,7 +316,7 @@ def test_fci_station_refuses_without_hardware_and_names_the_flag():
 
 
 def test_sewb_run_refuses_an_fci_scenario_in_one_line(tmp_path, capsys):
-    from sewb_drake.cli import main
+    from sewb_drake.app.cli import main
 
     path = tmp_path / "fci.yaml"
     path.write_text("task: {targets: [[0.5, 0.0, 0.8]]}\n"

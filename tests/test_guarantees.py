@@ -12,9 +12,9 @@ import dataclasses as dc
 import numpy as np
 import pytest
 
-from sewb_drake.run import simulate
-from sewb_drake.scenario import load_scenario, project_root, with_controller
-from sewb_drake.sewb import Fallback, SewbPolicy
+from sewb_drake.app.run import simulate
+from sewb_drake.control.sewb import Fallback, SewbPolicy
+from sewb_drake.scene.scenario import load_scenario, project_root, with_controller
 
 DIAGRAMS = project_root() / "diagrams"
 SAFETY = ("base_cbf", "arm_cbf", "joint_limits", "self_collision")
@@ -95,11 +95,11 @@ def test_a_row_that_is_not_finite_stops_the_robot_instead_of_being_left_out():
     """A barrier that could not be evaluated (a NaN h_b, or a NaN obstacle velocity in the
     time-varying term) makes a row that DAQP and the answer check would pass over, so that
     the command would be the nominal's: the policy stops instead, naming the row."""
-    from sewb_drake.constraints import Memory, Tick
-    from sewb_drake.kinematics import Kinematics
-    from sewb_drake.robot import NU, RobotLimits
-    from sewb_drake.scenario import ControllerConfig, RobotConfig
-    from sewb_drake.scene_barriers import Barriers, BaseBarrier
+    from sewb_drake.control.constraints import Memory, Tick
+    from sewb_drake.control.scene_barriers import Barriers, BaseBarrier
+    from sewb_drake.model.kinematics import Kinematics
+    from sewb_drake.model.robot import NU, RobotLimits
+    from sewb_drake.scene.scenario import ControllerConfig, RobotConfig
 
     policy = SewbPolicy(config=ControllerConfig(), limits=RobotLimits.from_config(RobotConfig()),
                         num_obstacles=1)

@@ -1,5 +1,5 @@
-"""Tests of sewb_drake.kinematics (Jacobians w.r.t. u without finite differences) and of
-sewb_drake.robot.integrate, against finite differences of Drake's forward kinematics."""
+"""Tests of sewb_drake.model.kinematics (Jacobians w.r.t. u without finite differences) and of
+sewb_drake.model.robot.integrate, against finite differences of Drake's forward kinematics."""
 
 import math
 
@@ -7,14 +7,14 @@ import numpy as np
 import pytest
 from pydrake.math import RotationMatrix
 
-from sewb_drake.kinematics import (
+from sewb_drake.model.kinematics import (
     arm_hessian,
     cross3,
     manipulability_gradient,
     point_gradients,
     point_jacobian,
 )
-from sewb_drake.robot import (
+from sewb_drake.model.robot import (
     ARM_Q_LOWER,
     ARM_Q_UPPER,
     EE_FRAME,
@@ -24,8 +24,8 @@ from sewb_drake.robot import (
     input_map,
     integrate,
 )
-from sewb_drake.scenario import RobotConfig
-from sewb_drake.world_model import arm_joints_moving
+from sewb_drake.model.world_model import arm_joints_moving
+from sewb_drake.scene.scenario import RobotConfig
 
 EPS = 1e-6
 BODIES = ("base_link", "panda_link3", "panda_link7", "panda_hand")

@@ -1,4 +1,4 @@
-"""The landing barrier (sewb_drake/landing.py): where a falling ball meets the deck plane,
+"""The landing barrier (sewb_drake/control/landing.py): where a falling ball meets the deck plane,
 its gradient against finite differences, its row, and a ball dropped onto the deck."""
 
 import dataclasses as dc
@@ -8,10 +8,9 @@ import xml.etree.ElementTree as ET
 import numpy as np
 import pytest
 
-from sewb_drake.constraints import URGENCY_FLOOR_M, BaseLanding, Memory, Tick
-from sewb_drake.controller import MakeController
-from sewb_drake.kinematics import Kinematics
-from sewb_drake.landing import (
+from sewb_drake.app.run import simulate
+from sewb_drake.control.constraints import URGENCY_FLOOR_M, BaseLanding, Memory, Tick
+from sewb_drake.control.landing import (
     BaseFootprint,
     StaticFootprints,
     along_track_clearance,
@@ -21,12 +20,13 @@ from sewb_drake.landing import (
     landing_barriers,
     time_to_height,
 )
-from sewb_drake.obstacles import Box, Cylinder
-from sewb_drake.robot import NU, input_map
-from sewb_drake.run import simulate
-from sewb_drake.scenario import ControllerConfig, load_scenario, project_root, with_controller
-from sewb_drake.scene_barriers import Barriers
-from sewb_drake.world_model import WorldModel
+from sewb_drake.control.scene_barriers import Barriers
+from sewb_drake.diagram.controller import MakeController
+from sewb_drake.model.kinematics import Kinematics
+from sewb_drake.model.robot import NU, input_map
+from sewb_drake.model.world_model import WorldModel
+from sewb_drake.scene.obstacles import Box, Cylinder
+from sewb_drake.scene.scenario import ControllerConfig, load_scenario, project_root, with_controller
 
 G = 9.81
 DECK = BaseFootprint(offset_m=0.1, radius_m=0.35, top_m=0.4)

@@ -11,15 +11,15 @@ from pydrake.systems.analysis import Simulator
 from pydrake.systems.framework import DiagramBuilder
 from test_world_model import Scene
 
+from sewb_drake.app.hardware_run import CUTOFF_M, HardwareMonitor
+from sewb_drake.diagram.systems import STATUS_FIELDS, ModelPositions
 from sewb_drake.drivers.ros_station import DRIVER_STATUS_FIELDS
-from sewb_drake.hardware_run import CUTOFF_M, HardwareMonitor
-from sewb_drake.kinematics import KinematicsEvaluator
-from sewb_drake.monitor import TRUTH_BELOW_TOL_M, MonitorDistances, _pair_minima, in_contact
-from sewb_drake.obstacles import Box, Cylinder, SphereObstacle
-from sewb_drake.robot import NQ, NU
-from sewb_drake.scenario import RobotConfig
-from sewb_drake.systems import STATUS_FIELDS, ModelPositions
-from sewb_drake.world_model import WorldModel
+from sewb_drake.model.kinematics import KinematicsEvaluator
+from sewb_drake.model.robot import NQ, NU
+from sewb_drake.model.world_model import WorldModel
+from sewb_drake.scene.obstacles import Box, Cylinder, SphereObstacle
+from sewb_drake.scene.scenario import RobotConfig
+from sewb_drake.sim.monitor import TRUTH_BELOW_TOL_M, MonitorDistances, _pair_minima, in_contact
 
 SPHERES = [SphereObstacle("ball", 0.1), SphereObstacle("other", 0.15)]
 # statics within reach of the robot near the origin: an upright cylinder, a turned box

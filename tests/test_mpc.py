@@ -5,13 +5,13 @@ from pathlib import Path
 
 import numpy as np
 
-from sewb_drake.kinematics import point_gradients
-from sewb_drake.mpc import MAX_PAIRS, MpcPolicy
-from sewb_drake.qp import DaqpSolver
-from sewb_drake.robot import NU, RobotLimits
-from sewb_drake.run import simulate
-from sewb_drake.scenario import ControllerConfig, RobotConfig, load_scenario, with_controller
-from sewb_drake.world_model import ARM, PairSet
+from sewb_drake.app.run import simulate
+from sewb_drake.baselines.mpc import MAX_PAIRS, MpcPolicy
+from sewb_drake.control.qp import DaqpSolver
+from sewb_drake.model.kinematics import point_gradients
+from sewb_drake.model.robot import NU, RobotLimits
+from sewb_drake.model.world_model import ARM, PairSet
+from sewb_drake.scene.scenario import ControllerConfig, RobotConfig, load_scenario, with_controller
 
 ROOT = Path(__file__).resolve().parent.parent
 CONFIG = dc.replace(ControllerConfig(), method="mpc", mpc_horizon=5)

@@ -6,20 +6,20 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from sewb_drake.kinematics import point_gradients
-from sewb_drake.neo import NeoPolicy
-from sewb_drake.nominal import NV
-from sewb_drake.qp import INF, DaqpSolver
-from sewb_drake.robot import NU, RobotLimits
-from sewb_drake.run import simulate
-from sewb_drake.scenario import (
+from sewb_drake.app.run import simulate
+from sewb_drake.baselines.neo import NeoPolicy
+from sewb_drake.control.nominal import NV
+from sewb_drake.control.qp import INF, DaqpSolver
+from sewb_drake.model.kinematics import point_gradients
+from sewb_drake.model.robot import NU, RobotLimits
+from sewb_drake.model.world_model import ARM, BASE, PairSet
+from sewb_drake.scene.scenario import (
     ControllerConfig,
     NominalConfig,
     RobotConfig,
     load_scenario,
     with_controller,
 )
-from sewb_drake.world_model import ARM, BASE, PairSet
 
 ROOT = Path(__file__).resolve().parent.parent
 CONFIG = dc.replace(ControllerConfig(), method="neo")

@@ -1,4 +1,4 @@
-"""Tests of sewb_drake.nominal: the holistic nominal QP's numbers (Eq. QP_v) as its module
+"""Tests of sewb_drake.control.nominal: the holistic nominal QP's numbers (Eq. QP_v) as its module
 docstring states them, and what its answer does."""
 
 import math
@@ -6,10 +6,10 @@ import math
 import numpy as np
 import pytest
 
-from sewb_drake.kinematics import manipulability_gradient
-from sewb_drake.nominal import HolisticNominal
-from sewb_drake.robot import NU, RobotLimits
-from sewb_drake.scenario import HOME_ARM_Q, NominalConfig, RobotConfig
+from sewb_drake.control.nominal import HolisticNominal
+from sewb_drake.model.kinematics import manipulability_gradient
+from sewb_drake.model.robot import NU, RobotLimits
+from sewb_drake.scene.scenario import HOME_ARM_Q, NominalConfig, RobotConfig
 
 LIMITS = RobotLimits.from_config(RobotConfig())
 

@@ -1,4 +1,4 @@
-"""Tests of the run plots (sewb_drake.plots) and of ``sewb plot``."""
+"""Tests of the run plots (sewb_drake.app.plots) and of ``sewb plot``."""
 
 import csv
 from pathlib import Path
@@ -8,9 +8,8 @@ import pytest
 from matplotlib.figure import Figure
 from matplotlib.image import imread
 
-from sewb_drake.cli import main
-from sewb_drake.monitor import RunMonitor
-from sewb_drake.plots import (
+from sewb_drake.app.cli import main
+from sewb_drake.app.plots import (
     FILES,
     curves,
     plot_ee_error,
@@ -20,8 +19,9 @@ from sewb_drake.plots import (
     read_log,
     write_plots,
 )
-from sewb_drake.robot import RobotLimits
-from sewb_drake.scenario import dump_scenario, load_scenario
+from sewb_drake.model.robot import RobotLimits
+from sewb_drake.scene.scenario import dump_scenario, load_scenario
+from sewb_drake.sim.monitor import RunMonitor
 
 ROOT = Path(__file__).resolve().parent.parent
 EXP1 = ROOT / "diagrams" / "exp1_dynamic.yaml"

@@ -1,4 +1,4 @@
-"""Tests of sewb_drake.predictor (constant-acceleration obstacle predictor)."""
+"""Tests of sewb_drake.model.predictor (constant-acceleration obstacle predictor)."""
 
 import dataclasses
 import math
@@ -9,7 +9,7 @@ from pydrake.common.yaml import yaml_dump_typed, yaml_load_typed
 from pydrake.systems.analysis import Simulator
 from pydrake.systems.framework import BasicVector, DiagramBuilder, LeafSystem
 
-from sewb_drake.predictor import (
+from sewb_drake.model.predictor import (
     FILTER_STATE_SIZE,
     INVALID_POSITION,
     MAX_SCHEDULED_UPDATES,
@@ -34,7 +34,7 @@ OUTPUT_NAMES = (
 
 # --------------------------------------------------------------------------- filter
 def test_the_filters_3x3_inverse_is_lapacks():
-    from sewb_drake.predictor import inverse_3x3
+    from sewb_drake.model.predictor import inverse_3x3
 
     rng = np.random.default_rng(0)
     for _ in range(200):

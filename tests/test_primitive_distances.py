@@ -1,4 +1,4 @@
-"""The analytic distance backend (sewb_drake/primitive_distances.py): the same pairs as
+"""The analytic distance backend (sewb_drake/model/primitive_distances.py): the same pairs as
 SceneGraph's query, distances certified by their witness points and normals, the
 kinematic tree against the plant, refused shapes, and a closed loop that runs as with
 SceneGraph."""
@@ -11,14 +11,14 @@ import numpy as np
 import pytest
 from test_world_model import CRATE, PILLAR, Scene
 
-from sewb_drake.controller import MakeController
+from sewb_drake.app.run import simulate
+from sewb_drake.diagram.controller import MakeController
 from sewb_drake.errors import ScenarioError
-from sewb_drake.monitor import RunMonitor
-from sewb_drake.obstacles import Box, Cylinder, ShaftEnd, SphereObstacle
-from sewb_drake.primitive_distances import PrimitiveDistances
-from sewb_drake.robot import project_root
-from sewb_drake.run import simulate
-from sewb_drake.scenario import load_scenario
+from sewb_drake.model.primitive_distances import PrimitiveDistances
+from sewb_drake.model.robot import project_root
+from sewb_drake.scene.obstacles import Box, Cylinder, ShaftEnd, SphereObstacle
+from sewb_drake.scene.scenario import load_scenario
+from sewb_drake.sim.monitor import RunMonitor
 
 LOW = Box(name="low", center=[1.0, 0.8, 0.15], size=[0.6, 0.3, 0.3], yaw=0.4)
 SHELF = Box(name="shelf", center=[0.9, -0.7, 0.9], size=[0.5, 0.4, 0.1], yaw=-0.3)
@@ -262,9 +262,9 @@ def test_pair_barriers_in_one_call_are_the_step_by_step_ones(scene, seed):
     the pairs, gradients, velocities (along the shaft too) and barriers of
     PrimitiveDistances.pairs, point_gradients, WorldModel.pair_velocities and
     evaluate_barriers; a sphere not seen (NaN) is out of the scene in both."""
-    from sewb_drake.kinematics import KinematicsEvaluator, point_gradients
-    from sewb_drake.scenario import ControllerConfig
-    from sewb_drake.scene_barriers import PairBarriers, evaluate_barriers
+    from sewb_drake.control.scene_barriers import PairBarriers, evaluate_barriers
+    from sewb_drake.model.kinematics import KinematicsEvaluator, point_gradients
+    from sewb_drake.scene.scenario import ControllerConfig
 
     rng = np.random.default_rng(100 + seed)
     q, p, pred = _draw(rng)

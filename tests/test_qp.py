@@ -1,4 +1,4 @@
-"""Tests of sewb_drake.qp: DAQP and Drake's Clarabel / OSQP agree on the same problems,
+"""Tests of sewb_drake.control.qp: DAQP and Drake's Clarabel / OSQP agree on the same problems,
 including the primary QP as SewbPolicy builds it."""
 
 import dataclasses as dc
@@ -10,17 +10,17 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from sewb_drake import daqp_c
-from sewb_drake.barriers import arm_barrier, softmin_margin
-from sewb_drake.constraints import Memory, Tick, max_rows
+from sewb_drake.control import daqp_c
+from sewb_drake.control.barriers import arm_barrier, softmin_margin
+from sewb_drake.control.constraints import Memory, Tick, max_rows
+from sewb_drake.control.qp import INF, DaqpSolver, DrakeSolver, QpProblem, all_finite, make_solver
+from sewb_drake.control.scene_barriers import ArmBarrier, Barriers, BaseBarrier, evaluate_barriers
+from sewb_drake.control.sewb import Fallback, SewbPolicy
 from sewb_drake.errors import NoSolutionFound
-from sewb_drake.kinematics import point_gradients
-from sewb_drake.qp import INF, DaqpSolver, DrakeSolver, QpProblem, all_finite, make_solver
-from sewb_drake.robot import NU, RobotLimits
-from sewb_drake.scenario import HOME_ARM_Q, ControllerConfig, RobotConfig
-from sewb_drake.scene_barriers import ArmBarrier, Barriers, BaseBarrier, evaluate_barriers
-from sewb_drake.sewb import Fallback, SewbPolicy
-from sewb_drake.world_model import ARM, BASE, PairSet
+from sewb_drake.model.kinematics import point_gradients
+from sewb_drake.model.robot import NU, RobotLimits
+from sewb_drake.model.world_model import ARM, BASE, PairSet
+from sewb_drake.scene.scenario import HOME_ARM_Q, ControllerConfig, RobotConfig
 
 PYPROJECT = Path(__file__).resolve().parent.parent / "pyproject.toml"
 SOLVERS = ("daqp", "clarabel", "osqp")
@@ -200,7 +200,7 @@ def test_daqp_c_path_off_with_another_daqp_version(monkeypatch, caplog):
     monkeypatch.setattr(daqp_c, "_LIB", None)
     monkeypatch.setattr(daqp_c, "_CHECKED", [])
     monkeypatch.setattr(daqp_c, "installed_version", lambda: "9.9.9")
-    with caplog.at_level("WARNING", logger="sewb_drake.daqp_c"):
+    with caplog.at_level("WARNING", logger="sewb_drake.control.daqp_c"):
         assert not daqp_c.available()
     assert "9.9.9" in caplog.text and daqp_c.LAYOUT_VERSION in caplog.text
     solver = DaqpSolver(9, 20)
@@ -333,7 +333,7 @@ def test_families_write_their_rows_into_their_own_arrays(kin_eval):
     allocation per tick), with the numbers a fresh family gives for the same tick, also
     after a tick with other rows or none; a tick with more base rows than the arrays hold
     grows them."""
-    from sewb_drake.constraints import make_families
+    from sewb_drake.control.constraints import make_families
 
     rng = np.random.default_rng(3)
     families = make_families(CONFIG, LIMITS)
@@ -416,7 +416,7 @@ def test_build_qp_in_a_sequence_equals_a_fresh_build(kin_eval):
     sequence of layouts (rows coming and going, fallbacks skipping the directional
     families, the same layout twice) every problem equals a fresh policy's build of the
     same blocks."""
-    from sewb_drake.constraints import ARM_DIRECTIONAL, BASE_DIRECTIONAL
+    from sewb_drake.control.constraints import ARM_DIRECTIONAL, BASE_DIRECTIONAL
 
     rng = np.random.default_rng(8)
     num_obstacles = 2
@@ -612,7 +612,7 @@ def test_soft_brake_takes_the_rows_built_but_the_directional_ones(kin_eval, seed
     of the build it has (the full QP's) but the directional ones, in their order: its
     command is, to the bit, that of the soft brake on a build without the directional
     families (the problem as it was made before), and so is its row count."""
-    from sewb_drake.constraints import ARM_DIRECTIONAL, BASE_DIRECTIONAL
+    from sewb_drake.control.constraints import ARM_DIRECTIONAL, BASE_DIRECTIONAL
 
     rng = np.random.default_rng(40 + seed)
     skip = ARM_DIRECTIONAL + BASE_DIRECTIONAL
@@ -647,7 +647,7 @@ def test_soft_brake_row_weights_scale_the_violation_not_the_rows():
     """Two rows that cannot both hold (x >= 1 and x <= -1, i.e. -x >= 1): equal weights
     split the violation, a heavier row is violated less; a feasible problem's answer does
     not depend on the weights."""
-    from sewb_drake.qp import SoftBrakeSolver
+    from sewb_drake.control.qp import SoftBrakeSolver
 
     p = QpProblem.allocate(1, 2)
     p.lb[:], p.ub[:] = -5.0, 5.0

@@ -25,11 +25,11 @@ from pydrake.systems.analysis import Simulator
 from pydrake.systems.framework import DiagramBuilder
 from pydrake.systems.primitives import ConstantVectorSource
 
+from sewb_drake.app.hardware_run import HardwareMonitor, run_hardware
 from sewb_drake.drivers.ros_link import ROS_PACKAGES, ensure_node
 from sewb_drake.drivers.ros_messages import wrap_angle
 from sewb_drake.drivers.ros_station import DRIVER_STATUS_FIELDS, make_ros_station, ros_link_of
-from sewb_drake.hardware_run import HardwareMonitor, run_hardware
-from sewb_drake.scenario import draw_start_pose, load_scenario
+from sewb_drake.scene.scenario import draw_start_pose, load_scenario
 
 # rospy 1.15 still calls threading.Condition.notifyAll
 pytestmark = pytest.mark.filterwarnings("ignore:notifyAll:DeprecationWarning")
@@ -355,7 +355,7 @@ def test_ctrl_c_stops_the_robot_and_leaves_the_run_folder(fake_robot, tmp_path):
     probe = Probe(scenario.driver)
     out = tmp_path / "run"
     proc = subprocess.Popen(
-        [sys.executable, "-m", "sewb_drake.cli", "run", str(EXP1), "--set", ROS, "--hardware",
+        [sys.executable, "-m", "sewb_drake.app.cli", "run", str(EXP1), "--set", ROS, "--hardware",
          "--out", str(out)], stdout=subprocess.PIPE, stderr=subprocess.STDOUT,
         stdin=subprocess.DEVNULL, text=True, cwd=ROOT)
     try:

@@ -1,5 +1,5 @@
-"""Tests of sewb_drake.scenario (loading, validation, start poses, round trips) and of the
-obstacle motions in sewb_drake.obstacles."""
+"""Tests of sewb_drake.scene.scenario (loading, validation, start poses, round trips) and of the
+obstacle motions in sewb_drake.scene.obstacles."""
 
 import dataclasses as dc
 import math
@@ -9,8 +9,8 @@ import numpy as np
 import pytest
 
 from sewb_drake.errors import ScenarioError
-from sewb_drake.obstacles import BackAndForth, Stationary, Straight, Waypoints
-from sewb_drake.scenario import (
+from sewb_drake.scene.obstacles import BackAndForth, Stationary, Straight, Waypoints
+from sewb_drake.scene.scenario import (
     CONTROLLER_PRESETS,
     Scenario,
     draw_start_pose,
@@ -190,8 +190,8 @@ def test_a_wrong_type_in_a_file_names_the_file(tmp_path):
 def test_numbers_pyyaml_reads_as_strings_are_not_misfits():
     """1e-3 is a number to yaml_load_typed, a string to PyYAML: the misfit search, which
     reads with PyYAML, must not blame it (only the wrong field, which comes after it)."""
-    from sewb_drake.scenario import ControllerConfig
-    from sewb_drake.yaml_fields import misfit
+    from sewb_drake.scene.scenario import ControllerConfig
+    from sewb_drake.scene.yaml_fields import misfit
 
     assert load_scenario(STALL, overrides="controller: {cutoff_m: 1e-3}").controller.cutoff_m \
         == 1e-3

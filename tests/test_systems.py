@@ -11,11 +11,12 @@ import yaml
 from pydrake.systems.analysis import Simulator
 from pydrake.systems.framework import PortDataType
 
-from sewb_drake import controller as controller_module
-from sewb_drake import station as station_module
-from sewb_drake.controller import MakeController
-from sewb_drake.monitor import RunMonitor
-from sewb_drake.robot import (
+from sewb_drake.app.run import simulate
+from sewb_drake.control.sewb import Fallback
+from sewb_drake.diagram import controller as controller_module
+from sewb_drake.diagram.controller import MakeController
+from sewb_drake.diagram.systems import STATUS, STATUS_FIELDS, SewbController
+from sewb_drake.model.robot import (
     ARM_Q_LOWER,
     ARM_Q_UPPER,
     NQ,
@@ -24,11 +25,10 @@ from sewb_drake.robot import (
     input_map,
     integrate,
 )
-from sewb_drake.run import simulate
-from sewb_drake.scenario import draw_start_pose, load_scenario
-from sewb_drake.sewb import Fallback
-from sewb_drake.station import KinematicRobot, MakeStation
-from sewb_drake.systems import STATUS, STATUS_FIELDS, SewbController
+from sewb_drake.scene.scenario import draw_start_pose, load_scenario
+from sewb_drake.sim import station as station_module
+from sewb_drake.sim.monitor import RunMonitor
+from sewb_drake.sim.station import KinematicRobot, MakeStation
 
 ROOT = Path(__file__).resolve().parent.parent
 SCENARIO_FILES = sorted((ROOT / "diagrams").glob("*.yaml"))
@@ -472,9 +472,9 @@ def test_different_seed_gives_a_different_start(exp1):
 
 def test_fallback_ticks_are_counted_by_kind():
     """Every tick with a fallback lands under its kind's name in metrics.json."""
-    from sewb_drake.run import simulate
-    from sewb_drake.scenario import load_scenario, with_controller
-    from sewb_drake.sewb import Fallback
+    from sewb_drake.app.run import simulate
+    from sewb_drake.control.sewb import Fallback
+    from sewb_drake.scene.scenario import load_scenario, with_controller
 
     scenario = with_controller(load_scenario(ROOT / "diagrams" / "exp1_dynamic.yaml"), "sewb")
     _, m = simulate(scenario, duration_s=2.0)  # the first fallbacks come at about 1.4 s
@@ -488,8 +488,8 @@ _NO_COMPILE_IN_A_RUN = """
 import importlib, pkgutil, sys
 import numba
 import sewb_drake
-from sewb_drake.run import build_diagram, simulate
-from sewb_drake.scenario import load_scenario, with_controller
+from sewb_drake.app.run import build_diagram, simulate
+from sewb_drake.scene.scenario import load_scenario, with_controller
 
 def dispatchers():
     out = {}

@@ -9,17 +9,10 @@ import pytest
 from pydrake.common.yaml import yaml_dump_typed, yaml_load_typed
 from pydrake.systems.analysis import Simulator
 
+from sewb_drake.app.run import simulate
 from sewb_drake.errors import ScenarioError
-from sewb_drake.kinematics import KinematicsEvaluator
-from sewb_drake.monitor import (
-    RECOVERY_TOLERANCE_M,
-    TRUTH_BELOW_TOL_M,
-    TRUTH_CUTOFF_M,
-    RunMonitor,
-    ThreatRecord,
-    threat_totals,
-)
-from sewb_drake.obstacles import (
+from sewb_drake.model.kinematics import KinematicsEvaluator
+from sewb_drake.scene.obstacles import (
     ABSENT_POSITION,
     AIM_RAISE_STEP_M,
     AimedThrow,
@@ -38,15 +31,22 @@ from sewb_drake.obstacles import (
     is_absent,
     threats_of,
 )
-from sewb_drake.run import simulate
-from sewb_drake.scenario import (
+from sewb_drake.scene.scenario import (
     Scenario,
     load_scenario,
     project_root,
     realize_scenario,
     with_controller,
 )
-from sewb_drake.station import MakeStation, ObstacleSensor
+from sewb_drake.sim.monitor import (
+    RECOVERY_TOLERANCE_M,
+    TRUTH_BELOW_TOL_M,
+    TRUTH_CUTOFF_M,
+    RunMonitor,
+    ThreatRecord,
+    threat_totals,
+)
+from sewb_drake.sim.station import MakeStation, ObstacleSensor
 
 DIAGRAMS = project_root() / "diagrams"
 

@@ -7,7 +7,7 @@ import os
 import sys
 import sysconfig
 
-from sewb_drake.scenario import project_root
+from sewb_drake.scene.scenario import project_root
 
 
 def _tick_module():
@@ -67,7 +67,7 @@ def test_tick_benchmark_replays_with_memory_written_between_ticks(capsys):
 def test_profiler_adds_the_other_systems_updates_of_the_same_instant():
     """A tick's total is SEWB's laps plus the task sequencer's and the predictor's updates
     at the same time; an update at an instant without a tick is not counted."""
-    from sewb_drake.profiling import PARTS, TickProfiler
+    from sewb_drake.diagram.profiling import PARTS, TickProfiler
 
     profiler = TickProfiler()
     for k, t in enumerate((0.0, 0.002, 0.004)):
@@ -89,7 +89,7 @@ def test_profiler_adds_the_other_systems_updates_of_the_same_instant():
 def test_profiler_laps_split_the_tick_by_part(monkeypatch):
     """Each lap is the time since the one before (or begin); a part that laps twice gets
     both; what follows the last lap is glue; a part that did not lap is 0."""
-    from sewb_drake import profiling
+    from sewb_drake.diagram import profiling
 
     clock = iter([100, 110, 125, 130, 140])
     monkeypatch.setattr(profiling, "_now", lambda: next(clock))
@@ -108,7 +108,7 @@ def test_host_names_the_machine_and_times_the_reference_workload():
     median; bad round sizes are refused with the values named."""
     import pytest
 
-    from sewb_drake import host
+    from sewb_drake.app import host
 
     machine = host.describe()
     assert set(machine) >= {"cpu", "cpu_family", "cpu_model", "cpu_mhz", "cpus", "python",
@@ -137,7 +137,8 @@ def test_tick_benchmark_measures_the_dispatch_floor(capsys):
     the systems' own methods are back afterwards. Without --alone it is refused."""
     import pytest
 
-    from sewb_drake import predictor, systems
+    from sewb_drake.diagram import systems
+    from sewb_drake.model import predictor
 
     own = (systems.TaskSequencer._sequence, systems.NominalController._calc,
            systems.SewbController._tick, predictor.ObstaclePredictor._do_update)

@@ -27,14 +27,14 @@ import pytest
 from pydrake.multibody.parsing import Parser
 from pydrake.multibody.plant import MultibodyPlant
 
-from sewb_drake.cli import main
-from sewb_drake.scenario import RobotConfig
-from sewb_drake.visualization import (
+from sewb_drake.app.cli import main
+from sewb_drake.app.visualization import (
     VisualizationConfig,
     make_meshcat,
     panda_mesh_dir,
     viewer_urdf,
 )
+from sewb_drake.scene.scenario import RobotConfig
 
 ROOT = Path(__file__).resolve().parent.parent
 STALL = ROOT / "diagrams" / "static_stall.yaml"
@@ -175,7 +175,7 @@ def _free_port() -> int:
 
 def _sewb() -> list[str]:
     script = Path(sys.executable).parent / "sewb"
-    return [str(script)] if script.exists() else [sys.executable, "-m", "sewb_drake.cli"]
+    return [str(script)] if script.exists() else [sys.executable, "-m", "sewb_drake.app.cli"]
 
 
 def test_meshcat_serves_the_run_live(tmp_path):

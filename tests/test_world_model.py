@@ -1,4 +1,4 @@
-"""Tests of sewb_drake.world_model: SceneGraph distances against hand-computed ones."""
+"""Tests of sewb_drake.model.world_model: SceneGraph distances against hand-computed ones."""
 
 import importlib.util
 import math
@@ -9,10 +9,10 @@ import pytest
 from pydrake.systems.framework import DiagramBuilder
 from pydrake.systems.primitives import ConstantVectorSource
 
-from sewb_drake.obstacles import Box, Cylinder, SphereObstacle
-from sewb_drake.robot import NQ
-from sewb_drake.scenario import HOME_ARM_Q, RobotConfig
-from sewb_drake.world_model import ARM, BASE, RobotGeometry, WorldModel, arm_joints_moving
+from sewb_drake.model.robot import NQ
+from sewb_drake.model.world_model import ARM, BASE, RobotGeometry, WorldModel, arm_joints_moving
+from sewb_drake.scene.obstacles import Box, Cylinder, SphereObstacle
+from sewb_drake.scene.scenario import HOME_ARM_Q, RobotConfig
 
 ROOT = Path(__file__).resolve().parent.parent
 SPHERE_R = 0.1
@@ -302,7 +302,7 @@ SHAFT_R, SHAFT_L = 0.015, 1.0
 @pytest.fixture(scope="module")
 def shaft_scene():
     """A pole tip (sphere) and its shaft (a ShaftEnd obstacle: capsule tip -> marker)."""
-    from sewb_drake.obstacles import ShaftEnd
+    from sewb_drake.scene.obstacles import ShaftEnd
 
     return Scene(with_predicted=True, statics=(), spheres=[
         SphereObstacle("tip", 0.04, kind="pole"),

@@ -32,14 +32,14 @@ from pathlib import Path
 import numpy as np
 from pydrake.systems.framework import DiagramBuilder
 
-from sewb_drake import robot as robot_model
-from sewb_drake.drivers.fci import FciDriver
-from sewb_drake.drivers.ros import RosDriver
 from sewb_drake.drivers.ros_link import ensure_node, import_rospy
 from sewb_drake.drivers.ros_messages import compose_planar, invert_planar, quaternion_from_yaw
-from sewb_drake.robot import NQ, NU, RobotLimits
-from sewb_drake.scenario import Scenario, draw_start_pose, load_scenario
-from sewb_drake.world_model import WorldModel
+from sewb_drake.model import robot as robot_model
+from sewb_drake.model.robot import NQ, NU, RobotLimits
+from sewb_drake.model.world_model import WorldModel
+from sewb_drake.scene.fci_driver import FciDriver
+from sewb_drake.scene.ros_driver import RosDriver
+from sewb_drake.scene.scenario import Scenario, draw_start_pose, load_scenario
 
 
 @dc.dataclass

@@ -33,7 +33,7 @@ import time
 
 import numpy as np
 
-from sewb_drake.drivers.fci import ARM_JOINTS, FCI_PERIOD_S, FciDriver
+from sewb_drake.scene.fci_driver import ARM_JOINTS, FCI_PERIOD_S, FciDriver
 
 log = logging.getLogger(__name__)
 

@@ -30,6 +30,7 @@ arm to zero and finish the motion, and send the base zero.
 from __future__ import annotations
 
 import time
+import typing
 
 import numpy as np
 from pydrake.systems.framework import (
@@ -41,11 +42,12 @@ from pydrake.systems.framework import (
     LeafSystem,
 )
 
-from sewb_drake.drivers.fci import BaseReading, BaseSource, FciDriver, make_base_source
+from sewb_drake.drivers.base_source import BaseReading, BaseSource, FixedBase
 from sewb_drake.drivers.fci_arm import ArmState, FciArm
-from sewb_drake.errors import HardwareNotEnabled
-from sewb_drake.robot import NQ, NU
-from sewb_drake.scenario import Scenario
+from sewb_drake.errors import HardwareNotEnabled, ScenarioError
+from sewb_drake.model.robot import NQ, NU
+from sewb_drake.scene.fci_driver import BASE_SOURCES, FciDriver
+from sewb_drake.scene.scenario import Scenario
 
 FCI_STATUS_FIELDS = ("arm_status", "arm_age_s", "command_success_rate", "velocity_clamped",
                      "acceleration_limited", "watchdog_trips", "withheld_ticks")
@@ -167,3 +169,30 @@ def fci_arm(station: Diagram) -> FciArm:
 def fci_base(station: Diagram) -> BaseSource:
     """The base source inside a station made by :func:`make_fci_station`."""
     return station.GetSubsystemByName("fci").base
+
+
+def make_base_source(driver: FciDriver, *, spheres: typing.Sequence,
+                     controller_period_s: float) -> BaseSource:
+    """The base source named by ``driver.base_source`` for the scenario's ``spheres``.
+
+    ``ros`` connects to the ROS master and waits (``ros.connect_timeout_s``) for the
+    first base pose and a subscriber on the Twist topic; ``controller_period_s`` [s] is
+    the tick period its watchdog counts ``watchdog_missed_ticks`` in.
+    """
+    if driver.base_source == "fixed":
+        return FixedBase(pose=driver.base_pose, num_obstacles=len(spheres))
+    if driver.base_source == "ros":
+        from sewb_drake.drivers.ros_base import RosBaseSource
+
+        ros = driver.ros
+        source = RosBaseSource(driver=ros, obstacles=ros.tracked_obstacles(spheres),
+                               watchdog_timeout_s=driver.watchdog_missed_ticks
+                               * controller_period_s, period_s=controller_period_s)
+        try:
+            source.wait_until_ready(ros.connect_timeout_s)
+        except BaseException:
+            source.close()
+            raise
+        return source
+    raise ScenarioError(f"driver.base_source = {driver.base_source!r}: "
+                        f"expected one of {BASE_SOURCES}")

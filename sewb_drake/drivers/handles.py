@@ -1,5 +1,5 @@
 """One handle per hardware station, so that a hardware run starts, stops and reports any
-driver the same way (:mod:`sewb_drake.hardware_run`).
+driver the same way (:mod:`sewb_drake.app.hardware_run`).
 
 A handle names the station's driver-status port and its fields, and has ``start()`` (begin
 commanding), ``latch_stop()`` (from the SIGINT handler: command zero from now on),
@@ -105,8 +105,8 @@ class FciHandle:
 
 def handle_of(station: Diagram, scenario):
     """The handle of the station built for ``scenario.driver``."""
-    from sewb_drake.drivers.fci import FciDriver
-    from sewb_drake.drivers.ros import RosDriver
+    from sewb_drake.scene.fci_driver import FciDriver
+    from sewb_drake.scene.ros_driver import RosDriver
 
     driver = scenario.driver
     if isinstance(driver, RosDriver):

@@ -3,7 +3,7 @@
 ``driver: !FciDriver {base_source: ros, ros: {...}}``: the base pose comes from odometry
 or motion capture, the obstacle centres from motion capture, and the base's (v, omega)
 goes out as a ``geometry_msgs/Twist``, all on the topics of the ``ros`` sub-config (a
-:class:`~sewb_drake.drivers.ros.RosDriver`; its arm topics are not used).
+:class:`~sewb_drake.scene.ros_driver.RosDriver`; its arm topics are not used).
 
 The pieces are the ROS station's: subscriber callbacks (rospy's threads) fill a
 :class:`~sewb_drake.drivers.measurements.MeasurementCache`; the Twist leaves only through
@@ -23,9 +23,8 @@ import typing
 
 import numpy as np
 
-from sewb_drake.drivers.fci import BaseReading
+from sewb_drake.drivers.base_source import BaseReading
 from sewb_drake.drivers.measurements import MeasurementCache
-from sewb_drake.drivers.ros import RosDriver, TrackedObstacle
 from sewb_drake.drivers.ros_link import (
     base_topic,
     ensure_node,
@@ -35,6 +34,7 @@ from sewb_drake.drivers.ros_link import (
 )
 from sewb_drake.drivers.ros_messages import fill_twist
 from sewb_drake.drivers.safety import NU, CommandSender, Watchdog
+from sewb_drake.scene.ros_driver import RosDriver, TrackedObstacle
 
 
 class RosBaseSource:

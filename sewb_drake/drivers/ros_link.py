@@ -22,7 +22,6 @@ import typing
 import numpy as np
 
 from sewb_drake.drivers.measurements import MeasurementCache
-from sewb_drake.drivers.ros import RosDriver, TrackedObstacle
 from sewb_drake.drivers.ros_messages import (
     MessageError,
     arm_command,
@@ -34,6 +33,7 @@ from sewb_drake.drivers.ros_messages import (
 )
 from sewb_drake.drivers.safety import CommandSender, Watchdog
 from sewb_drake.errors import SewbError
+from sewb_drake.scene.ros_driver import RosDriver, TrackedObstacle
 
 ROS_PACKAGES = ("python3-rospy python3-rosmaster python3-sensor-msgs python3-geometry-msgs "
                 "python3-std-msgs python3-nav-msgs")

@@ -35,13 +35,13 @@ from pydrake.systems.framework import (
 )
 
 from sewb_drake.drivers.measurements import MeasurementCache, Snapshot
-from sewb_drake.drivers.ros import RosDriver
 from sewb_drake.drivers.ros_link import RosLink
 from sewb_drake.drivers.safety import NU
 from sewb_drake.errors import HardwareNotEnabled
+from sewb_drake.scene.ros_driver import RosDriver
 
 if typing.TYPE_CHECKING:
-    from sewb_drake.scenario import Scenario
+    from sewb_drake.scene.scenario import Scenario
 
 STATE_SIZE = 20
 MEASUREMENT_STATUS_SIZE = 4  # fresh, arm age, base age, obstacles seen

@@ -1,0 +1,269 @@
+"""Benchmarks over randomized trials: every (controller, trial) pair, in parallel processes.
+
+Trial k of every controller uses seed ``seed + k``, so the same trial index gives the same
+start pose and noise for every method. A crashing trial is recorded as a failure with its
+error; the others go on. Outputs in the bench folder:
+
+- ``results.csv``: one row per run with every metric of metrics.json (nested keys joined
+  with ``_``, e.g. ``tick_time_us_p50``), plus controller, trial, seed, error;
+- ``summary.json``: per controller, the aggregates of ``summarize``;
+- ``table.md``: the paper's Table 1 columns (frequency, time, length, min obstacle
+  distance) plus success rate, collisions and worst-case min distance;
+- ``bench_min_distance.png`` (box plot per method) and ``bench_time.png`` (time to goal);
+- ``runs/<controller>/trial<k>/``: each run's own folder (scenario, log, metrics).
+"""
+
+from __future__ import annotations
+
+import contextlib
+import csv
+import dataclasses as dc
+import json
+import logging
+import math
+import multiprocessing
+import sys
+import time
+import traceback
+from collections.abc import Callable, Iterable, Sequence
+from pathlib import Path
+
+import numpy as np
+
+from sewb_drake.app.cells import finite_number
+from sewb_drake.scene.scenario import CONTROLLER_PRESETS, load_scenario
+
+log = logging.getLogger("sewb")
+
+
+@dc.dataclass(frozen=True)
+class Trial:
+    scenario: str  # path of the scenario file
+    overrides: str  # YAML overrides
+    controller: str
+    index: int
+    seed: int
+    out_dir: str
+
+
+def flatten(metrics: dict, prefix: str = "") -> dict:
+    """{'a': {'b': 1}} -> {'a_b': 1}; lists (the per-threat reports) are left out: they
+    stay in each run's metrics.json."""
+    out = {}
+    for key, value in metrics.items():
+        name = f"{prefix}{key}"
+        if isinstance(value, dict):
+            out.update(flatten(value, name + "_"))
+        elif not isinstance(value, list):
+            out[name] = value
+    return out
+
+
+def run_trial(trial: Trial) -> dict:
+    """One run; never raises (an error becomes a failed row)."""
+    from sewb_drake.app.run import run_scenario
+
+    row = {"controller": trial.controller, "trial": trial.index, "seed": trial.seed,
+           "error": ""}
+    try:
+        scenario = load_scenario(trial.scenario, overrides=trial.overrides,
+                                 controller=trial.controller)  # --set over the preset
+        scenario = dc.replace(scenario, random_seed=trial.seed)
+        metrics = run_scenario(scenario, out_dir=Path(trial.out_dir), plots=False)
+        row.update(flatten(metrics))
+    except Exception as e:  # noqa: BLE001 - a crashed trial is data, not the end of the bench
+        row.update(success=False, collision_free=False,
+                   error=f"{type(e).__name__}: {e}".replace("\n", " "))
+        row["traceback"] = traceback.format_exc()
+    return row
+
+
+def summarize(rows: Sequence[dict]) -> dict:
+    """Aggregates per controller. Time and length are averaged over successful trials."""
+    out = {}
+    for controller in dict.fromkeys(r["controller"] for r in rows):
+        mine = [r for r in rows if r["controller"] == controller]
+        ok = [r for r in mine if r.get("success") and not r.get("error")]
+        ran = [r for r in mine if not r.get("error")]
+        def mean(key, among):
+            values = [float(r[key]) for r in among if finite_number(r.get(key))]
+            return float(np.mean(values)) if values else None
+        min_d = [float(r["min_obstacle_distance_m"]) for r in ran
+                 if finite_number(r.get("min_obstacle_distance_m"))]
+        out[controller] = {
+            "trials": len(mine),
+            "crashed": len(mine) - len(ran),
+            "successes": len(ok),
+            "stalled": sum(1 for r in ran if str(r.get("stalled")) == "True"),
+            "success_rate": len(ok) / len(mine) if mine else 0.0,
+            "collisions": int(sum(int(r.get("collisions", 0) or 0) for r in ran)),
+            "runs_with_collision": sum(1 for r in ran if int(r.get("collisions", 0) or 0) > 0),
+            "control_frequency_hz": mean("control_frequency_hz", ran),
+            "tick_p50_us": mean("tick_time_us_p50", ran),
+            "tick_p99_us": mean("tick_time_us_p99", ran),
+            "time_s": mean("total_time_s", ok),
+            "length_m": mean("ee_path_length_m", ok),
+            "min_distance_mean_m": float(np.mean(min_d)) if min_d else None,
+            "min_distance_worst_m": float(np.min(min_d)) if min_d else None,
+            **_threat_summary(ran),
+        }
+    return out
+
+
+def _threat_summary(ran: Sequence[dict]) -> dict:
+    """Over every threat of the runs (Experiments 2 and 3); empty without threats."""
+    total = sum(int(r.get("threats_total", 0) or 0) for r in ran)
+    if not total:
+        return {}
+    def values(key):
+        return [float(r[key]) for r in ran if finite_number(r.get(key))]
+    closest, deviation = values("threat_closest_approach_m"), values("threat_max_ee_deviation_m")
+    recovery = values("threat_recovery_time_max_s")
+    return {
+        "threats": total,
+        "throws_not_made": sum(int(r.get("throws_not_made_total", 0) or 0) for r in ran),
+        "threats_recovered": sum(int(r.get("threats_recovered", 0) or 0) for r in ran),
+        "threats_passed": sum(int(r.get("threats_passed", 0) or 0) for r in ran),
+        "threat_closest_worst_m": min(closest) if closest else None,
+        "threat_ee_deviation_mean_m": float(np.mean(deviation)) if deviation else None,
+        "threat_ee_deviation_worst_m": max(deviation) if deviation else None,
+        "threat_recovery_mean_s": float(np.mean(recovery)) if recovery else None,
+        "threat_recovery_worst_s": max(recovery) if recovery else None,
+    }
+
+
+def table_markdown(summary: dict) -> str:
+    def f(x, fmt, unit=""):
+        return "–" if x is None else format(x, fmt) + unit
+    lines = [
+        "| Method | Frequency | Time | Length | Min obs dis (mean) | Min obs dis (worst) "
+        "| Success | Runs with collision |",
+        "|---|---|---|---|---|---|---|---|",
+    ]
+    for name, s in summary.items():
+        lines.append(
+            f"| {name} | {f(s['control_frequency_hz'], '.0f', ' Hz')} "
+            f"| {f(s['time_s'], '.2f', ' s')} | {f(s['length_m'], '.2f', ' m')} "
+            f"| {f(s['min_distance_mean_m'], '.3f', ' m')} "
+            f"| {f(s['min_distance_worst_m'], '.3f', ' m')} | {s['successes']}/{s['trials']} "
+            f"| {s['runs_with_collision']} |")
+    lines.append("")
+    if any(s.get("stalled") for s in summary.values()):
+        lines.append("Stalled runs (no progress for `task.stall_timeout_s`) ended early: "
+                     + ", ".join(f"{name} {s['stalled']}" for name, s in summary.items()
+                                 if s.get("stalled")) + ".")
+        lines.append("")
+    lines.append("Time and length are averaged over the successful trials only; frequency is "
+                 "each run's 1 / mean tick wall time (the rate the controller could run at), "
+                 "averaged over the runs; min obstacle distance is the true distance from "
+                 "ground truth (< 0 is a collision).")
+    with_threats = {k: s for k, s in summary.items() if s.get("threats")}
+    if with_threats:
+        lines += ["", "| Method | Threats | Recovered | Closest approach (worst) "
+                  "| Max EE deviation (mean / worst) | Recovery time (mean / worst) |",
+                  "|---|---|---|---|---|---|"]
+        for name, s in with_threats.items():
+            lines.append(
+                f"| {name} | {s['threats']} | {s['threats_recovered']}/{s['threats_passed']} "
+                f"| {f(s['threat_closest_worst_m'], '.3f')} m "
+                f"| {f(s['threat_ee_deviation_mean_m'], '.3f')} / "
+                f"{f(s['threat_ee_deviation_worst_m'], '.3f')} m "
+                f"| {f(s['threat_recovery_mean_s'], '.2f')} / "
+                f"{f(s['threat_recovery_worst_s'], '.2f')} s |")
+        lines += ["", "Per threat (a thrown ball's flight, a pole's stab or swing): the closest "
+                  "approach of that obstacle; the largest EE error to its target from the "
+                  "threat's start until the EE is back; recovered = EE back within 1 cm of its "
+                  "target after the threat has passed (of the threats that passed before the "
+                  "run ended). Per run, the EE deviation is its threats' largest and the "
+                  "recovery time its slowest recovered threat's; mean and worst are over the "
+                  "runs."]
+        not_made = {k: s["throws_not_made"] for k, s in with_threats.items()
+                    if s.get("throws_not_made")}
+        if not_made:
+            lines += ["", "Throws not made (no hand position kept the thrower's rules; not "
+                      "counted as threats): " + ", ".join(f"{k} {n}" for k, n in
+                                                          not_made.items()) + "."]
+    return "\n".join(lines) + "\n"
+
+
+def _progress(done: int, total: int, started: float, stream=sys.stderr) -> None:
+    """One bar redrawn in place on a terminal; into a file or a pipe (a log, CI) a line at
+    every tenth of the runs instead, so that the log holds ten lines, not one per run."""
+    on_terminal = stream.isatty()
+    if not on_terminal and done != total and done * 10 // total == (done - 1) * 10 // total:
+        return
+    elapsed = time.perf_counter() - started
+    eta = elapsed / done * (total - done) if done else float("nan")
+    bar = "#" * int(30 * done / total) + "." * (30 - int(30 * done / total))
+    eta_text = "?" if math.isnan(eta) else f"{int(eta // 60)}m{int(eta % 60):02d}s"
+    text = f"[{bar}] {done}/{total}  elapsed {int(elapsed)}s  ETA {eta_text}"
+    if on_terminal:
+        stream.write(f"\r{text}  " + ("\n" if done == total else ""))
+    else:
+        stream.write(text + "\n")
+    stream.flush()
+
+
+def bench(scenario: str, controllers: Iterable[str], trials: int, seed: int, jobs: int,
+          out: Path, overrides: str = "", runner: Callable[[Trial], dict] = run_trial,
+          progress: bool = True) -> tuple[list[dict], dict]:
+    """Runs every (controller, trial) pair; writes results.csv, summary.json, table.md.
+    On Ctrl-C the runs done so far are written (table.md says how many of how many), then
+    the interrupt is raised again."""
+    controllers = list(controllers)
+    for c in controllers:
+        if c not in CONTROLLER_PRESETS:
+            raise ValueError(f"controller {c!r}: expected one of {sorted(CONTROLLER_PRESETS)}")
+    load_scenario(scenario, overrides=overrides)  # fail early, before any process starts
+    out.mkdir(parents=True, exist_ok=True)
+    work = [Trial(str(scenario), overrides, c, k, seed + k, str(out / "runs" / c / f"trial{k}"))
+            for k in range(trials) for c in controllers]
+    rows: list[dict] = []
+    started = time.perf_counter()
+    interrupted = False
+    pool = (contextlib.nullcontext() if jobs <= 1
+            else multiprocessing.get_context("spawn").Pool(processes=jobs))
+    try:
+        with pool:
+            done = map(runner, work) if jobs <= 1 else pool.imap_unordered(runner, work)
+            for row in done:
+                rows.append(row)
+                if progress:
+                    _progress(len(rows), len(work), started)
+    except KeyboardInterrupt:
+        interrupted = True
+    rows.sort(key=lambda r: (controllers.index(r["controller"]), r["trial"]))
+    summary = summarize(rows)
+    if rows:
+        write_results(out, rows, summary,
+                      note=interrupted_note(len(rows), len(work), "runs") if interrupted else "")
+    if interrupted:
+        log.warning("bench interrupted after %d of %d runs; %s", len(rows), len(work),
+                    f"their results are in {out}" if rows else "none to write")
+        raise KeyboardInterrupt
+    return rows, summary
+
+
+def interrupted_note(done: int, total: int, what: str) -> str:
+    """The line a table written after a Ctrl-C opens with."""
+    return f"Interrupted (Ctrl-C) after {done} of {total} {what}: the table is theirs.\n\n"
+
+
+def write_results(out: Path, rows: list[dict], summary: dict, note: str = "") -> None:
+    """results.csv (a row per run), summary.json, table.md (``note`` first), the plots
+    and, for runs that crashed, errors.txt."""
+    columns = list(dict.fromkeys(k for r in rows for k in r if k != "traceback"))
+    with open(out / "results.csv", "w", newline="") as f:
+        w = csv.DictWriter(f, fieldnames=columns, extrasaction="ignore")
+        w.writeheader()
+        w.writerows(rows)
+    (out / "summary.json").write_text(json.dumps(summary, indent=2) + "\n")
+    (out / "table.md").write_text(note + table_markdown(summary))
+    from sewb_drake.app.plots import write_bench_plots
+
+    write_bench_plots(out, rows)
+    errors = [r for r in rows if r.get("error")]
+    if errors:
+        (out / "errors.txt").write_text("\n\n".join(
+            f"{r['controller']} trial {r['trial']} (seed {r['seed']}): {r['error']}\n"
+            f"{r.get('traceback', '')}" for r in errors))

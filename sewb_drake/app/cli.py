@@ -1,0 +1,298 @@
+"""The ``sewb`` command line.
+
+    sewb run [SCENARIO] [--controller NAME] [--seed N] [--out DIR] [--set YAML]
+             [--duration S] [--no-plots] [--meshcat] [--port N] [--realtime-rate X]
+             [--no-replay] [--hardware] [--verbose]
+    sewb bench [SCENARIO] [--controllers a,b|all] [--trials 50] [--seed 0] [--jobs N]
+               [--out DIR] [--set YAML]
+    sewb sweep [SCENARIO] --param d_b|d_m|threat_speed --values 0.2,0.3,0.4 [--trials 5] [--jobs N]
+    sewb plot DIR
+
+``SCENARIO`` defaults to diagrams/exp1_dynamic.yaml. Every run writes its folder (the
+scenario as run, log.csv, metrics.json, run.log, the plots' PNGs unless --no-plots,
+replay.html unless --no-replay; --meshcat serves the run live on localhost); the
+default folder is runs/<scenario>/<controller>-seed<N>-<time>. ``sewb plot DIR`` redraws
+the PNGs of a run folder from its log.csv and scenario.yaml.
+"""
+
+from __future__ import annotations
+
+import argparse
+import dataclasses as dc
+import json
+import logging
+import math
+import sys
+import time
+from pathlib import Path
+
+from sewb_drake.errors import ScenarioError, SewbError
+from sewb_drake.scene.scenario import (
+    CONTROLLER_PRESETS,
+    SimDriver,
+    load_scenario,
+    preset_of,
+    project_root,
+)
+
+DEFAULT_SCENARIO = "diagrams/exp1_dynamic.yaml"
+log = logging.getLogger("sewb")
+
+
+def _integer_at_least_zero(note: str = ""):
+    """An argparse type: an integer >= 0 (a seed: numpy's generators take no negative
+    one; a number of processes), else an error naming the value."""
+    def parse(text: str) -> int:
+        try:
+            value = int(text)
+        except ValueError:
+            value = -1
+        if value < 0:
+            raise argparse.ArgumentTypeError(f"{text!r}: expected an integer >= 0{note}")
+        return value
+    return parse
+
+
+_seed = _integer_at_least_zero()
+_jobs = _integer_at_least_zero(" (0: one per CPU)")
+
+
+def _seconds(text: str) -> float:
+    """A duration [s]: > 0 (inf: up to the scenario's time limit)."""
+    try:
+        value = float(text)
+    except ValueError:
+        value = math.nan
+    if not value > 0:  # NaN too
+        raise argparse.ArgumentTypeError(f"{text!r}: expected a duration > 0 [s]")
+    return value
+
+
+def resolve_scenario(name: str) -> Path:
+    """A scenario path as given, else relative to the project root."""
+    path = Path(name)
+    if path.exists() or path.is_absolute():
+        return path
+    candidate = project_root() / name
+    return candidate if candidate.exists() else path
+
+
+def _parser() -> argparse.ArgumentParser:
+    parser = argparse.ArgumentParser(prog="sewb", description="SEWB whole-body controller on Drake")
+    parser.add_argument("--verbose", "-v", action="store_true", help="debug logs, tracebacks")
+    sub = parser.add_subparsers(dest="command", required=True)
+    run = sub.add_parser("run", help="run one scenario and save the run folder")
+    run.add_argument("scenario", nargs="?", default=DEFAULT_SCENARIO)
+    run.add_argument("--controller", default=None, choices=sorted(CONTROLLER_PRESETS),
+                     help="a preset: sewb = CBF+ACI(b,m), cbf = CBF rows only, cbf_aci_b = ACI "
+                     "on the base, ... (default: the scenario file's controller fields; --set "
+                     "applies on top of the preset)")
+    run.add_argument("--seed", type=_seed, default=None,
+                     help="random seed >= 0 (start pose, noise)")
+    run.add_argument("--out", type=Path, default=None, help="run folder (default under runs/)")
+    run.add_argument("--set", default="", metavar="YAML",
+                     help="YAML overrides, e.g. 'controller: {d_b: 0.4}'")
+    run.add_argument("--duration", type=_seconds, default=None,
+                     help="stop after this many simulated seconds [s] (at most the "
+                          "scenario's time_limit_s)")
+    run.add_argument("--no-plots", dest="plots", action="store_false",
+                     help="do not draw the PNG plots into the run folder")
+    run.add_argument("--meshcat", action="store_true",
+                     help="watch live in a browser (Meshcat on localhost; URL in the log)")
+    run.add_argument("--port", type=int, default=None,
+                     help="Meshcat's port (default: the first free one from 7000)")
+    run.add_argument("--realtime-rate", type=float, default=None, metavar="X",
+                     help="pace the run at X times real time (default 1 with --meshcat, "
+                          "else as fast as possible; 0 = as fast as possible)")
+    run.add_argument("--no-replay", dest="replay", action="store_false",
+                     help="do not record replay.html into the run folder")
+    run.add_argument("--hardware", action="store_true",
+                     help="allow a hardware driver (!RosDriver, !FciDriver) to command the robot; "
+                          "runs in real time, Ctrl-C stops the robot")
+    run.add_argument("--verbose", "-v", action="store_true", help="debug logs, tracebacks")
+    bench = sub.add_parser("bench", help="every controller over randomized trials (Table 1)")
+    bench.add_argument("scenario", nargs="?", default=DEFAULT_SCENARIO)
+    bench.add_argument("--controllers", default="all",
+                       help=f"comma-separated, or 'all' = {','.join(CONTROLLER_PRESETS)}")
+    bench.add_argument("--trials", type=int, default=50)
+    bench.add_argument("--seed", type=_seed, default=0, help="trial k uses seed + k")
+    bench.add_argument("--jobs", type=_jobs, default=None,
+                       help="processes (default or 0: one per CPU)")
+    bench.add_argument("--out", type=Path, default=None, help="bench folder (default runs/)")
+    bench.add_argument("--set", default="", metavar="YAML", help="YAML overrides")
+    bench.add_argument("--verbose", "-v", action="store_true", help="debug logs, tracebacks")
+    sw = sub.add_parser("sweep", help="min distance against d_b or d_m (paper Fig. exp1)")
+    sw.add_argument("scenario", nargs="?", default=DEFAULT_SCENARIO)
+    sw.add_argument("--param", required=True, choices=("d_b", "d_m", "threat_speed"))
+    sw.add_argument("--values", required=True, help="comma-separated, e.g. 0.2,0.3,0.4")
+    sw.add_argument("--trials", type=int, default=5)
+    sw.add_argument("--seed", type=_seed, default=0, help="trial k uses seed + k")
+    sw.add_argument("--jobs", type=_jobs, default=None,
+                    help="processes (default or 0: one per CPU)")
+    sw.add_argument("--controller", default="sewb", choices=sorted(CONTROLLER_PRESETS))
+    sw.add_argument("--out", type=Path, default=None)
+    sw.add_argument("--set", default="", metavar="YAML", help="YAML overrides")
+    sw.add_argument("--verbose", "-v", action="store_true", help="debug logs, tracebacks")
+    plot = sub.add_parser("plot", help="redraw the PNG plots of a run folder")
+    plot.add_argument("dir", type=Path, help="a run folder (with log.csv and scenario.yaml)")
+    plot.add_argument("--verbose", "-v", action="store_true", help="debug logs, tracebacks")
+    return parser
+
+
+def _setup_logging(verbose: bool, folder: Path | None = None) -> None:
+    root = logging.getLogger()
+    for handler in list(root.handlers):
+        root.removeHandler(handler)
+        handler.close()
+    root.setLevel(logging.DEBUG if verbose else logging.INFO)
+    console = logging.StreamHandler(sys.stderr)
+    console.setFormatter(logging.Formatter("%(levelname)s %(message)s"))
+    root.addHandler(console)
+    if folder is not None:
+        folder.mkdir(parents=True, exist_ok=True)
+        handler = logging.FileHandler(folder / "run.log")
+        handler.setFormatter(logging.Formatter("%(asctime)s %(levelname)s %(name)s %(message)s"))
+        root.addHandler(handler)
+
+
+def cmd_run(args: argparse.Namespace) -> int:
+    from sewb_drake.app.run import run_scenario
+    from sewb_drake.app.visualization import VisualizationConfig
+
+    viz = VisualizationConfig(meshcat=args.meshcat, port=args.port,  # validates them
+                              realtime_rate=args.realtime_rate, replay=args.replay)
+    path = resolve_scenario(args.scenario)
+    scenario = load_scenario(path, overrides=args.set, controller=args.controller)
+    if args.seed is not None:
+        scenario = dc.replace(scenario, random_seed=args.seed)
+    controller = preset_of(scenario.controller) or "custom"  # what the fields make it
+    out = args.out or (project_root() / "runs" / scenario.name / (
+        f"{controller}-seed{scenario.random_seed}-{time.strftime('%Y%m%d-%H%M%S')}"))
+    _setup_logging(args.verbose, out)
+    log.info("scenario %s, controller %s, seed %d -> %s", path, controller,
+             scenario.random_seed, out)
+    if args.hardware or not isinstance(scenario.driver, SimDriver):
+        return _run_hardware(args, scenario, out)
+    try:
+        metrics = run_scenario(scenario, out_dir=out, duration_s=args.duration,
+                               plots=args.plots, viz=viz)
+    except KeyboardInterrupt:  # the run up to the Ctrl-C is in its folder
+        log.info("wrote %s (interrupted)", out)
+        raise
+    summary = {k: metrics[k] for k in (
+        "success", "stalled", "targets_reached", "targets_total", "total_time_s",
+        "ee_path_length_m", "min_obstacle_distance_m", "collisions", "fallbacks",
+        "control_frequency_hz")}
+    summary["tick_time_us"] = metrics["tick_time_us"]
+    print(json.dumps(summary, indent=2, default=float))
+    log.info("wrote %s", out)
+    return 0
+
+
+def _run_hardware(args: argparse.Namespace, scenario, out: Path) -> int:
+    """A hardware driver: real time, no truth, no plots or replay; 130 after Ctrl-C."""
+    from sewb_drake.app.hardware_run import run_hardware
+
+    if isinstance(scenario.driver, SimDriver):
+        raise ScenarioError("--hardware: the scenario's driver is a SimDriver; expected a "
+                            "hardware driver (driver: !RosDriver {...} or !FciDriver {...})")
+    if args.meshcat or args.realtime_rate is not None:
+        log.warning("--meshcat and --realtime-rate are ignored on hardware (real time, no viewer)")
+    metrics = run_hardware(scenario, out_dir=out, duration_s=args.duration,
+                           hardware=args.hardware)
+    keys = ("stopped_by", "targets_reached", "targets_total", "min_distance_measured_obstacles_m",
+            "min_distance_map_m", "control_frequency_hz")
+    summary = {k: metrics[k] for k in keys}
+    # The ROS driver's counters, or the FCI driver's (the arm; its base source's under base).
+    driver_keys = ("command_rate_hz", "commands_sent", "arm_status", "watchdog_trips",
+                   "velocity_limited", "velocity_clamped", "acceleration_limited",
+                   "stale_zero_commands", "stale_state_cycles")
+    summary["driver"] = {k: metrics["driver"][k] for k in driver_keys if k in metrics["driver"]}
+    print(json.dumps(summary, indent=2, default=float))
+    log.info("wrote %s (hardware run: no plots, no replay)", out)
+    return 130 if metrics["stopped_by"] == "interrupt" else 0
+
+
+def cmd_bench(args: argparse.Namespace) -> int:
+    import os
+
+    from sewb_drake.app.bench import bench
+
+    names = (list(CONTROLLER_PRESETS) if args.controllers == "all"
+             else [c.strip() for c in args.controllers.split(",") if c.strip()])
+    unknown = [c for c in names if c not in CONTROLLER_PRESETS]
+    if unknown or not names:
+        raise ScenarioError(f"--controllers {args.controllers!r}: expected 'all' or names "
+                            f"from {sorted(CONTROLLER_PRESETS)}")
+    if args.trials < 1:
+        raise ScenarioError(f"--trials {args.trials}: expected >= 1")
+    path = resolve_scenario(args.scenario)
+    name = load_scenario(path, overrides=args.set).name
+    out = args.out or (project_root() / "runs" / f"bench-{name}-{time.strftime('%Y%m%d-%H%M%S')}")
+    _setup_logging(args.verbose, None)
+    jobs = args.jobs or os.cpu_count() or 1
+    log.info("bench %s: %s x %d trials, %d processes -> %s", path, ",".join(names), args.trials,
+             jobs, out)
+    wall = time.perf_counter()
+    _, summary = bench(str(path), names, args.trials, args.seed, jobs, out, args.set)
+    print((out / "table.md").read_text())
+    print(f"{len(names) * args.trials} runs in {time.perf_counter() - wall:.0f} s -> {out}")
+    return 0
+
+
+def cmd_sweep(args: argparse.Namespace) -> int:
+    import os
+
+    from sewb_drake.app.sweep import parse_values, sweep
+
+    try:
+        values = parse_values(args.values)
+    except ValueError as e:
+        raise ScenarioError(str(e)) from e
+    if args.trials < 1:
+        raise ScenarioError(f"--trials {args.trials}: expected >= 1")
+    path = resolve_scenario(args.scenario)
+    name = load_scenario(path, overrides=args.set).name
+    out = args.out or (project_root() / "runs" /
+                       f"sweep-{name}-{args.param}-{time.strftime('%Y%m%d-%H%M%S')}")
+    _setup_logging(args.verbose, None)
+    sweep(str(path), args.param, values, args.trials, args.seed,
+          args.jobs or os.cpu_count() or 1, out, args.controller, args.set)
+    print((out / "sweep.md").read_text())
+    print(f"-> {out / f'sweep_{args.param}.png'}")
+    return 0
+
+
+def cmd_plot(args: argparse.Namespace) -> int:
+    from sewb_drake.app.plots import write_plots
+
+    for path in write_plots(args.dir):
+        print(path)
+    return 0
+
+
+def main(argv: list[str] | None = None) -> int:
+    args = _parser().parse_args(argv)
+    _setup_logging(args.verbose)
+    try:
+        if args.command == "run":
+            return cmd_run(args)
+        if args.command == "plot":
+            return cmd_plot(args)
+        if args.command == "bench":
+            return cmd_bench(args)
+        if args.command == "sweep":
+            return cmd_sweep(args)
+    except SewbError as e:
+        if args.verbose:
+            raise
+        print(f"sewb: error: {e}", file=sys.stderr)
+        return 2
+    except KeyboardInterrupt:
+        print("sewb: interrupted", file=sys.stderr)
+        return 130
+    return 1
+
+
+if __name__ == "__main__":
+    raise SystemExit(main())

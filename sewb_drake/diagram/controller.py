@@ -1,0 +1,103 @@
+"""The controller side: predictor, world model, task sequencer, nominal and SEWB.
+
+.. pydrake_system::
+
+    name: Controller
+    input_ports:
+    - mm.state_measured
+    - obstacles.measured
+    output_ports:
+    - mm.velocity_commanded
+    - sewb.status
+    - task.target
+    - task.index
+    - nominal.velocity
+    - obstacles.position_estimated
+    - obstacles.position_predicted
+    - obstacles.valid
+    - predictor.status
+
+It reads only what a real robot gives: the measured state and the measured obstacles. The
+static obstacles come from the scenario's map (``static_obstacles``), as a known map
+would on hardware.
+"""
+
+from __future__ import annotations
+
+import dataclasses as dc
+
+from pydrake.systems.framework import Diagram, DiagramBuilder
+
+from sewb_drake.diagram.profiling import TickProfiler
+from sewb_drake.diagram.systems import (
+    ModelPositions,
+    NominalController,
+    SewbController,
+    TaskSequencer,
+)
+from sewb_drake.model.kinematics import KinematicsEvaluator
+from sewb_drake.model.predictor import ObstaclePredictor
+from sewb_drake.model.robot import RobotLimits
+from sewb_drake.model.world_model import WorldModel
+from sewb_drake.scene.scenario import Scenario
+
+
+@dc.dataclass
+class ControllerParts:
+    diagram: Diagram
+    world: WorldModel
+    sewb: SewbController
+    predictor: ObstaclePredictor
+
+
+def MakeController(scenario: Scenario, profiler: TickProfiler | None = None) -> ControllerParts:
+    builder = DiagramBuilder()
+    n = len(scenario.obstacles)
+    on_update = profiler.add_predictor if profiler is not None else None
+    predictor = builder.AddNamedSystem("predictor", ObstaclePredictor(
+        num_obstacles=n, config=scenario.predictor, on_update_ns=on_update))
+    world = WorldModel(robot=scenario.robot, spheres=scenario.obstacles,
+                       statics=scenario.static_obstacles, with_predicted=True)
+    sg, to_pose = world.add_to_builder(builder, "model")
+    kin = KinematicsEvaluator(world.plant, world.robot_instance, world.ee_frame)
+    limits = RobotLimits.from_config(scenario.robot)
+    rate = scenario.controller.rate_hz
+    positions = builder.AddNamedSystem("model.positions", ModelPositions(world=world))
+    task = builder.AddNamedSystem("task", TaskSequencer(task=scenario.task, kinematics=kin,
+                                                        rate_hz=rate, profiler=profiler))
+    nominal = builder.AddNamedSystem("nominal", NominalController(
+        config=scenario.nominal, limits=limits, kinematics=kin))
+    sewb = builder.AddNamedSystem("sewb", SewbController(
+        config=scenario.controller, limits=limits, world=world, kinematics=kin,
+        profiler=profiler, nominal=scenario.nominal,
+        predictor_horizon_s=scenario.predictor.horizon_s))
+
+    state_ports = [positions.GetInputPort("mm.state_measured"),
+                   task.GetInputPort("mm.state_measured"),
+                   nominal.GetInputPort("mm.state_measured"),
+                   sewb.GetInputPort("mm.state_measured")]
+    builder.ExportInput(state_ports[0], "mm.state_measured")
+    for port in state_ports[1:]:
+        builder.ConnectInput("mm.state_measured", port)
+    builder.ExportInput(predictor.GetInputPort("obstacles.measured"), "obstacles.measured")
+    for name in ("obstacles.position_estimated", "obstacles.position_predicted"):
+        builder.Connect(predictor.GetOutputPort(name), positions.GetInputPort(name))
+    builder.Connect(predictor.GetOutputPort("obstacles.estimate"),
+                    sewb.GetInputPort("obstacles.estimate"))
+    builder.Connect(positions.get_output_port(), to_pose.get_input_port())
+    builder.Connect(sg.get_query_output_port(), sewb.GetInputPort("model.query"))
+    builder.Connect(task.GetOutputPort("task.target"), nominal.GetInputPort("task.target"))
+    builder.Connect(task.GetOutputPort("task.target"), sewb.GetInputPort("task.target"))
+    builder.Connect(nominal.GetOutputPort("nominal.command"),
+                    sewb.GetInputPort("nominal.command"))
+    builder.ExportOutput(sewb.GetOutputPort("mm.velocity_commanded"), "mm.velocity_commanded")
+    builder.ExportOutput(sewb.GetOutputPort("sewb.status"), "sewb.status")
+    builder.ExportOutput(task.GetOutputPort("task.target"), "task.target")
+    builder.ExportOutput(task.GetOutputPort("task.index"), "task.index")
+    builder.ExportOutput(nominal.GetOutputPort("nominal.velocity"), "nominal.velocity")
+    for name in ("obstacles.position_estimated", "obstacles.position_predicted",
+                 "obstacles.valid", "predictor.status"):
+        builder.ExportOutput(predictor.GetOutputPort(name), name)
+    diagram = builder.Build()
+    diagram.set_name("controller")
+    return ControllerParts(diagram, world, sewb, predictor)

@@ -1,0 +1,526 @@
+"""Scenarios: typed dataclasses loaded from YAML with ``yaml_load_typed``.
+
+A scenario file in ``diagrams/`` names everything a run needs: the robot's limits, the
+start pose (drawn from ``random_seed``), the EE targets, the obstacles, the controller's
+parameters and the station driver. A typo is an error naming the field; a bad value is a
+:class:`~sewb_drake.errors.ScenarioError` naming the field and what was expected.
+
+Units: SI throughout (m, rad, s, m/s, rad/s). Frames: W is the world (z up, floor z = 0).
+"""
+
+
+import dataclasses as dc
+import math
+import typing
+from pathlib import Path
+
+import numpy as np
+from pydrake.common.yaml import yaml_dump_typed, yaml_load_typed
+
+from sewb_drake.errors import ScenarioError
+from sewb_drake.scene.fci_driver import FciDriver, validate_fci_driver
+from sewb_drake.scene.obstacles import (
+    SPHERE_KINDS,
+    SphereObstacle,
+    StaticObstacle,
+    realize_motion,
+    shaft_length,
+    shaft_links,
+)
+from sewb_drake.scene.ros_driver import RosDriver, validate_ros_driver
+from sewb_drake.scene.yaml_fields import misfit
+
+HOME_ARM_Q = [0.0, -0.785, 0.0, -2.356, 0.0, 1.571, 0.785]  # Franka "ready"
+
+
+@dc.dataclass
+class PredictorConfig:
+    """Parameters of the obstacle predictor (loadable with ``yaml_load_typed``)."""
+
+    horizon_s: float = 0.25  # prediction horizon Δt of the paper [s]
+    rate_hz: float = 100.0  # filter update rate = measurement rate [Hz]
+    measurement_noise_m: float = 0.005  # position measurement std assumed by the filter [m]
+    process_noise: float = 50.0  # white-jerk spectral density of the CA model [m^2/s^5]
+    max_jump_m: float = 0.5  # innovation gate: reject a measurement this far from prediction [m]
+    stale_after_s: float = 0.3  # no accepted measurement for this long -> track invalid [s]
+    drop_below_height_m: float | None = None  # estimate below this z -> track dropped [m]
+    # The gains a track's updates take from its reset on, precomputed until they converge,
+    # then the steady-state filter; a period without an accepted measurement goes back to
+    # the full filter until its gain converges again. false: the full filter throughout.
+    # Converged: the covariance P is a fixed point of the update, to the bit (then the
+    # steady state is the full filter to the bit), or, with steady_state_tol > 0, K changes
+    # by at most that much, relative to its largest entry, from one update to the next.
+    steady_state: bool = True
+    steady_state_tol: float = 0.0
+
+    def validate(self) -> None:
+        """Raises ValueError naming the first invalid field, its value and the expectation."""
+
+        def check(name: str, ok: bool, expected: str) -> None:
+            if not ok:
+                value = getattr(self, name)
+                raise ValueError(f"PredictorConfig.{name} = {value!r}: expected {expected}")
+
+        def real(name: str) -> float:
+            value = getattr(self, name)
+            check(
+                name,
+                isinstance(value, (int, float)) and not isinstance(value, bool),
+                "a real number",
+            )
+            check(name, math.isfinite(value), "a finite number")
+            return float(value)
+
+        check("horizon_s", real("horizon_s") >= 0.0, ">= 0")
+        check("rate_hz", real("rate_hz") > 0.0, "> 0")
+        check("measurement_noise_m", real("measurement_noise_m") > 0.0, "> 0")
+        check("process_noise", real("process_noise") > 0.0, "> 0")
+        check("max_jump_m", real("max_jump_m") > 0.0, "> 0")
+        check("stale_after_s", real("stale_after_s") > 0.0, "> 0")
+        if self.drop_below_height_m is not None:
+            real("drop_below_height_m")
+        check("steady_state", isinstance(self.steady_state, bool), "true or false")
+        check("steady_state_tol", real("steady_state_tol") >= 0.0, ">= 0")
+
+
+@dc.dataclass
+class RobotConfig:
+    """The mobile manipulator's model and limits."""
+
+    model: str = "models/mobile_panda.urdf"  # URDF, relative to the project root or absolute
+    base_v_max: float = 1.5  # forward speed limit |v| [m/s]
+    base_omega_max: float = 2.0  # yaw rate limit |omega| [rad/s]
+    arm_velocity_scale: float = 1.0  # fraction of the Panda's joint velocity limits in use
+
+
+@dc.dataclass
+class StartConfig:
+    """Start pose: base (x, y, phi) drawn uniformly from the ranges with the scenario seed."""
+
+    x_range: list[float] = dc.field(default_factory=lambda: [-0.2, 0.2])  # [m]
+    y_range: list[float] = dc.field(default_factory=lambda: [-0.2, 0.2])  # [m]
+    yaw_range: list[float] = dc.field(default_factory=lambda: [0.0, 2 * math.pi])  # [rad]
+    arm_q: list[float] = dc.field(default_factory=lambda: list(HOME_ARM_Q))  # [rad]
+
+
+@dc.dataclass
+class TaskConfig:
+    """EE position targets in W [m], visited in order."""
+
+    targets: list[list[float]] = dc.field(default_factory=list)
+    tolerance_m: float = 0.05  # the next target is taken when the EE is this close [m]
+    settle_s: float = 0.0  # ...and has stayed within tolerance this long [s]
+    # The run goes on after the last target is reached, the EE servoing it, until the time
+    # limit (Exp 2 and 3: the threats keep coming); without it the run ends there.
+    hold_last: bool = False
+    # The run ends early (not a success, ``stalled`` in metrics.json) once the EE has come
+    # no closer than its best distance to the current target, less ``stall_progress_m``, for
+    # this long [s]: a controller stuck at a pseudo-equilibrium need not run to the time
+    # limit. None: every run goes to the time limit.
+    stall_timeout_s: float | None = None
+    stall_progress_m: float = 0.02  # [m]
+
+
+@dc.dataclass
+class ControllerConfig:
+    """SEWB's parameters (paper §5, §6) and the choice of constraint families.
+
+    The defaults are the paper's: zeta = 0.8, d_b = 0.3, d_m = 0.25, gamma_jl = gamma_sc = 0.1.
+    """
+
+    rate_hz: float = 500.0  # control rate [Hz]
+    cbf_alpha: float = 2.0  # class-K gain a in alpha(h) = -a h [1/s]
+    # Braking fallback: weigh each CBF row's violation by 1 / its distance (closing speed
+    # relative to the distance), so the nearest threat is violated least (sewb.py).
+    brake_urgency: bool = True
+    safety_margin_m: float = 0.05  # distances enter h_b and h_m less this margin [m]
+    aci_base: bool = True  # ACI rows for the base (paper Eq. aci with T_b)
+    aci_arm: bool = True  # ACI rows for the arm (T_m)
+    zeta: float = 0.8  # weight of the predicted-obstacle term in M(l) (Eq. M)
+    d_b: float = 0.3  # base ACI threshold on h_b [m]
+    d_m: float = 0.25  # arm ACI threshold on h_m [m^2] (h_m is a half squared distance)
+    aci_gain_base: float = 3.0  # k in T_b = k (d_b - h_b) [1/s]
+    aci_soft_weight: float = 1000.0  # rho of the ACI rows' slacks; 0 = hard rows (the paper)
+    method: str = "sewb"  # "sewb" (primary QP after the nominal), "neo" or "mpc"
+    mpc_rate_hz: float = 20.0  # the MPC's update rate in simulated time [Hz]
+    mpc_horizon: int = 10  # N steps
+    mpc_step_s: float = 0.1  # dt of a step [s]
+    mpc_position_weight: float = 10.0  # w_p on the EE position error [1/m^2]
+    mpc_input_weight: float = 0.01  # rho on |u|^2
+    mpc_reach_speed: float = 1.5  # the target error is clipped to this speed * N * dt [m/s]
+    mpc_solver: str = "clarabel"  # through Drake's MathematicalProgram; or "osqp", "daqp"
+    neo_gain: float = 1.0  # xi of NEO's velocity dampers [m/s]
+    neo_influence_m: float = 0.3  # d_i: dampers on for pairs closer than this [m]
+    neo_stop_m: float = 0.05  # d_s: the distance the dampers hold [m]
+    neo_joint_gain: float = 1.0  # eta of the joint dampers [rad/s]
+    neo_joint_influence: float = 0.9  # rho_i [rad]
+    neo_joint_stop: float = 0.1  # rho_s [rad]
+    # Double CBF baseline (Reis et al.): u_d rotated towards the tangent near obstacles
+    double_cbf: bool = False
+    double_cbf_distance: float = 0.4  # d_D: the proximity region h < d_D [m]
+    double_cbf_gain: float = 1.0  # k_D: rotation strength at the boundary
+    # Circulation CBF baseline (Goncalves et al.): (Omega grad h) . u >= beta (1 - h / d_beta)
+    circulation: bool = False
+    circulation_gain: float = 0.5  # beta [1/s-ish, in the units of grad h . u]
+    circulation_distance: float = 0.4  # d_beta: the row is on while h < d_beta [m]
+    # Which distance the base ACI circulates on: "base" (the paper: the base's own h_b) or
+    # "closest_part" (per obstacle the closest part of the robot, arm included, through the
+    # base inputs: an arm held off a pillar by its CBF makes the base go round).
+    base_aci_distance: str = "closest_part"
+    # Where the base ACI's direction is taken: "lookahead" (a control point 0.35 m ahead of
+    # the axle is made to go round: rotation when facing the obstacle, driving along it
+    # once beside it) or "witness" (grad h_b of the base's closest point, as the paper;
+    # for a differential-drive base that is mostly rotation; preset "sewb_paper").
+    base_aci_point: str = "lookahead"
+    aci_gain_arm: float = 1.0  # k in T_m = k (d_m - h_m) [1/s]
+    l_star: str = "closed_form"  # "closed_form" or "sampling" (the paper's finite L)
+    l_star_samples: int = 64  # size of the sampled L with l_star = "sampling"
+    side_lock: bool = True  # base: hold the sense of circulation while h_b < d_b
+    side_switch_margin: float = 0.3  # re-open the side when the other one scores this much better
+    continuity_kappa: float = 1.0  # arm: weight of l*_prev in M (0 disables)
+    softmin_z: float = 0.002  # softmin smoothing z [m^2]
+    softmin_delta: float | None = None  # delta_s [m^2]; None: z ln m (the minimum)
+    # Inputs the arm rows act on: "whole_body" (all 9: base motion also moves the arm) or
+    # "arm_only" (the paper's (0, grad h_m) form). The CBF is a safety row, so whole-body by
+    # default; the arm ACI on the arm alone cannot fight the base ACI over (v, omega).
+    arm_cbf_inputs: str = "whole_body"
+    arm_aci_inputs: str = "arm_only"
+    # Add dh/dt of a moving obstacle (-nhat . v_obs, from the predictor) to the CBF rows.
+    # The paper's Eq. cbf omits it (false); with it the CBF sees a ball coming.
+    time_varying: bool = True
+    # The landing barrier (sewb_drake/control/landing.py, not in the paper): a ball coming down on
+    # the deck within landing_horizon_s gives a row that drives the base out from under
+    # where it will land, at escape speed s = landing_escape_speed [m/s], from the throw on.
+    base_landing: bool = True
+    landing_escape_speed: float = 1.0  # s [m/s]; below the base's top speed
+    landing_horizon_s: float = 1.0  # balls landing later than this add no row [s]
+    # While a ball's path needs the deck to drive out of it, |omega| <= this [rad/s].
+    # The barrier measures the way out along the heading; turning fast turns that way
+    # itself (into a crate behind, say), which its first-order rows do not see.
+    landing_turn_max: float = 0.5
+    # The brake's escape (sewb_drake/control/escape.py, not in the paper): once the soft brake has
+    # steered for escape_after_s, if a moving obstacle would hit the base where it stands
+    # within escape_horizon_s, the brake's (v, omega) is bounded to the constant-command
+    # arc that keeps the deck clearest over that horizon: at least landing_escape_speed
+    # along it, omega within landing_turn_max of the arc's.
+    brake_escape: bool = True
+    escape_horizon_s: float = 1.0  # how far ahead the arcs are scored [s]
+    escape_after_s: float = 0.05  # the brake has steered this long in a row first [s]
+    # The obstacle kinds it reads (SPHERE_KINDS): thrown and rolled balls, whose paths the
+    # predictor's constant-acceleration model follows; a hand-held pole's is a guess.
+    escape_kinds: list[str] = dc.field(default_factory=lambda: ["airborne", "ground"])
+    # The nominal's steering (escape.py, not in the paper): while an obstacle of these
+    # kinds would hit the base where it stands within escape_horizon_s, the nominal's
+    # (v, omega) is the arc that keeps the deck clearest, and the QP filters it as any
+    # nominal. A pole with its shaft is read as a rigid body turning about its hands: a
+    # swing's sweep, which the CBF rows (normal to the shaft) do not see coming.
+    escape_steer_kinds: list[str] = dc.field(default_factory=lambda: ["pole", "shaft"])
+    gamma_jl: float = 0.1  # joint-limit barrier gain (Eq. jl) [1/s]
+    gamma_sc: float = 0.1  # self-collision reach barrier gain (Eq. sc) [1/s]
+    reach_max_m: float = 0.85  # p_max of the reach barrier [m]
+    cutoff_m: float = 1.2  # distance beyond which pairs are culled from the query [m]
+    # Where the robot-obstacle distances come from: "analytic" (sewb_drake/
+    # primitive_distances.py: the pairs from the robot's capsules and base cylinder in one
+    # compiled loop, exact; primitive shapes only) or "scenegraph" (the model SceneGraph's
+    # signed-distance query: any shape, slower).
+    distance_backend: str = "analytic"
+    solver: str = "daqp"  # "daqp", "clarabel" or "osqp"
+
+
+@dc.dataclass
+class NominalConfig:
+    """Holistic whole-body nominal controller (Eq. QP_v)."""
+
+    gain: float = 2.0  # proportional EE position gain [1/s]
+    ee_speed_max: float = 1.5  # saturation of the EE velocity command [m/s]
+    weight_base_v: float = 0.05  # H entry for v
+    weight_base_omega: float = 0.05  # H entry for omega
+    weight_arm: float = 0.1  # H entries for the arm joints
+    weight_slack_linear: float = 100.0  # H entries for the positional slack
+    weight_slack_angular: float = 0.01  # H entries for the angular slack (orientation is free)
+    manipulability_gain: float = 0.01  # weight of -grad(manipulability) in g
+    heading_gain: float = 0.3  # weight of the base-heading term in g
+    # Posture: far from the target the arm holds a carrying posture and the base does the
+    # travelling; the pull fades out as the EE error drops from posture_far_m to
+    # posture_near_m, so the arm is free for the reach.
+    posture: list[float] = dc.field(default_factory=lambda: list(HOME_ARM_Q))  # [rad]
+    posture_gain: float = 1.0  # P gain towards the posture when far [1/s]
+    posture_arm_weight: float = 10.0  # factor on the arm's H entries when far
+    posture_near_m: float = 0.8  # EE error below which the posture term is off [m]
+    posture_far_m: float = 1.5  # EE error above which it is fully on [m]
+
+
+@dc.dataclass
+class SimDriver:
+    """The simulated station: kinematic integration of q' = N(phi) u and scripted obstacles."""
+
+    time_step_s: float = 0.002  # integration step of the robot [s]
+    measurement_rate_hz: float = 100.0  # obstacle measurement ("motion capture") rate [Hz]
+    measurement_noise_m: float = 0.003  # std of the obstacle position noise [m]
+    measurement_dropout: float = 0.0  # probability that one measurement is NaN
+
+
+# YAML tags !SimDriver, !RosDriver, !FciDriver; an untagged driver: is the first, SimDriver.
+DriverConfig = typing.Union[SimDriver, RosDriver, FciDriver]
+
+
+@dc.dataclass
+class Scenario:
+    """One run: robot, start, task, scene, controller and station."""
+
+    name: str = "scenario"
+    random_seed: int = 0
+    time_limit_s: float = 60.0  # the run stops here if the task is not done [s]
+    robot: RobotConfig = dc.field(default_factory=RobotConfig)
+    start: StartConfig = dc.field(default_factory=StartConfig)
+    task: TaskConfig = dc.field(default_factory=TaskConfig)
+    obstacles: list[SphereObstacle] = dc.field(default_factory=list)
+    static_obstacles: list[StaticObstacle] = dc.field(default_factory=list)
+    controller: ControllerConfig = dc.field(default_factory=ControllerConfig)
+    nominal: NominalConfig = dc.field(default_factory=NominalConfig)
+    predictor: PredictorConfig = dc.field(default_factory=PredictorConfig)
+    driver: DriverConfig = dc.field(default_factory=SimDriver)
+    log_rate_hz: float = 50.0  # rows per second of log.csv [Hz]
+    # How the run's monitor measures the robot-obstacle distances at every tick (the truth
+    # in simulation, the measured scene on hardware; monitor.py): "analytic" (the closed
+    # forms of primitive_distances.py; SceneGraph's query on a tick with a pair in contact,
+    # and in simulation at every log row, checked against them) or "scenegraph" (its query
+    # at every tick).
+    monitor_distances: str = "analytic"
+    # With a value, every randomized threat (Thrown, PoleAttack) comes at this speed [m/s]
+    # instead of one drawn from its speed_range (the speed sweep sets it).
+    threat_speed_m_s: float | None = None
+
+
+# The ControllerConfig flags that switch on a baseline's plug-in to SEWB's QP
+# (sewb_drake.control.methods): circulation rows, the double CBF's shaped reference.
+PLUGIN_FLAGS = ("circulation", "double_cbf")
+
+CONTROLLER_PRESETS: dict[str, dict[str, typing.Any]] = {
+    "sewb": dict(aci_base=True, aci_arm=True),  # CBF + ACI(b, m)
+    # the same with the paper's witness-point base ACI (docs/how-it-works.md)
+    "sewb_paper": dict(aci_base=True, aci_arm=True, base_aci_point="witness"),
+    "cbf": dict(aci_base=False, aci_arm=False),  # CBF rows only
+    "cbf_aci_b": dict(aci_base=True, aci_arm=False),  # ACI on the base only
+    # Gonçalves et al.: a fixed-direction circulation row beside each CBF row
+    "circulation_cbf": dict(aci_base=False, aci_arm=False, circulation=True),
+    # Reis, Aguiar & Tabuada: the nominal shaped near obstacles, the CBF rows kept
+    "double_cbf": dict(aci_base=False, aci_arm=False, double_cbf=True),
+    # Haviland & Corke: velocity dampers inside the holistic QP, extended to the base
+    "neo": dict(method="neo", aci_base=False, aci_arm=False),
+    # receding horizon over the linearized kinematics, distance rows along the horizon
+    "mpc": dict(method="mpc", aci_base=False, aci_arm=False),
+}
+
+
+def project_root() -> Path:
+    return Path(__file__).resolve().parents[2]
+
+
+def load_scenario(filename: str | Path | None = None, *, overrides: str = "",
+                  controller: str | None = None) -> Scenario:
+    """Loads a scenario file, then the named ``controller`` preset (``sewb``, ``cbf``, ...;
+    None: the file's own controller fields), then YAML ``overrides`` on top (``--set``
+    text, which so has the last word), validated."""
+    scenario = Scenario()
+    if filename is not None:
+        path = Path(filename)
+        if not path.exists():
+            raise ScenarioError(f"scenario file {str(filename)!r} does not exist")
+        scenario = _load_typed(path.read_text(), str(filename), scenario)
+    if controller is not None:
+        scenario = with_controller(scenario, controller)
+    if overrides.strip():
+        scenario = _load_typed(overrides, "--set", scenario)
+    validate_scenario(scenario)
+    return scenario
+
+
+def _load_typed(text: str, source: str, defaults: Scenario) -> Scenario:
+    """``text`` read into a Scenario on top of ``defaults``; a field that does not fit is a
+    ScenarioError naming ``source`` (the file, or --set), the field, its value and what was
+    expected (yaml_fields.misfit), else pydrake's own message."""
+    try:
+        return yaml_load_typed(schema=Scenario, data=text, defaults=defaults)
+    except (RuntimeError, ValueError, TypeError, AssertionError) as e:
+        raise ScenarioError(f"{source}: {misfit(Scenario, text) or e}") from e
+
+
+def with_controller(scenario: Scenario, name: str) -> Scenario:
+    """A copy of ``scenario`` with a named controller preset (``sewb``, ``cbf``, ...)."""
+    if name not in CONTROLLER_PRESETS:
+        raise ScenarioError(
+            f"controller {name!r} is unknown: expected one of {sorted(CONTROLLER_PRESETS)}"
+        )
+    controller = dc.replace(scenario.controller, **CONTROLLER_PRESETS[name])
+    return dc.replace(scenario, controller=controller)
+
+
+def preset_of(controller: ControllerConfig) -> str | None:
+    """The name of the controller preset that ``controller`` is (the one with the most
+    fields, all of them as in ``controller``), None when it is none of them."""
+    matching = [(len(fields), name) for name, fields in CONTROLLER_PRESETS.items()
+                if all(getattr(controller, k) == v for k, v in fields.items())]
+    return max(matching)[1] if matching else None
+
+
+def dump_scenario(scenario: Scenario) -> str:
+    return yaml_dump_typed(scenario)
+
+
+def draw_start_pose(scenario: Scenario) -> np.ndarray:
+    """q0 (10): base (x, y, phi) from the seed, then the arm's start joints."""
+    rng = np.random.default_rng(scenario.random_seed)
+    s = scenario.start
+    x = rng.uniform(*s.x_range) if s.x_range[1] > s.x_range[0] else s.x_range[0]
+    y = rng.uniform(*s.y_range) if s.y_range[1] > s.y_range[0] else s.y_range[0]
+    yaw = rng.uniform(*s.yaw_range) if s.yaw_range[1] > s.yaw_range[0] else s.yaw_range[0]
+    return np.concatenate([[x, y, yaw], s.arm_q])
+
+
+def realize_scenario(scenario: Scenario) -> Scenario:
+    """The scenario with every randomized motion drawn from its seed (idempotent).
+
+    Sphere k draws from ``default_rng([random_seed, 1 + k])``: the start pose keeps its
+    own stream, and adding a sphere does not change the others' draws.
+    """
+    spheres = [dc.replace(o, motion=realize_motion(
+        o.motion, np.random.default_rng([scenario.random_seed, 1 + k]),
+        scenario.threat_speed_m_s)) for k, o in enumerate(scenario.obstacles)]
+    for k, o in enumerate(spheres):
+        o.validate(f"obstacles[{k}] (drawn with seed {scenario.random_seed})")
+    return dc.replace(scenario, obstacles=spheres)
+
+
+def _check(cond: bool, field: str, value: typing.Any, expected: str) -> None:
+    if not cond:
+        raise ScenarioError(f"{field} = {value!r}: expected {expected}")
+
+
+def _finite_pos(x: float) -> bool:
+    return math.isfinite(x) and x > 0
+
+
+def validate_scenario(s: Scenario) -> None:
+    """Raises ScenarioError naming the first bad field."""
+    _check(_finite_pos(s.time_limit_s), "time_limit_s", s.time_limit_s, "> 0 [s]")
+    _check(isinstance(s.random_seed, int) and not isinstance(s.random_seed, bool)
+           and s.random_seed >= 0, "random_seed", s.random_seed, "an integer >= 0")
+    _check(_finite_pos(s.log_rate_hz), "log_rate_hz", s.log_rate_hz, "> 0 [Hz]")
+    _check(s.monitor_distances in ("analytic", "scenegraph"), "monitor_distances",
+           s.monitor_distances, "'analytic' or 'scenegraph'")
+    _check(s.threat_speed_m_s is None or _finite_pos(s.threat_speed_m_s), "threat_speed_m_s",
+           s.threat_speed_m_s, "null or > 0 [m/s]")
+    r = s.robot
+    _check(_finite_pos(r.base_v_max), "robot.base_v_max", r.base_v_max, "> 0 [m/s]")
+    _check(_finite_pos(r.base_omega_max), "robot.base_omega_max", r.base_omega_max, "> 0")
+    _check(0 < r.arm_velocity_scale <= 1, "robot.arm_velocity_scale", r.arm_velocity_scale,
+           "in (0, 1]")
+    for key in ("x_range", "y_range", "yaw_range"):
+        v = getattr(s.start, key)
+        _check(len(v) == 2 and v[0] <= v[1], f"start.{key}", v, "[low, high] with low <= high")
+    _check(len(s.start.arm_q) == 7 and all(map(math.isfinite, s.start.arm_q)), "start.arm_q",
+           s.start.arm_q, "7 finite joint angles [rad]")
+    _check(s.task.settle_s >= 0, "task.settle_s", s.task.settle_s, ">= 0 [s]")
+    if s.task.stall_timeout_s is not None:
+        _check(_finite_pos(s.task.stall_timeout_s), "task.stall_timeout_s",
+               s.task.stall_timeout_s, "> 0 [s] or null")
+    _check(_finite_pos(s.task.stall_progress_m), "task.stall_progress_m",
+           s.task.stall_progress_m, "> 0 [m]")
+    _check(len(s.task.targets) > 0, "task.targets", s.task.targets, "at least one [x, y, z]")
+    for i, t in enumerate(s.task.targets):
+        _check(len(t) == 3 and all(map(math.isfinite, t)), f"task.targets[{i}]", t,
+               "[x, y, z] in W [m]")
+    _check(_finite_pos(s.task.tolerance_m), "task.tolerance_m", s.task.tolerance_m, "> 0 [m]")
+    for i, o in enumerate(s.obstacles):
+        o.validate(f"obstacles[{i}]")
+    for i, o in enumerate(s.static_obstacles):
+        o.validate(f"static_obstacles[{i}]")
+    names = [o.name for o in s.obstacles] + [o.name for o in s.static_obstacles]
+    dupes = sorted({n for n in names if names.count(n) > 1})
+    _check(not dupes, "obstacles[].name", dupes, "unique names")
+    for k, pole in shaft_links(s.obstacles).items():
+        shaft_length(s.obstacles, k, pole)  # raises when there is no length
+    c = s.controller
+    _check(_finite_pos(c.rate_hz), "controller.rate_hz", c.rate_hz, "> 0 [Hz]")
+    _check(0 < c.zeta < 1, "controller.zeta", c.zeta, "in (0, 1)")
+    for key in ("cbf_alpha", "d_b", "d_m", "aci_gain_base", "aci_gain_arm", "softmin_z",
+                "gamma_jl", "gamma_sc", "reach_max_m", "cutoff_m", "landing_escape_speed",
+                "landing_horizon_s", "landing_turn_max", "escape_horizon_s"):
+        _check(_finite_pos(getattr(c, key)), f"controller.{key}", getattr(c, key), "> 0")
+    for field in ("escape_kinds", "escape_steer_kinds"):
+        for i, kind in enumerate(getattr(c, field)):
+            _check(kind in SPHERE_KINDS, f"controller.{field}[{i}]", kind,
+                   f"one of {SPHERE_KINDS}")
+    _check(c.escape_after_s >= 0 and math.isfinite(c.escape_after_s),
+           "controller.escape_after_s", c.escape_after_s, ">= 0 [s]")
+    _check(c.landing_escape_speed < s.robot.base_v_max, "controller.landing_escape_speed",
+           c.landing_escape_speed, f"< robot.base_v_max = {s.robot.base_v_max} [m/s]")
+    _check(c.distance_backend in ("scenegraph", "analytic"), "controller.distance_backend",
+           c.distance_backend, "'scenegraph' or 'analytic'")
+    _check(c.l_star in ("closed_form", "sampling"), "controller.l_star", c.l_star,
+           "'closed_form' or 'sampling'")
+    _check(c.l_star_samples >= 2, "controller.l_star_samples", c.l_star_samples, ">= 2")
+    _check(c.base_aci_point in ("witness", "lookahead"), "controller.base_aci_point",
+           c.base_aci_point, "'witness' or 'lookahead'")
+    _check(c.base_aci_distance in ("base", "closest_part"), "controller.base_aci_distance",
+           c.base_aci_distance, "'base' or 'closest_part'")
+    for key in ("arm_cbf_inputs", "arm_aci_inputs"):
+        _check(getattr(c, key) in ("whole_body", "arm_only"), f"controller.{key}",
+               getattr(c, key), "'whole_body' or 'arm_only'")
+    _check(c.solver in ("daqp", "clarabel", "osqp"), "controller.solver", c.solver,
+           "'daqp', 'clarabel' or 'osqp'")
+    _check(c.softmin_delta is None or c.softmin_delta >= 0, "controller.softmin_delta",
+           c.softmin_delta, "None or >= 0 [m^2]")
+    _check(c.method in ("sewb", "neo", "mpc"), "controller.method", c.method,
+           "'sewb', 'neo' or 'mpc'")
+    _check(_finite_pos(c.mpc_rate_hz), "controller.mpc_rate_hz", c.mpc_rate_hz, "> 0 [Hz]")
+    _check(c.mpc_horizon >= 1, "controller.mpc_horizon", c.mpc_horizon, ">= 1")
+    _check(_finite_pos(c.mpc_step_s), "controller.mpc_step_s", c.mpc_step_s, "> 0 [s]")
+    _check(c.mpc_solver in ("daqp", "clarabel", "osqp"), "controller.mpc_solver",
+           c.mpc_solver, "'daqp', 'clarabel' or 'osqp'")
+    _check(c.neo_influence_m > c.neo_stop_m >= 0, "controller.neo_influence_m",
+           c.neo_influence_m, f"> neo_stop_m = {c.neo_stop_m} >= 0 [m]")
+    _check(c.neo_joint_influence > c.neo_joint_stop >= 0, "controller.neo_joint_influence",
+           c.neo_joint_influence, f"> neo_joint_stop = {c.neo_joint_stop} >= 0 [rad]")
+    _check(_finite_pos(c.double_cbf_distance), "controller.double_cbf_distance",
+           c.double_cbf_distance, "> 0 [m]")
+    _check(c.double_cbf_gain >= 0, "controller.double_cbf_gain", c.double_cbf_gain, ">= 0")
+    _check(_finite_pos(c.circulation_gain), "controller.circulation_gain", c.circulation_gain,
+           "> 0")
+    _check(_finite_pos(c.circulation_distance), "controller.circulation_distance",
+           c.circulation_distance, "> 0 [m]")
+    _check(c.aci_soft_weight >= 0, "controller.aci_soft_weight", c.aci_soft_weight, ">= 0")
+    _check(c.safety_margin_m >= 0, "controller.safety_margin_m", c.safety_margin_m, ">= 0 [m]")
+    _check(c.continuity_kappa >= 0, "controller.continuity_kappa", c.continuity_kappa, ">= 0")
+    n = s.nominal
+    for f in dc.fields(n):
+        if f.name == "posture":
+            continue
+        _check(math.isfinite(getattr(n, f.name)) and getattr(n, f.name) >= 0,
+               f"nominal.{f.name}", getattr(n, f.name), ">= 0")
+    _check(len(n.posture) == 7 and all(map(math.isfinite, n.posture)), "nominal.posture",
+           n.posture, "7 finite joint angles [rad]")
+    _check(n.posture_far_m > n.posture_near_m, "nominal.posture_far_m", n.posture_far_m,
+           f"> posture_near_m = {n.posture_near_m}")
+    for key in ("weight_base_v", "weight_base_omega", "weight_arm", "weight_slack_linear",
+                "weight_slack_angular"):
+        _check(getattr(n, key) > 0, f"nominal.{key}", getattr(n, key), "> 0 (H must be PD)")
+    try:
+        s.predictor.validate()
+    except ValueError as e:
+        # PredictorConfig.field = value: expected ..., as the scenario's field
+        raise ScenarioError(str(e).replace("PredictorConfig.", "predictor.", 1)) from e
+    d = s.driver
+    if isinstance(d, SimDriver):
+        _check(_finite_pos(d.time_step_s), "driver.time_step_s", d.time_step_s, "> 0 [s]")
+        _check(_finite_pos(d.measurement_rate_hz), "driver.measurement_rate_hz",
+               d.measurement_rate_hz, "> 0 [Hz]")
+        _check(d.measurement_noise_m >= 0, "driver.measurement_noise_m", d.measurement_noise_m,
+               ">= 0 [m]")
+        _check(0 <= d.measurement_dropout < 1, "driver.measurement_dropout",
+               d.measurement_dropout, "in [0, 1)")
+    elif isinstance(d, RosDriver):
+        validate_ros_driver(d, s.obstacles, "driver")
+    elif isinstance(d, FciDriver):
+        validate_fci_driver(d, s.obstacles)
