@@ -127,7 +127,7 @@ def _floor_nominal(self, context, output) -> None:
     output.get_mutable_value()
 
 
-def _floor_tick(self, context, memory, status, prof) -> np.ndarray:
+def _floor_tick(self, context, memory, status, prof, u_prev, history) -> np.ndarray:
     self._state_in.Eval(context)
     self._estimate_in.Eval(context)
     self._nominal_in.Eval(context)

@@ -25,3 +25,8 @@ class NoSolutionFound(SewbError):
         super().__init__(f"{solver} found no solution (status {status})")
         self.solver = solver
         self.status = status
+
+
+class RunFolderError(SewbError, ValueError):
+    """A run folder, or a file in it, is missing or malformed; the message names the path
+    and what was expected."""

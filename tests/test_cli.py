@@ -226,14 +226,16 @@ def test_set_has_the_last_word_and_a_saved_scenario_reruns_its_controller(tmp_pa
     assert "controller cbf," in (tmp_path / "c" / "run.log").read_text()
 
 
-def test_the_total_time_is_the_tick_the_last_target_was_reached(tmp_path, monkeypatch):
-    """Logged at every tick: total_time_s is the first tick at which the EE is within the
-    tolerance of the last target (the task sequencer's index shows it one tick later),
-    and the EE path is measured up to there."""
+@pytest.mark.parametrize("robot", ["ideal", "realistic"])
+def test_the_total_time_is_the_tick_the_last_target_was_reached(tmp_path, monkeypatch, robot):
+    """Logged at every tick: total_time_s is the first tick at which the true EE is within
+    the tolerance of the last target, and the EE path is measured up to there. The run
+    ends when the task sequencer sees it: the next tick on the ideal robot, within the
+    measurement's latency on the realistic one."""
     monkeypatch.chdir(tmp_path)
     out = tmp_path / "r"
     assert main(["run", str(STALL), "--out", str(out), "--no-replay", "--no-plots",
-                 "--set", "log_rate_hz: 500"]) == 0
+                 "--set", f"{{log_rate_hz: 500, driver: !SimDriver {{robot: {robot}}}}}"]) == 0
     scenario = load_scenario(out / "scenario.yaml")
     metrics = json.loads((out / "metrics.json").read_text())
     with open(out / "log.csv", newline="") as f:
@@ -244,8 +246,13 @@ def test_the_total_time_is_the_tick_the_last_target_was_reached(tmp_path, monkey
     first = int(np.argmax(err <= scenario.task.tolerance_m))
     assert err[first] <= scenario.task.tolerance_m < err[first - 1]
     assert metrics["success"] and metrics["total_time_s"] == pytest.approx(t[first], abs=1e-9)
-    # that tick is the log's last: the index moves at it, and the run ends at the next step
-    assert first == len(rows) - 1 and float(rows[first]["target_index"]) == 0
+    assert float(rows[first]["target_index"]) == 0
+    if robot == "ideal":  # that tick is the log's last: the index moves at it, the run ends
+        assert first == len(rows) - 1  # at the next step
+    else:  # the sequencer saw it once the state measured there had come in
+        drives = scenario.driver.drives
+        late = drives.base_state_latency_s + drives.base_state_jitter_s
+        assert 0 < (len(rows) - 1 - first) * 0.002 <= late + 0.002
     ee = np.array([[float(r[k]) for k in ("ee_x", "ee_y", "ee_z")] for r in rows[:first + 1]])
     path = np.linalg.norm(np.diff(ee, axis=0), axis=1).sum()
     assert metrics["ee_path_length_m"] == pytest.approx(path, rel=1e-4)  # 6 digits logged

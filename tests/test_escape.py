@@ -462,10 +462,13 @@ def test_the_steering_sets_the_base_s_nominal_to_its_arc_and_lets_go_when_clear(
 def test_exp3b_seed_23_s_base_swing_is_dodged_with_the_steering(tmp_path, steer):
     """Exp 3b seed 23: the base pole swung from behind-left (the hands 1.3 m off). With
     the steering the base drives out of the sweep and is not hit; without it, it backs
-    into the sweep and is hit (-0.114 m when measured)."""
+    into the sweep and is hit (-0.114 m when measured). On the ideal robot: on the
+    realistic one, whose base takes half a second to reach a steered arc, it is hit
+    either way (docs/results.md)."""
     from sewb_drake.app.run import simulate
 
-    overrides = "controller: {escape_steer_kinds: " + ("[pole, shaft]" if steer else "[]") + "}"
+    overrides = ("{driver: !SimDriver {robot: ideal}, controller: {escape_steer_kinds: "
+                 + ("[pole, shaft]" if steer else "[]") + "}}")
     scenario = load_scenario(project_root() / "diagrams" / "exp3b_two_poles.yaml",
                              overrides=overrides)
     scenario = dc.replace(scenario, random_seed=23)

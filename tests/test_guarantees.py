@@ -4,7 +4,10 @@ CBF rows of base and arm, the joint-limit and self-collision barriers) and the v
 bounds; the directional rows (ACI, circulation) hold too when the tick kept them hard.
 
 The rows are the ones the policy built at that tick, copied by a wrapper around
-``SewbPolicy.rows``; the policy itself is not changed.
+``SewbPolicy.rows``; the policy itself is not changed. On the realistic robot the bounds
+are the drives' reach that tick (control/drive_plan.py), and a safety row no command
+within them meets holds as the policy asks for it instead: at REACH_SHARE of the most
+the drives can do along it.
 """
 
 import dataclasses as dc
@@ -13,7 +16,7 @@ import numpy as np
 import pytest
 
 from sewb_drake.app.run import simulate
-from sewb_drake.control.sewb import Fallback, SewbPolicy
+from sewb_drake.control.sewb import REACH_SHARE, Fallback, SewbPolicy
 from sewb_drake.scene.scenario import load_scenario, project_root, with_controller
 
 DIAGRAMS = project_root() / "diagrams"
@@ -33,7 +36,8 @@ def _record(monkeypatch) -> list:
 
     def recording_call(self, tick):
         outcome = call(self, tick)
-        ticks.append((self._recorded_blocks, outcome, self.limits.u_max.copy()))
+        ticks.append((self._recorded_blocks, outcome, self.problem.lb[:9].copy(),
+                      self.problem.ub[:9].copy()))
         return outcome
 
     monkeypatch.setattr(SewbPolicy, "rows", recording_rows)
@@ -41,12 +45,20 @@ def _record(monkeypatch) -> list:
     return ticks
 
 
+def _within_reach(G: np.ndarray, h: np.ndarray, lb: np.ndarray, ub: np.ndarray) -> np.ndarray:
+    """The rows' h as the policy keeps them within the bounds: a row no u in [lb, ub] meets
+    is asked for REACH_SHARE of its range over them."""
+    hi = np.where(G > 0, G * ub, G * lb).sum(axis=1)
+    lo = np.where(G > 0, G * lb, G * ub).sum(axis=1)
+    return np.where(h > hi, lo + REACH_SHARE * (hi - lo), h)
+
+
 def _check(ticks, hard_directional: bool) -> dict:
     """Checks every tick; returns the ticks solved and the safety rows checked per family."""
-    counts = {"solved": 0, **{family: 0 for family in SAFETY}}
-    for blocks, outcome, u_max in ticks:
+    counts = {"solved": 0, "out_of_reach": 0, **{family: 0 for family in SAFETY}}
+    for blocks, outcome, lb, ub in ticks:
         u = outcome.u
-        assert np.all(np.isfinite(u)) and np.all(np.abs(u) <= u_max * (1 + 1e-9))
+        assert np.all(np.isfinite(u)) and np.all(u >= lb - 1e-9) and np.all(u <= ub + 1e-9)
         assert "not finite" not in outcome.status  # every row of every tick was finite
         if outcome.fallback in (Fallback.SOFT_BRAKE, Fallback.STOP):
             continue
@@ -54,39 +66,50 @@ def _check(ticks, hard_directional: bool) -> dict:
         for b in blocks:
             if not len(b.h):
                 continue
-            slack = b.G @ u - b.h
             scale = 1 + np.abs(b.h)
             if b.family in SAFETY:
+                h = _within_reach(b.G, b.h, lb, ub)
                 counts[b.family] += len(b.h)
+                counts["out_of_reach"] += int(np.sum(h != b.h))
+                slack = b.G @ u - h
                 assert np.all(slack >= -TOL * scale), (b.family, slack.min(), outcome.fallback)
             elif hard_directional and outcome.fallback == Fallback.NONE:
+                slack = b.G @ u - b.h
                 assert np.all(slack >= -TOL * scale), (b.family, slack.min())
     return counts
 
 
+@pytest.mark.parametrize("robot", ["ideal", "realistic"])
 @pytest.mark.parametrize("controller", ["sewb", "sewb_paper", "cbf", "cbf_aci_b",
                                         "circulation_cbf", "double_cbf"])
-def test_safety_rows_hold_at_every_solved_tick_in_experiment_1(controller, monkeypatch):
+def test_safety_rows_hold_at_every_solved_tick_in_experiment_1(controller, robot,
+                                                               monkeypatch):
     ticks = _record(monkeypatch)
-    scenario = with_controller(load_scenario(DIAGRAMS / "exp1_dynamic.yaml"), controller)
+    scenario = with_controller(load_scenario(DIAGRAMS / "exp1_dynamic.yaml",
+                                             overrides=f"driver: !SimDriver {{robot: {robot}}}"),
+                               controller)
     simulate(scenario, duration_s=3.0)
     counts = _check(ticks, hard_directional=False)
     assert counts["solved"] > 0.9 * len(ticks) > 1000  # 500 Hz for 3 s
     # the obstacles came near base and arm: their rows were checked, not only the limits'
     assert counts["base_cbf"] > 0 and counts["arm_cbf"] > 0, counts
+    if robot == "ideal":  # the bounds are the velocity limits: every row within reach
+        assert counts["out_of_reach"] == 0
 
 
-def test_hard_aci_rows_hold_too_when_the_tick_kept_them(monkeypatch):
+@pytest.mark.parametrize("robot", ["ideal", "realistic"])
+def test_hard_aci_rows_hold_too_when_the_tick_kept_them(robot, monkeypatch):
     """With aci_soft_weight = 0 (the paper's hard rows), every row of a tick solved without
     a fallback holds: CBF, ACI and the barriers (an attack of Experiment 3a)."""
     ticks = _record(monkeypatch)
-    scenario = load_scenario(DIAGRAMS / "exp3a_single_pole.yaml")
+    scenario = load_scenario(DIAGRAMS / "exp3a_single_pole.yaml",
+                             overrides=f"driver: !SimDriver {{robot: {robot}}}")
     scenario = dc.replace(with_controller(scenario, "sewb"),
                           controller=dc.replace(scenario.controller, aci_soft_weight=0.0))
     simulate(scenario, duration_s=3.5)
     counts = _check(ticks, hard_directional=True)
     assert counts["solved"] > 0.5 * len(ticks)
-    aci_ticks = sum(1 for blocks, outcome, _ in ticks if outcome.fallback == Fallback.NONE
+    aci_ticks = sum(1 for blocks, outcome, *_ in ticks if outcome.fallback == Fallback.NONE
                     and any(b.family in ("arm_aci", "base_aci") and len(b.h) for b in blocks))
     assert aci_ticks > 0  # the attack engaged the ACI
 

@@ -383,7 +383,7 @@ def test_the_footprint_is_read_from_the_model():
                                                    pytest.approx(z + length / 2))
 
 
-def _drop_on_deck(landing: bool, escape: bool = False):
+def _drop_on_deck(landing: bool, escape: bool = False, robot: str = "ideal"):
     """The robot holds its EE; a ball drops from above onto the rear of its deck. The
     distance's normal points up, so moving the base does not change it to first order. The
     arm's rows act on the arm alone here (``arm_only``), so that only the base's own rows
@@ -395,7 +395,7 @@ def _drop_on_deck(landing: bool, escape: bool = False):
         "{launch_position: [-2.1, -1.5, 1.6], launch_velocity: [0.0, 0.0, 0.0], "
         "launch_time_s: 0.3, end_height_m: 0.15}}], "
         f"controller: {{base_landing: {str(landing).lower()}, arm_cbf_inputs: arm_only, "
-        f"brake_escape: {str(escape).lower()}}}}}"))
+        f"brake_escape: {str(escape).lower()}}}, driver: !SimDriver {{robot: {robot}}}}}"))
     _, metrics = simulate(with_controller(scenario, "sewb"), duration_s=1.2)
     return metrics
 
@@ -407,7 +407,11 @@ def test_a_ball_dropped_onto_the_deck_is_dodged_only_with_the_landing_barrier():
     without, with_ = _drop_on_deck(False), _drop_on_deck(True)
     assert without["min_base_distance_m"] < 0  # the CBF rows cannot move a base sideways
     assert with_["collisions"] == 0 and with_["min_obstacle_distance_m"] > 0
-    escape_only = _drop_on_deck(False, escape=True)
+    # on the realistic robot too (its drives take 0.4 s of the ball's 0.47 s fall)
+    realistic = _drop_on_deck(True, robot="realistic")
+    assert realistic["collisions"] == 0 and realistic["min_obstacle_distance_m"] > 0
+    escape_only = _drop_on_deck(False, escape=True)  # (ideal only: the escape's arcs
+    # start too late on the realistic robot, which the ball hits)
     assert escape_only["collisions"] == 0 and escape_only["min_obstacle_distance_m"] > 0
     both = _drop_on_deck(True, escape=True)
     assert both["min_obstacle_distance_m"] == with_["min_obstacle_distance_m"]

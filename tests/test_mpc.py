@@ -52,7 +52,10 @@ def test_rows_have_the_fixed_shape_of_the_program():
 
 
 def test_mpc_reaches_the_stall_target_without_collision():
-    scenario = with_controller(load_scenario(ROOT / "diagrams/static_stall.yaml"), "mpc")
+    # the ideal robot: the MPC plans velocities as published, not the drives'
+    scenario = with_controller(load_scenario(ROOT / "diagrams/static_stall.yaml",
+                                             overrides="driver: !SimDriver {robot: ideal}"),
+                               "mpc")
     _, m = simulate(scenario)
     assert m["targets_reached"] == 1 and m["collisions"] == 0
     assert m["min_obstacle_distance_m"] > 0

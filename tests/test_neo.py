@@ -80,6 +80,9 @@ def test_one_qp_holds_the_task_equality_and_the_dampers(kin_eval):
 
 
 def test_neo_runs_the_stall_scene_without_collision():
-    _, m = simulate(with_controller(load_scenario(ROOT / "diagrams/static_stall.yaml"), "neo"))
+    # the ideal robot: NEO's dampers are velocity-level, as published
+    _, m = simulate(with_controller(load_scenario(ROOT / "diagrams/static_stall.yaml",
+                                                  overrides="driver: !SimDriver {robot: ideal}"),
+                                    "neo"))
     assert m["collisions"] == 0 and m["min_obstacle_distance_m"] > 0
     assert m["targets_reached"] == 1  # as measured: the task slack lets NEO slide round

@@ -241,11 +241,14 @@ def test_a_bad_backend_name_fails_naming_the_field():
 
 def test_the_closed_loop_runs_as_with_scenegraph():
     """Exp 1's first seconds (the base driving past the pillar, the arm reaching): the
-    same commands to well below a millimetre of motion, both backends."""
+    same commands to well below a millimetre of motion, both backends, on the ideal robot
+    (on the realistic one a row out of the drives' reach switches a tick's problem, and
+    the two runs part by centimetres)."""
     rows = {}
     for backend in ("scenegraph", "analytic"):
         scenario = load_scenario(project_root() / "diagrams/exp1_dynamic.yaml",
-                                 overrides=f"controller: {{distance_backend: {backend}}}")
+                                 overrides=f"{{controller: {{distance_backend: {backend}}}, "
+                                 "driver: !SimDriver {robot: ideal}}")
         assembled, _ = simulate(scenario, duration_s=3.0)
         rows[backend] = np.array(assembled.monitor.record.rows)
     cols = RunMonitor.columns(len(scenario.obstacles))

@@ -350,7 +350,7 @@ def _robot_run(q0, u, limits, t=0.1, dt=0.002):
     robot.GetInputPort("mm.velocity_commanded").FixValue(context, u)
     simulator.AdvanceTo(t)
     counts = robot.counters(context)
-    y = np.array(robot.GetOutputPort("mm.state_measured").Eval(context))
+    y = np.array(robot.GetOutputPort("truth.state").Eval(context))
     return counts, y
 
 

@@ -5,10 +5,12 @@ start pose and noise for every method. A crashing trial is recorded as a failure
 error; the others go on. Outputs in the bench folder:
 
 - ``results.csv``: one row per run with every metric of metrics.json (nested keys joined
-  with ``_``, e.g. ``tick_time_us_p50``), plus controller, trial, seed, error;
+  with ``_``, e.g. ``tick_time_us_p50``), plus controller, trial, seed, error, and the
+  threats it collided with by the oracle's labels (:func:`collision_avoidability`);
 - ``summary.json``: per controller, the aggregates of ``summarize``;
 - ``table.md``: the paper's Table 1 columns (frequency, time, length, min obstacle
-  distance) plus success rate, collisions and worst-case min distance;
+  distance) plus success rate, collisions and worst-case min distance; with threats, a
+  table of them, the runs with a collision split by whether what they hit was avoidable;
 - ``bench_min_distance.png`` (box plot per method) and ``bench_time.png`` (time to goal);
 - ``runs/<controller>/trial<k>/``: each run's own folder (scenario, log, metrics).
 """
@@ -59,6 +61,34 @@ def flatten(metrics: dict, prefix: str = "") -> dict:
     return out
 
 
+AVOIDABILITY = ("avoidable", "unavoidable", "unknown")
+_VERDICTS = {True: "avoidable", False: "unavoidable"}
+
+
+def collision_avoidability(metrics: dict) -> dict:
+    """Of a run's metrics, the threats it collided with (closest approach < 0) by the
+    oracle's label (``threats[*].avoidable``, sewb_drake/sim/oracle.py; a threat without
+    one is unknown): ``colliding_threats`` and ``colliding_threats_<label>``, and for a run
+    with a collision ``collision_avoidability``: "unavoidable" if one of them was,
+    "unknown" if one was unknown or none of them collided (the collision was with another
+    obstacle), else "avoidable" ("" for a run without a collision)."""
+    colliding = [t for t in metrics.get("threats", [])
+                 if t.get("closest_approach_m") is not None and t["closest_approach_m"] < 0]
+    labels = [_VERDICTS.get(t.get("avoidable"), "unknown") for t in colliding]
+    out = {"colliding_threats": len(colliding),
+           **{f"colliding_threats_{k}": labels.count(k) for k in AVOIDABILITY}}
+    if not int(metrics.get("collisions", 0) or 0):
+        verdict = ""
+    elif "unavoidable" in labels:
+        verdict = "unavoidable"
+    elif "unknown" in labels or not labels:
+        verdict = "unknown"
+    else:
+        verdict = "avoidable"
+    out["collision_avoidability"] = verdict
+    return out
+
+
 def run_trial(trial: Trial) -> dict:
     """One run; never raises (an error becomes a failed row)."""
     from sewb_drake.app.run import run_scenario
@@ -71,6 +101,7 @@ def run_trial(trial: Trial) -> dict:
         scenario = dc.replace(scenario, random_seed=trial.seed)
         metrics = run_scenario(scenario, out_dir=Path(trial.out_dir), plots=False)
         row.update(flatten(metrics))
+        row.update(collision_avoidability(metrics))
     except Exception as e:  # noqa: BLE001 - a crashed trial is data, not the end of the bench
         row.update(success=False, collision_free=False,
                    error=f"{type(e).__name__}: {e}".replace("\n", " "))
@@ -119,6 +150,9 @@ def _threat_summary(ran: Sequence[dict]) -> dict:
         return [float(r[key]) for r in ran if finite_number(r.get(key))]
     closest, deviation = values("threat_closest_approach_m"), values("threat_max_ee_deviation_m")
     recovery = values("threat_recovery_time_max_s")
+    collided = [r for r in ran if int(r.get("collisions", 0) or 0) > 0]
+    verdicts = [r.get("collision_avoidability") if r.get("collision_avoidability")
+                in AVOIDABILITY else "unknown" for r in collided]
     return {
         "threats": total,
         "throws_not_made": sum(int(r.get("throws_not_made_total", 0) or 0) for r in ran),
@@ -129,6 +163,9 @@ def _threat_summary(ran: Sequence[dict]) -> dict:
         "threat_ee_deviation_worst_m": max(deviation) if deviation else None,
         "threat_recovery_mean_s": float(np.mean(recovery)) if recovery else None,
         "threat_recovery_worst_s": max(recovery) if recovery else None,
+        # the runs with a collision, by whether the threats they collided with were
+        # avoidable (collision_avoidability; a run without the oracle's labels: unknown)
+        **{f"collision_runs_{k}": verdicts.count(k) for k in AVOIDABILITY},
     }
 
 
@@ -160,23 +197,29 @@ def table_markdown(summary: dict) -> str:
     with_threats = {k: s for k, s in summary.items() if s.get("threats")}
     if with_threats:
         lines += ["", "| Method | Threats | Recovered | Closest approach (worst) "
-                  "| Max EE deviation (mean / worst) | Recovery time (mean / worst) |",
-                  "|---|---|---|---|---|---|"]
+                  "| Max EE deviation (mean / worst) | Recovery time (mean / worst) "
+                  "| Runs with collision: avoidable / unavoidable / unknown |",
+                  "|---|---|---|---|---|---|---|"]
         for name, s in with_threats.items():
+            split = " / ".join(str(s.get(f"collision_runs_{k}", 0)) for k in AVOIDABILITY)
             lines.append(
                 f"| {name} | {s['threats']} | {s['threats_recovered']}/{s['threats_passed']} "
                 f"| {f(s['threat_closest_worst_m'], '.3f')} m "
                 f"| {f(s['threat_ee_deviation_mean_m'], '.3f')} / "
                 f"{f(s['threat_ee_deviation_worst_m'], '.3f')} m "
                 f"| {f(s['threat_recovery_mean_s'], '.2f')} / "
-                f"{f(s['threat_recovery_worst_s'], '.2f')} s |")
+                f"{f(s['threat_recovery_worst_s'], '.2f')} s | {split} |")
         lines += ["", "Per threat (a thrown ball's flight, a pole's stab or swing): the closest "
                   "approach of that obstacle; the largest EE error to its target from the "
                   "threat's start until the EE is back; recovered = EE back within 1 cm of its "
                   "target after the threat has passed (of the threats that passed before the "
                   "run ended). Per run, the EE deviation is its threats' largest and the "
                   "recovery time its slowest recovered threat's; mean and worst are over the "
-                  "runs."]
+                  "runs. A run with a collision is avoidable when every threat it collided "
+                  "with was avoidable by some motion within the robot's limits, unavoidable "
+                  "when one of them was not (a proof), else unknown: an unknown threat, a "
+                  "run whose threats were not labelled (`sewb oracle RUN_DIR` labels them; "
+                  "sewb_drake/sim/oracle.py) or a collision with another obstacle."]
         not_made = {k: s["throws_not_made"] for k, s in with_threats.items()
                     if s.get("throws_not_made")}
         if not_made:

@@ -7,12 +7,16 @@
                [--out DIR] [--set YAML]
     sewb sweep [SCENARIO] --param d_b|d_m|threat_speed --values 0.2,0.3,0.4 [--trials 5] [--jobs N]
     sewb plot DIR
+    sewb oracle DIR
 
 ``SCENARIO`` defaults to diagrams/exp1_dynamic.yaml. Every run writes its folder (the
 scenario as run, log.csv, metrics.json, run.log, the plots' PNGs unless --no-plots,
 replay.html unless --no-replay; --meshcat serves the run live on localhost); the
 default folder is runs/<scenario>/<controller>-seed<N>-<time>. ``sewb plot DIR`` redraws
-the PNGs of a run folder from its log.csv and scenario.yaml.
+the PNGs of a run folder from its log.csv and scenario.yaml. ``sewb oracle DIR`` labels
+each threat of a simulated run folder avoidable, unavoidable or unknown (could any
+motion within the robot's limits have kept off it? sewb_drake/sim/oracle.py), writes
+the labels into its metrics.json and prints them.
 """
 
 from __future__ import annotations
@@ -136,6 +140,11 @@ def _parser() -> argparse.ArgumentParser:
     plot = sub.add_parser("plot", help="redraw the PNG plots of a run folder")
     plot.add_argument("dir", type=Path, help="a run folder (with log.csv and scenario.yaml)")
     plot.add_argument("--verbose", "-v", action="store_true", help="debug logs, tracebacks")
+    oracle = sub.add_parser("oracle", help="label a run's threats avoidable / unavoidable / "
+                            "unknown (the physical limit) into its metrics.json")
+    oracle.add_argument("dir", type=Path, help="a simulated run folder (scenario.yaml, "
+                        "log.csv, metrics.json)")
+    oracle.add_argument("--verbose", "-v", action="store_true", help="debug logs, tracebacks")
     return parser
 
 
@@ -271,6 +280,40 @@ def cmd_plot(args: argparse.Namespace) -> int:
     return 0
 
 
+_VERDICT = {True: "avoidable", False: "unavoidable", "unknown": "unknown"}
+
+
+def _oracle_line(threat: dict, label: dict) -> str:
+    """One threat's label: obstacle, kind, window, verdict, clearance and how it is known."""
+    clearance = label["best_clearance_m"]
+    text = (f"{threat['obstacle']}  {threat.get('kind', '?')}  "
+            f"[{label['t_seen_s']:.3f}, {label['window_end_s']:.3f}] s"
+            f"{' (truncated)' if label['truncated'] else ''}  {_VERDICT[label['avoidable']]}"
+            f"  clearance {'-' if clearance is None else format(clearance, '.3f') + ' m'}")
+    witness = label["witness"]
+    if witness is not None and witness["maneuver"] == "the run itself":
+        return text + "  (the run itself)"
+    if witness is not None:
+        base = witness["base"]
+        return text + f"  (v {base['v']}, omega {base['omega']}; arm {witness['arm']})"
+    if label["proof"]:
+        return text + f"  ({label['proof']})"
+    return text + (f"  ({label['note']})" if label.get("note") else
+                   f"  (no escape among {label['maneuvers']} maneuvers)")
+
+
+def cmd_oracle(args: argparse.Namespace) -> int:
+    from sewb_drake.sim.oracle import write_labels
+
+    metrics, labels = write_labels(args.dir)
+    for threat, label in zip(metrics["threats"], labels, strict=True):
+        print(_oracle_line(threat, label))
+    print(f"{len(labels)} threat(s): {metrics['threats_avoidable']} avoidable, "
+          f"{metrics['threats_unavoidable']} unavoidable, {metrics['threats_unknown']} unknown "
+          f"-> {args.dir / 'metrics.json'}")
+    return 0
+
+
 def main(argv: list[str] | None = None) -> int:
     args = _parser().parse_args(argv)
     _setup_logging(args.verbose)
@@ -283,6 +326,8 @@ def main(argv: list[str] | None = None) -> int:
             return cmd_bench(args)
         if args.command == "sweep":
             return cmd_sweep(args)
+        if args.command == "oracle":
+            return cmd_oracle(args)
     except SewbError as e:
         if args.verbose:
             raise

@@ -35,6 +35,7 @@ from sewb_drake.diagram.profiling import TickProfiler
 from sewb_drake.scene.obstacles import Ballistic, NoThrow, threats_of
 from sewb_drake.scene.scenario import Scenario, dump_scenario, realize_scenario
 from sewb_drake.sim.monitor import RunMonitor, threat_totals
+from sewb_drake.sim.oracle import write_labels
 from sewb_drake.sim.station import MakeStation
 
 log = logging.getLogger("sewb")
@@ -75,8 +76,9 @@ def build_diagram(scenario: Scenario, viz: VisualizationConfig | None = None,
                  for th in threats_of(o.motion)],
         stall_timeout_s=scenario.task.stall_timeout_s,
         stall_progress_m=scenario.task.stall_progress_m,
-        monitor_distances=scenario.monitor_distances))
-    for name in ("truth.query", "mm.state_measured", "truth.obstacle_position"):
+        monitor_distances=scenario.monitor_distances, tolerance_m=scenario.task.tolerance_m,
+        settle_s=scenario.task.settle_s))
+    for name in ("truth.query", "truth.state", "truth.obstacle_position"):
         builder.Connect(station.GetOutputPort(name), monitor.GetInputPort(name))
     for name in ("mm.velocity_commanded", "sewb.status", "task.index", "task.target",
                  "obstacles.position_predicted"):
@@ -237,6 +239,23 @@ def _jsonable(x):
     return x
 
 
+def _with_labels(out_dir: Path, metrics: dict) -> dict:
+    """The oracle's labels (sim/oracle.py: could any command within the robot's limits
+    have kept off each threat?) written into the folder's metrics.json and returned in
+    the metrics; the wall time they took is logged."""
+    wall = time.perf_counter()
+    written, labels = write_labels(out_dir)
+    for threat, label in zip(metrics["threats"], written["threats"], strict=True):
+        threat["avoidable"], threat["oracle"] = label["avoidable"], label["oracle"]
+    for key in ("threats_avoidable", "threats_unavoidable", "threats_unknown"):
+        metrics[key] = written[key]
+    log.info("oracle: %d threats labelled in %.2f s (%d avoidable, %d unavoidable, "
+             "%d unknown)", len(labels), time.perf_counter() - wall,
+             written["threats_avoidable"], written["threats_unavoidable"],
+             written["threats_unknown"])
+    return metrics
+
+
 def run_scenario(scenario: Scenario, out_dir: Path | None = None,
                  duration_s: float | None = None, plots: bool = True,
                  viz: VisualizationConfig | None = None) -> dict:
@@ -250,6 +269,8 @@ def run_scenario(scenario: Scenario, out_dir: Path | None = None,
     a, metrics, stopped = _simulate(scenario, a, duration_s, viz)
     if out_dir is not None:  # the run folder holds the motions as drawn
         write_run(Path(out_dir), a.scenario, a, metrics, plots=plots and stopped is None)
+        if stopped is None and metrics.get("threats"):  # the physical limit of each threat
+            metrics = _with_labels(Path(out_dir), metrics)
         if a.viewer is not None and a.viewer.config.replay and stopped is None:
             wall = time.perf_counter()
             size = a.viewer.write_replay(Path(out_dir) / "replay.html")

@@ -6,7 +6,7 @@
   the red 'airborne' and green 'ground' balls, the static obstacles), prefix ``truth``;
 - a viewer-only copy of the robot with the Panda's visual meshes from the PyPI package
   ``example-robot-data`` (their frames are our URDF's ``panda_linkN`` / ``panda_hand``
-  frames), posed from ``mm.state_measured``, prefix ``robot``. Without the package its
+  frames), posed from ``truth.state``, prefix ``robot``. Without the package its
   collision capsules are drawn instead. The copy has its own plant and scene graph and
   is never queried for distances;
 - :class:`TaskOverlay`: the targets (small spheres) and the EE path trail;
@@ -286,7 +286,7 @@ def add_visualization(builder: DiagramBuilder, *, scenario: Scenario, station: S
     """Adds the viewer's systems to ``builder`` (not yet built); see the module docstring.
 
     ``station`` and ``controller`` are the systems already in ``builder`` (ports
-    ``truth.query``, ``mm.state_measured`` and ``obstacles.position_predicted``).
+    ``truth.query``, ``truth.state`` and ``obstacles.position_predicted``).
     """
     period = 1.0 / config.frame_rate_hz
     truth_params = MeshcatVisualizerParams()
@@ -301,7 +301,8 @@ def add_visualization(builder: DiagramBuilder, *, scenario: Scenario, station: S
     sg = builder.AddNamedSystem("viewer.scene_graph", scene_graph)
     to_pose = builder.AddNamedSystem(
         "viewer.to_pose", MultibodyPositionToGeometryPose(plant, input_multibody_state=True))
-    builder.Connect(station.GetOutputPort("mm.state_measured"), to_pose.get_input_port())
+    state = station.GetOutputPort("truth.state")  # the robot as it is (sim only)
+    builder.Connect(state, to_pose.get_input_port())
     builder.Connect(to_pose.get_output_port(), sg.get_source_pose_port(plant.get_source_id()))
     robot_params = MeshcatVisualizerParams()
     robot_params.prefix = "robot"
@@ -314,8 +315,7 @@ def add_visualization(builder: DiagramBuilder, *, scenario: Scenario, station: S
     overlay = builder.AddNamedSystem("viewer.task", TaskOverlay(
         meshcat=meshcat, kinematics=kin, targets=scenario.task.targets,
         rate_hz=config.trail_rate_hz, recording=config.replay))
-    builder.Connect(station.GetOutputPort("mm.state_measured"),
-                    overlay.GetInputPort("mm.state_measured"))
+    builder.Connect(state, overlay.GetInputPort("mm.state_measured"))
     if scenario.obstacles:
         predicted = builder.AddNamedSystem("viewer.predicted", PredictedSpheres(
             meshcat=meshcat, radii=[s.radius for s in scenario.obstacles],

@@ -35,6 +35,7 @@ import numba
 import numpy as np
 
 from sewb_drake.control import aci, barriers
+from sewb_drake.control.drive_plan import DrivePlan, braking_rhs
 from sewb_drake.control.methods import plugins_of
 from sewb_drake.control.scene_barriers import Barriers, BaseBarrier
 from sewb_drake.model.kinematics import Kinematics
@@ -157,7 +158,11 @@ def _arm_mask(inputs: str, g: np.ndarray) -> np.ndarray:
 
 @dc.dataclass(frozen=True)
 class BaseCbf:
+    """grad h_b . u >= -a h_b (+ n . v_obs); with a drive plan, the closing speed also
+    within the braking bound (control/drive_plan.py)."""
+
     config: ControllerConfig
+    plan: DrivePlan | None = None
     _out: RowBuffer = _buffer()
 
     def compute_qp_inequalities(self, tick: Tick) -> Rows:
@@ -167,11 +172,15 @@ class BaseCbf:
         out = self._out.reserve(len(base))
         G, rhs, urgency = out.G, out.h, out.urgency
         alpha, time_varying = self.config.cbf_alpha, self.config.time_varying
+        plan = self.plan
         k = 0
         for b in base:
             if float(b.grad.dot(b.grad)) < _GRAD_EPS**2:
                 continue
             h = -alpha * b.h
+            if plan is not None:
+                h = braking_rhs(h, b.h, b.grad, plan.a_max, plan.brake_fraction, plan.tau_s,
+                                1.0)
             if time_varying:
                 h += float(b.nhat_W.dot(b.v_obstacle))
             G[k] = b.grad
@@ -320,7 +329,11 @@ _NO_BASE_ACI = Rows.empty("base_aci")  # shared, never written to (no rows)
 
 @dc.dataclass(frozen=True)
 class ArmCbf:
+    """grad h_m . u >= -a h_m (- dh_m/dt); with a drive plan, the closing speed also
+    within the braking bound, d v_stop(d) for h_m ~ d^2 / 2 (control/drive_plan.py)."""
+
     config: ControllerConfig
+    plan: DrivePlan | None = None
     _out: RowBuffer = _buffer()
 
     def compute_qp_inequalities(self, tick: Tick) -> Rows:
@@ -331,11 +344,14 @@ class ArmCbf:
         if float(g.dot(g)) < _GRAD_EPS**2:
             return _NO_ARM_CBF
         h = -self.config.cbf_alpha * arm.h
-        if self.config.time_varying:
-            h -= arm.dh_dt
         # h_m ~ d^2 / 2, so its row is about d (grad d . u): per unit of closing speed
         # relative to the distance, 1 / d^2
         d = max(arm.min_distance - self.config.safety_margin_m, URGENCY_FLOOR_M)
+        plan = self.plan
+        if plan is not None:
+            h = braking_rhs(h, d, g, plan.a_max, plan.brake_fraction, plan.tau_s, d)
+        if self.config.time_varying:
+            h -= arm.dh_dt
         out = self._out
         out.G[0], out.h[0], out.urgency[0] = g, h, 1.0 / (d * d)
         return out.rows(1, "arm_cbf", urgency=True)
@@ -445,15 +461,17 @@ def _reach_row(p_WE, J_u, p_axle, phi, p_max, gamma, G, h):
 
 
 def make_families(config: ControllerConfig, limits: RobotLimits,
-                  predictor_horizon_s: float = PredictorConfig.horizon_s) -> list:
+                  predictor_horizon_s: float = PredictorConfig.horizon_s,
+                  plan: DrivePlan | None = None) -> list:
     """The families of a controller configuration, in row order; the base ACI's predicted
-    point is the obstacle's ``predictor_horizon_s`` (the predictor's Δt [s]) ahead."""
-    families: list = [BaseCbf(config)]
+    point is the obstacle's ``predictor_horizon_s`` (the predictor's Δt [s]) ahead; with a
+    drive ``plan`` the CBF rows carry its braking bound."""
+    families: list = [BaseCbf(config, plan)]
     if config.base_landing:
         families.append(BaseLanding(config))
     if config.aci_base:
         families.append(BaseAci(config, horizon_s=predictor_horizon_s))
-    families.append(ArmCbf(config))
+    families.append(ArmCbf(config, plan))
     if config.aci_arm:
         directions = (aci.sample_directions(NU, config.l_star_samples)
                       if config.l_star == "sampling" else None)

@@ -80,6 +80,8 @@ from sewb_drake.model.world_model import BaseFootprint
 ACCEL_CAP_M_S2 = 12.0  # the estimate's acceleration is capped at this [m/s^2] (g fits)
 SAMPLES = 20  # times in (0, T] where the clearance is read
 ARC_TURNS = (-1.0, -0.5, 0.0, 0.5, 1.0)  # omega / omega_max of the arcs, each way
+DRIVE_SUBSTEPS = 2  # steps per sample of a path under the drives' accelerations
+AT_ONCE = np.array([0.0, 0.0, np.inf, np.inf, 0.0])  # drives that reach any arc at once
 # The steering drives its arc at the least of these fractions of its speed (the same
 # path, v and omega scaled alike) that keeps the deck this clear over the horizon [m]
 STEER_FRACTIONS = (1.0 / 3.0, 2.0 / 3.0)
@@ -102,13 +104,27 @@ class EscapeModel:
     # (n,) bool: a pole (its shaft and its tip) read as a rigid body turning about its
     # marker (the hands) rather than by each end's constant acceleration; None: none
     rigid: np.ndarray | None = None
+    # the base's drives (control/drive_plan.py): (a_v [m/s^2], a_omega [rad/s^2]) and the
+    # delay before a command acts [s]; None: every arc is driven at once (the ideal robot)
+    base_acceleration: tuple[float, float] | None = None
+    delay_s: float = 0.0
     arcs: np.ndarray = dc.field(init=False)  # (A, 2) (v, omega) of each arc
     reach: np.ndarray = dc.field(init=False)  # (n,) each radius plus the margin [m]
     # scratch of the standing check (a box's distance gradient), not allocated per tick
     _grad: np.ndarray = dc.field(init=False, repr=False, compare=False)
+    _drive: np.ndarray = dc.field(init=False, repr=False, compare=False)
+
+    def set_base_velocity(self, v: float, omega: float) -> None:
+        """The base's (v [m/s], omega [rad/s]) now, where the arcs start from (with drives)."""
+        self._drive[0], self._drive[1] = v, omega
 
     def __post_init__(self):
         object.__setattr__(self, "_grad", np.empty(2))
+        # (v0, omega0, a_v, a_omega, delay): the arcs start from the base's velocity now
+        drive = AT_ONCE.copy()
+        if self.base_acceleration is not None:
+            drive[2:] = (*self.base_acceleration, self.delay_s)
+        object.__setattr__(self, "_drive", drive)
         arcs = [(sense * self.v_max, k * self.omega_max) for sense in (1.0, -1.0)
                 for k in ARC_TURNS]
         object.__setattr__(self, "arcs", np.array(arcs))
@@ -129,13 +145,14 @@ class EscapeModel:
         if not (arcs.ndim == 2 and arcs.shape[1] == 2 and out.shape == (len(arcs),)):
             raise ValueError(f"EscapeModel.clearances: arcs {arcs.shape}, out {out.shape}: "
                              "expected (k, 2) and (k,)")  # the compiled loop reads them
-        return _clearances(arcs, out, *self._scene(kin, p, v, a, skip))
+        return _clearances(arcs, out, *self._scene(kin, p, v, a, skip), self._drive)
 
     def standing(self, kin: Kinematics, p: np.ndarray, v: np.ndarray, a: np.ndarray,
                  skip: np.ndarray) -> float:
         """C_0 alone (the base standing, the moving obstacles), as :meth:`clearances`
         returns it: one arc's work instead of eleven."""
-        return _arc_clearance(0.0, 0.0, *self._scene(kin, p, v, a, skip), False, self._grad)
+        return _arc_clearance(0.0, 0.0, *self._scene(kin, p, v, a, skip), False, self._grad,
+                              self._drive)
 
     def _scene(self, kin: Kinematics, p: np.ndarray, v: np.ndarray, a: np.ndarray,
                skip: np.ndarray) -> tuple:
@@ -173,7 +190,7 @@ _SHAFT = 3  # a shaft read end to end (the marker): from p, v, a at each sample 
 
 @numba.njit(cache=True)
 def _clearances(arcs, out, x0, y0, phi0, offset, R, top, p, v, a, radius, shaft_tip, rigid,
-                skip, cylinders, boxes, grown, horizon):
+                skip, cylinders, boxes, grown, horizon, drive):
     """Every arc's C into ``out``, and C_0 (standing, the moving obstacles alone): one
     compiled call, not one per arc (each call unboxes sixteen arguments); the obstacles'
     motion, the same for every arc, once (_obstacle_track)."""
@@ -182,21 +199,27 @@ def _clearances(arcs, out, x0, y0, phi0, offset, R, top, p, v, a, radius, shaft_
     for i in range(arcs.shape[0]):
         out[i] = _arc_clearance_on(arcs[i, 0], arcs[i, 1], x0, y0, phi0, offset, R, top, p,
                                    v, a, radius, shaft_tip, cylinders, boxes, grown, horizon,
-                                   True, grad, kind, track)
+                                   True, grad, kind, track, drive)
     return _arc_clearance_on(0.0, 0.0, x0, y0, phi0, offset, R, top, p, v, a, radius,
                              shaft_tip, cylinders, boxes, grown, horizon, False, grad, kind,
-                             track)
+                             track, drive)
 
 
 @numba.njit(cache=True)
 def _arc_clearance(v_base, w_base, x0, y0, phi0, offset, R, top, p, v, a, radius, shaft_tip,
-                   rigid, skip, cylinders, boxes, grown, horizon, with_statics, grad):
+                   rigid, skip, cylinders, boxes, grown, horizon, with_statics, grad,
+                   drive=None):
     """C of one arc (v_base, w_base) [m]: the least distance of the deck, driven along it,
-    to the obstacles (and, ``with_statics``, the statics' outlines) over the horizon."""
+    to the obstacles (and, ``with_statics``, the statics' outlines) over the horizon.
+    ``drive`` (v0, omega0, a_v, a_omega, delay): the base's drives (None: the arc at once)."""
     kind, track = _obstacle_track(p, v, a, radius, shaft_tip, rigid, skip, horizon)
+    if drive is None:
+        return _arc_clearance_on(v_base, w_base, x0, y0, phi0, offset, R, top, p, v, a,
+                                 radius, shaft_tip, cylinders, boxes, grown, horizon,
+                                 with_statics, grad, kind, track, AT_ONCE)
     return _arc_clearance_on(v_base, w_base, x0, y0, phi0, offset, R, top, p, v, a, radius,
                              shaft_tip, cylinders, boxes, grown, horizon, with_statics, grad,
-                             kind, track)
+                             kind, track, drive)
 
 
 @numba.njit(cache=True)
@@ -238,20 +261,40 @@ def _obstacle_track(p, v, a, radius, shaft_tip, rigid, skip, horizon):
 @numba.njit(cache=True)
 def _arc_clearance_on(v_base, w_base, x0, y0, phi0, offset, R, top, p, v, a, radius,
                       shaft_tip, cylinders, boxes, grown, horizon, with_statics, grad, kind,
-                      track):
-    """:func:`_arc_clearance` with the obstacles' track (:func:`_obstacle_track`) given."""
+                      track, drive):
+    """:func:`_arc_clearance` with the obstacles' track (:func:`_obstacle_track`) given.
+    With finite accelerations in ``drive`` the base reaches the arc's (v, omega) from
+    (v0, omega0) at them, after the delay (the drives' latency and lag), its path
+    integrated in DRIVE_SUBSTEPS steps per sample at each step's mid velocity."""
     best = math.inf
     n = p.shape[0]
+    at_once = math.isinf(drive[2]) and math.isinf(drive[3]) and drive[4] == 0.0
+    xs, ys, ps = x0, y0, phi0  # the accelerating path's pose so far
     for i in range(1, SAMPLES + 1):  # from the first sample on: tau = 0 is the same for all
         tau = horizon * i / SAMPLES
-        phi = phi0 + w_base * tau
-        if abs(w_base) > 1e-9:
-            r_turn = v_base / w_base
-            x = x0 + r_turn * (math.sin(phi) - math.sin(phi0))
-            y = y0 - r_turn * (math.cos(phi) - math.cos(phi0))
+        if at_once:
+            phi = phi0 + w_base * tau
+            if abs(w_base) > 1e-9:
+                r_turn = v_base / w_base
+                x = x0 + r_turn * (math.sin(phi) - math.sin(phi0))
+                y = y0 - r_turn * (math.cos(phi) - math.cos(phi0))
+            else:
+                x = x0 + v_base * tau * math.cos(phi0)
+                y = y0 + v_base * tau * math.sin(phi0)
         else:
-            x = x0 + v_base * tau * math.cos(phi0)
-            y = y0 + v_base * tau * math.sin(phi0)
+            dt = horizon / SAMPLES / DRIVE_SUBSTEPS
+            for j in range(DRIVE_SUBSTEPS):
+                mid = horizon * (i - 1) / SAMPLES + (j + 0.5) * dt
+                vm = _ramp(drive[0], v_base, drive[2], mid - drive[4])
+                wm = _ramp(drive[1], w_base, drive[3], mid - drive[4])
+                if abs(wm) > 1e-9:
+                    xs += vm / wm * (math.sin(ps + wm * dt) - math.sin(ps))
+                    ys -= vm / wm * (math.cos(ps + wm * dt) - math.cos(ps))
+                else:
+                    xs += vm * dt * math.cos(ps)
+                    ys += vm * dt * math.sin(ps)
+                ps += wm * dt
+            x, y, phi = xs, ys, ps
         bx, by = x + offset * math.cos(phi), y + offset * math.sin(phi)
         if with_statics:
             best = min(best, _static_distance(bx, by, cylinders, boxes, grown, grad))
@@ -282,6 +325,18 @@ def _arc_clearance_on(v_base, w_base, x0, y0, phi0, offset, R, top, p, v, a, rad
                 best = min(best, _point(pt + f * (pe - pt), vt + f * (ve - vt),
                                         at + f * (ae - at), tau, bx, by, R, top, radius[k]))
     return best
+
+
+@numba.njit(cache=True)
+def _ramp(u0, target, accel, t):
+    """The velocity at t after the drives start from u0 towards target at accel (before
+    t = 0: u0)."""
+    if t <= 0.0:
+        return u0
+    step = accel * t
+    if target > u0:
+        return min(target, u0 + step)
+    return max(target, u0 - step)
 
 
 @numba.njit(cache=True)
@@ -508,8 +563,12 @@ def compile_escape() -> None:
                    np.full(1, -1, np.int64), np.zeros(1, bool), np.zeros(1, bool),
                    np.zeros((1, 3)),
                    np.zeros((1, 6)), 0.3, 1.0, True, np.zeros(2))
+    _arc_clearance(1.0, 1.0, 0.0, 0.0, 0.0, 0.1, 0.3, 0.4, z, z, z, np.ones(1),
+                   np.full(1, -1, np.int64), np.zeros(1, bool), np.zeros(1, bool),
+                   np.zeros((1, 3)),
+                   np.zeros((1, 6)), 0.3, 1.0, True, np.zeros(2), AT_ONCE.copy())
     _accelerations(z, z, z, 0.25, np.zeros((1, 3)))
     _clearances(np.ones((1, 2)), np.zeros(1), 0.0, 0.0, 0.0, 0.1, 0.3, 0.4, z, z, z,
                 np.ones(1), np.full(1, -1, np.int64), np.zeros(1, bool), np.zeros(1, bool),
                 np.zeros((1, 3)),
-                np.zeros((1, 6)), 0.3, 1.0)
+                np.zeros((1, 6)), 0.3, 1.0, AT_ONCE.copy())

@@ -304,10 +304,9 @@ class SoftBrakeSolver:
         q.lb[:n], q.ub[:n] = p.lb, p.ub if ub is None else ub
         if base_box is not None:
             v_lo, v_hi, w_lo, w_hi = base_box
-            q.lb[0], q.ub[0] = max(q.lb[0], v_lo), min(q.ub[0], v_hi)
-            q.lb[1], q.ub[1] = max(q.lb[1], w_lo), min(q.ub[1], w_hi)
-            if not (q.lb[0] <= q.ub[0] and q.lb[1] <= q.ub[1]):  # then: stop
-                raise NoSolutionFound(self.name, f"base box {base_box} outside the bounds")
+            for i, lo, hi in ((0, v_lo, v_hi), (1, w_lo, w_hi)):
+                if lo <= q.ub[i] and hi >= q.lb[i]:  # else out of the drives' reach this
+                    q.lb[i], q.ub[i] = max(q.lb[i], lo), min(q.ub[i], hi)  # tick: not held
         _soft_rows(p.A, p.lower, self._all_rows if rows is None else rows, w, q.A, q.lower,
                    q.ub, n)
         x = self._inner.solve(q)

@@ -45,6 +45,7 @@ from sewb_drake.control.constraints import (
     make_families,
     max_rows,
 )
+from sewb_drake.control.drive_plan import DrivePlan
 from sewb_drake.control.methods import directional_families, plugins_of
 from sewb_drake.control.qp import INF, QpProblem, SoftBrakeSolver, make_solver
 from sewb_drake.control.scene_barriers import ArmBarrier, Barriers
@@ -54,6 +55,7 @@ from sewb_drake.model.robot import NQ, NU, RobotLimits
 from sewb_drake.scene.scenario import ControllerConfig, PredictorConfig
 
 FEASIBILITY_TOL = 1e-6
+REACH_SHARE = 0.9  # a row out of the drives' reach is asked for this share of their range
 _PROBLEM_FIELDS = tuple(f.name for f in dc.fields(QpProblem))  # H, f, lb, ub, A, ...
 
 
@@ -81,12 +83,15 @@ class SewbPolicy:
     """Builds and solves the primary QP; see the module docstring."""
 
     def __init__(self, *, config: ControllerConfig, limits: RobotLimits, num_obstacles: int,
-                 escape=None, predictor_horizon_s: float = PredictorConfig.horizon_s):
+                 escape=None, predictor_horizon_s: float = PredictorConfig.horizon_s,
+                 plan: DrivePlan | None = None):
         self.config = config
+        self.plan = plan  # planning within the drives (control/drive_plan.py), or None
+        self.rows_out_of_reach = 0  # rows the drives could not meet, braked along instead
         # the brake's escape and the nominal's steering (escape.BrakeEscape), or None
         self.escape = escape
         self.limits = limits
-        self.families = make_families(config, limits, predictor_horizon_s)
+        self.families = make_families(config, limits, predictor_horizon_s, plan)
         # the directional families (soft with aci_soft_weight, dropped by the fallbacks:
         # the arm's first, then both) and a plug-in's shaped reference (control.methods)
         self._base_directional, self._arm_directional = directional_families(config)
@@ -136,11 +141,20 @@ class SewbPolicy:
         _first_nonfinite(self.problem.A, self.problem.lower, 0)
         _count_active(self._margin[:0], self._row_family, self.problem.lb, self.problem.ub,
                       self._x, self._counts)
+        _clamp_to_reach(self.problem.A, self.problem.lower.copy(), self.problem.lb,
+                        self.problem.ub, 0, self._row_family, np.zeros(1, bool), REACH_SHARE)
         _out_of_reach(self.problem.A, self.problem.lower, self.problem.lb, self.problem.ub, 0,
                       self._row_family, np.zeros(1, bool), FEASIBILITY_TOL)
         # the last failure (for diagnosis, see last_failure) and its problem's numbers
         self._failure: NoSolutionFound | None = None
         self._failure_problem = QpProblem.allocate(nx, self.problem.num_rows)
+
+    def set_bounds(self, lb: np.ndarray, ub: np.ndarray) -> None:
+        """The command's bounds for the next solves (9 each, inside +-u_max): the drives'
+        reachable set (DrivePlan.bounds_into); the soft brake keeps them too."""
+        self.problem.lb[:NU] = lb
+        self.problem.ub[:NU] = ub
+        self._soft_ub[:NU] = ub
 
     def rows(self, tick: Tick) -> list[Rows]:
         return [f.compute_qp_inequalities(tick) for f in self.families]
@@ -249,6 +263,11 @@ class SewbPolicy:
             self._keep_failure(NoSolutionFound("rows", f"row {bad} ({family}) not finite"), p)
             return Outcome(np.zeros(NU), Fallback.STOP, f"{family} row not finite", {},
                            self._num_used)
+        if self.plan is not None:  # a row the drives cannot meet this tick: braking along
+            # it at REACH_SHARE of the most they can (drive_plan.py)
+            self.rows_out_of_reach += _clamp_to_reach(
+                p.A, p.lower, p.lb, p.ub, self._num_used, self._row_family, self._directional,
+                REACH_SHARE)
         row = _out_of_reach(p.A, p.lower, p.lb, p.ub, self._num_used, self._row_family,
                             self._directional, FEASIBILITY_TOL)
         if row >= 0:  # a row every QP below keeps that no command within the bounds meets
@@ -375,6 +394,27 @@ def _first_nonfinite(A, lower, n):
             if not math.isfinite(A[i, j]):
                 return i
     return -1
+
+
+@numba.njit(cache=True)
+def _clamp_to_reach(A, lower, lb, ub, n, family, directional, share):
+    """Each of the n used rows G u >= h of a family the fallbacks keep whose h no u within
+    the bounds [lb, ub] (the drives' reach this tick) meets gets h = lo + share (hi - lo),
+    [lo, hi] the range of G u over the bounds: as far along the row as the drives take it,
+    with room for the other rows. Returns how many rows it changed."""
+    changed = 0
+    for i in range(n):
+        if directional[family[i]]:
+            continue
+        hi = lo = 0.0
+        for j in range(NU):
+            g = A[i, j]
+            hi += g * ub[j] if g > 0.0 else g * lb[j]
+            lo += g * lb[j] if g > 0.0 else g * ub[j]
+        if lower[i] > hi:
+            lower[i] = lo + share * (hi - lo)
+            changed += 1
+    return changed
 
 
 @numba.njit(cache=True)

@@ -39,7 +39,7 @@ from sewb_drake.model.kinematics import KinematicsEvaluator
 from sewb_drake.model.predictor import ObstaclePredictor
 from sewb_drake.model.robot import RobotLimits
 from sewb_drake.model.world_model import WorldModel
-from sewb_drake.scene.scenario import Scenario
+from sewb_drake.scene.scenario import Scenario, drives_of
 
 
 @dc.dataclass
@@ -70,7 +70,7 @@ def MakeController(scenario: Scenario, profiler: TickProfiler | None = None) -> 
     sewb = builder.AddNamedSystem("sewb", SewbController(
         config=scenario.controller, limits=limits, world=world, kinematics=kin,
         profiler=profiler, nominal=scenario.nominal,
-        predictor_horizon_s=scenario.predictor.horizon_s))
+        predictor_horizon_s=scenario.predictor.horizon_s, drives=drives_of(scenario)))
 
     state_ports = [positions.GetInputPort("mm.state_measured"),
                    task.GetInputPort("mm.state_measured"),

@@ -22,6 +22,7 @@ from pydrake.systems.framework import (
 
 import sewb_drake.baselines  # noqa: F401  (registers the baselines' methods and plug-ins)
 from sewb_drake.control.constraints import Memory, Tick, cutoff_distance
+from sewb_drake.control.drive_plan import DrivePlan, compile_drive_plan, predict_state
 from sewb_drake.control.escape import BrakeEscape, EscapeModel, compile_escape
 from sewb_drake.control.landing import (
     StaticFootprints,
@@ -39,7 +40,13 @@ from sewb_drake.model.kinematics import KinematicsEvaluator, point_gradients
 from sewb_drake.model.primitive_distances import PrimitiveDistances
 from sewb_drake.model.robot import NQ, NU, RobotLimits
 from sewb_drake.model.world_model import FAR_BELOW, WorldModel
-from sewb_drake.scene.scenario import ControllerConfig, NominalConfig, PredictorConfig, TaskConfig
+from sewb_drake.scene.scenario import (
+    ControllerConfig,
+    Drives,
+    NominalConfig,
+    PredictorConfig,
+    TaskConfig,
+)
 
 STATE_SIZE = 2 * NQ
 MAX_PLAUSIBLE_Q = 1e6  # a measured position beyond this [m or rad] is a bad input
@@ -304,7 +311,8 @@ class SewbController(LeafSystem):
     def __init__(self, *, config: ControllerConfig, limits: RobotLimits, world: WorldModel,
                  kinematics: KinematicsEvaluator, profiler: TickProfiler | None = None,
                  nominal: NominalConfig | None = None,
-                 predictor_horizon_s: float = PredictorConfig.horizon_s):
+                 predictor_horizon_s: float = PredictorConfig.horizon_s,
+                 drives: Drives | None = None):
         super().__init__()
         self._config = config
         # Baselines with the same ports and world model: NEO's single QP or the MPC instead
@@ -342,10 +350,20 @@ class SewbController(LeafSystem):
         self._profiler = profiler
         n_spheres = world.num_spheres
         self._num_obstacles = n_spheres + world.num_static
+        # Planning within the drives (control/drive_plan.py): SEWB's, when the station's
+        # robot has drives (drives_of) and the config asks for it.
+        self._plan = (DrivePlan.make(drives, limits.u_max, 1.0 / config.rate_hz,
+                                     config.brake_fraction)
+                      if drives is not None and config.plan_drives and self._baseline is None
+                      else None)
+        if self._plan is not None:
+            compile_drive_plan()
+            self._x_pred = np.zeros(STATE_SIZE)
+            self._lb, self._ub = np.zeros(NU), np.zeros(NU)
         self._policy = SewbPolicy(config=config, limits=limits,
                                   num_obstacles=self._num_obstacles,
                                   escape=self._make_escape(config, world, limits),
-                                  predictor_horizon_s=self._horizon)
+                                  predictor_horizon_s=self._horizon, plan=self._plan)
         self._cutoff = cutoff_distance(config)
         self._m_arm = max(1, world.num_arm_geometries * self._num_obstacles)
         # with the analytic backend, the pairs, their gradients and velocities and the
@@ -365,6 +383,9 @@ class SewbController(LeafSystem):
         self._u_state = self.DeclareDiscreteState(NU)
         self._memory_state = self.DeclareDiscreteState(Memory.size(self._num_obstacles))
         self._status_state = self.DeclareDiscreteState(len(STATUS_FIELDS))
+        # the commands sent, one row per tick, newest at the head (the drive plan's history)
+        history = self._plan.history if self._plan is not None else 1
+        self._history_state = self.DeclareDiscreteState(history * NU + 1)
         rate = getattr(config, method.rate_field) if method is not None else config.rate_hz
         self.DeclarePeriodicDiscreteUpdateEvent(1.0 / rate, 0.0, self._update)
         self.DeclareStateOutputPort("mm.velocity_commanded", self._u_state)
@@ -396,7 +417,11 @@ class SewbController(LeafSystem):
                                                                      footprint.top_m),
                             world.obstacle_radius, tip, float(limits.u_max[0]),
                             float(limits.u_max[1]), config.safety_margin_m,
-                            config.escape_horizon_s, rigid)
+                            config.escape_horizon_s, rigid,
+                            # with drives, the arcs start from the base's velocity at the
+                            # predicted state (the delays are in the prediction)
+                            base_acceleration=None if self._plan is None else (
+                                float(self._plan.a_max[0]), float(self._plan.a_max[1])))
         compile_escape()
         return BrakeEscape(model, config.landing_escape_speed, config.landing_turn_max,
                            self._horizon, max(1, round(config.escape_after_s * config.rate_hz)),
@@ -436,26 +461,48 @@ class SewbController(LeafSystem):
         memory = Memory.view(discrete_state.get_mutable_value(self._memory_state),
                              self._num_obstacles)
         status = discrete_state.get_mutable_value(self._status_state)
-        u = self._tick(context, memory, status, prof)
-        discrete_state.get_mutable_value(self._u_state)[:] = u
+        u_state = discrete_state.get_mutable_value(self._u_state)
+        history = discrete_state.get_mutable_value(self._history_state)
+        u = self._tick(context, memory, status, prof, u_state, history)
+        u_state[:] = u
+        if self._plan is not None:  # the command joins the history (a ring, newest at head)
+            k = self._plan.history
+            head = (int(history[-1]) + 1) % k
+            history[-1] = head
+            history[head * NU:(head + 1) * NU] = u
         if prof is not None:
             prof.end()
 
     def _tick(self, context: Context, memory: Memory, status: np.ndarray,
-              prof: TickProfiler | None) -> np.ndarray:
-        """One tick: the command u (9); ``status`` (last tick's) is updated in place."""
+              prof: TickProfiler | None, u_prev: np.ndarray,
+              history: np.ndarray) -> np.ndarray:
+        """One tick: the command u (9); ``status`` (last tick's) is updated in place;
+        ``u_prev`` is the last command, ``history`` the drive plan's ring of commands."""
         lap = prof.lap if prof is not None else _no_lap
         state = self._state_in.Eval(context)
-        q = state[:NQ]
         if not _plausible(state, MAX_PLAUSIBLE_Q):
             status[_BAD_INPUTS] += 1
             status[_FALLBACK] = Fallback.STOP
             status[_FALLBACKS] += 1
             return np.zeros(NU)
+        plan = self._plan
+        if plan is not None:  # the state when this command takes effect; the reachable bounds
+            predict_state(state, history[:-1].reshape(plan.history, NU), int(history[-1]),
+                          plan.period_s, plan.window_s, self._x_pred)
+            state = self._x_pred
+            plan.bounds_into(u_prev, self._lb, self._ub)
+            self._policy.set_bounds(self._lb, self._ub)
+            escape = self._policy.escape
+            if escape is not None:  # its arcs start from the base's velocity
+                escape.model.set_base_velocity(float(u_prev[0]), float(u_prev[1]))
+        q = state[:NQ]
         kin = self._kin(q)
         lap("kinematics")
         n = self._world.num_spheres
         p, v, pred = self._estimate_in.Eval(context).reshape(3, n, 3)  # one read for the three
+        if plan is not None and n:  # the obstacles when the command takes effect
+            lead = plan.lead_s * np.nan_to_num(v)
+            p, pred = p + lead, pred + lead
         self._v_obstacles[:n] = v if all_finite(v) else np.nan_to_num(v)
         if self._pair_barriers is not None:  # the pairs to the barriers in one compiled call
             pairs, grad, v_pairs, bars = self._pair_barriers(kin, q, self._cutoff, p,

@@ -33,6 +33,7 @@ import time
 
 import numpy as np
 
+from sewb_drake.model.drives import RATE_HIT, VELOCITY_HIT, shape_velocity
 from sewb_drake.scene.fci_driver import ARM_JOINTS, FCI_PERIOD_S, FciDriver
 
 log = logging.getLogger(__name__)
@@ -58,7 +59,9 @@ def position_velocity_bounds(q: np.ndarray, lower: np.ndarray, upper: np.ndarray
 
 
 class VelocityShaper:
-    """Jerk- and acceleration-limited tracking of a joint-velocity target, per joint.
+    """Jerk- and acceleration-limited tracking of a joint-velocity target, per joint: the
+    drives' limiter (:func:`sewb_drake.model.drives.shape_velocity`), the same code the
+    realistic sim robot runs.
 
     Each :meth:`step` (one FCI cycle of ``dt`` [s]) picks the acceleration that moves the
     velocity to the target in one step, capped at a_max and at the value from which a
@@ -76,6 +79,7 @@ class VelocityShaper:
         self.velocity = np.zeros(len(self._v_max))  # the last sent dq [rad/s]
         self.acceleration = np.zeros(len(self._v_max))  # its last change / dt [rad/s^2]
         self.counters = LimitCounters()
+        self._hits = np.zeros(len(self._v_max), np.int64)
 
     def step(self, target: np.ndarray,
              bounds: tuple[np.ndarray, np.ndarray] | None = None) -> np.ndarray:
@@ -90,28 +94,13 @@ class VelocityShaper:
             if np.any(guarded != target):
                 self.counters.position_limited += 1
             target = guarded
-        if np.any(np.abs(target) > self._v_max):
+        shape_velocity(target, self._v_max, self._a_max, self._j_max, self._dt,
+                       self.velocity, self.acceleration, self._hits)
+        if np.any(self._hits & VELOCITY_HIT):
             self.counters.velocity_clamped += 1
-        dt, j_step = self._dt, self._j_max * self._dt
-        # The run-out can pass the target by less than j dt^2: aiming that much inside
-        # v_max keeps the final clip below from ever cutting the jerk limit.
-        aim = self._v_max - j_step * dt
-        target = np.clip(target, -aim, aim)
-        error = target - self.velocity
-        # The largest a whose own step plus the jerk-limited run-out back to zero (a dt/2
-        # + a^2/(2 j) in discrete time) does not pass the target: no overshoot.
-        j = self._j_max
-        run_out = j * (np.sqrt(dt * dt / 4.0 + 2.0 * np.abs(error) / j) - dt / 2.0)
-        cap = np.minimum(self._a_max, run_out)
-        wanted = np.clip(error / dt, -cap, cap)
-        accel = np.clip(wanted, self.acceleration - j_step, self.acceleration + j_step)
-        accel = np.clip(accel, -self._a_max, self._a_max)
-        velocity = np.clip(self.velocity + accel * dt, -self._v_max, self._v_max)
-        if np.any(np.abs(target - velocity) > 1e-12):
+        if np.any(self._hits & RATE_HIT):
             self.counters.acceleration_limited += 1
-        self.acceleration = (velocity - self.velocity) / dt
-        self.velocity = velocity
-        return velocity.copy()
+        return self.velocity.copy()
 
     def at_rest(self, tolerance: float = 1e-6) -> bool:
         """True when the sent velocity and its rate of change are (about) zero."""

@@ -22,7 +22,10 @@ import typing
 
 import numpy as np
 
+from sewb_drake.model.drives import RATE_HIT, VELOCITY_HIT, shape_velocity
+
 NU = 9
+_NO_JERK = np.full(NU, np.inf)
 
 
 @dc.dataclass
@@ -35,7 +38,9 @@ class LimitResult:
 
 def limit_command(u: np.ndarray, u_prev: np.ndarray, dt: float, v_max: np.ndarray,
                   a_max: np.ndarray) -> LimitResult:
-    """Clamps ``u`` to |u| <= v_max, then its change from ``u_prev`` to a_max * dt.
+    """Clamps ``u`` to |u| <= v_max, then its change from ``u_prev`` to a_max * dt: the
+    drives' limiter (:func:`sewb_drake.model.drives.shape_velocity`, no jerk limit), the
+    same code the realistic sim robot runs.
 
     ``dt`` [s] is the time since ``u_prev`` was sent. A non-finite ``u`` is replaced by zero
     (then ramped down within the acceleration limit, like any other target).
@@ -43,12 +48,12 @@ def limit_command(u: np.ndarray, u_prev: np.ndarray, dt: float, v_max: np.ndarra
     u = np.asarray(u, dtype=float)
     nonfinite = not bool(np.all(np.isfinite(u)))
     target = np.zeros(NU) if nonfinite else u
-    clamped = np.clip(target, -v_max, v_max)
-    velocity_hits = np.abs(target) > v_max * (1 + 1e-12)
-    step = a_max * max(dt, 0.0)
-    change = np.clip(clamped - u_prev, -step, step)
-    acceleration_hits = np.abs(clamped - u_prev) > step * (1 + 1e-12) + 1e-15
-    return LimitResult(u_prev + change, nonfinite, velocity_hits, acceleration_hits)
+    velocity = np.array(u_prev, dtype=float)
+    hits = np.zeros(NU, np.int64)
+    shape_velocity(target, np.asarray(v_max, dtype=float), np.asarray(a_max, dtype=float),
+                   _NO_JERK, float(dt), velocity, np.zeros(NU), hits)
+    return LimitResult(velocity, nonfinite, (hits & VELOCITY_HIT) != 0,
+                       (hits & RATE_HIT) != 0)
 
 
 @dc.dataclass

@@ -198,6 +198,12 @@ class ControllerConfig:
     # The barrier measures the way out along the heading; turning fast turns that way
     # itself (into a crate behind, say), which its first-order rows do not see.
     landing_turn_max: float = 0.5
+    # Plan within the drives when the station has them (the realistic sim robot, ROS, FCI:
+    # control/drive_plan.py): predict the state by the known delays, bound the command to
+    # what the drives reach in one period, and bound each CBF row's closing speed to one
+    # the robot can still brake from. false: the paper's velocity-level rows only.
+    plan_drives: bool = True
+    brake_fraction: float = 0.5  # f: the drives' deceleration the braking bound counts on
     # The brake's escape (sewb_drake/control/escape.py, not in the paper): once the soft brake has
     # steered for escape_after_s, if a moving obstacle would hit the base where it stands
     # within escape_horizon_s, the brake's (v, omega) is bounded to the constant-command
@@ -250,14 +256,88 @@ class NominalConfig:
     posture_far_m: float = 1.5  # EE error above which it is fully on [m]
 
 
+# The Panda's (FER) joint limits: libfranka's rate_limiting.h (kMaxJointAcceleration,
+# kMaxJointJerk), the values of Franka's datasheet.
+PANDA_ACCELERATION_LIMITS = [15.0, 7.5, 10.0, 12.5, 15.0, 20.0, 20.0]  # [rad/s^2]
+PANDA_JERK_LIMITS = [7500.0, 3750.0, 5000.0, 6250.0, 7500.0, 10000.0, 10000.0]  # [rad/s^3]
+SIM_ROBOTS = ("realistic", "ideal")
+
+
+@dc.dataclass
+class Drives:
+    """How the realistic sim robot's drives answer a velocity command (``!SimDriver``'s
+    ``drives``), each input u_i = (v, omega, qdot_1..7): the command waits
+    ``*_command_latency_s``, is shaped by the drives' limiter (|u_i| <= the robot's
+    velocity limit, |du_i/dt| <= acceleration, |d2u_i/dt2| <= jerk: the code the ROS and
+    FCI drivers run, model/drives.py), then followed through a first-order lag of time
+    constant ``*_lag_s``. The measurements come late: the robot's state by
+    ``*_state_latency_s`` plus up to ``*_state_jitter_s`` (uniform), the obstacles by
+    ``mocap_latency_s`` plus up to ``mocap_jitter_s``. The controller plans with the same
+    numbers (ControllerConfig.plan_drives). Sources in docs/scenarios.md, "The sim robot".
+    """
+
+    # the base's (v [m/s^2], omega [rad/s^2]); the ROS driver's defaults
+    base_acceleration: list[float] = dc.field(default_factory=lambda: [3.0, 6.0])
+    # the base's jerk limits (v [m/s^3], omega [rad/s^3]); empty: none (a diff-drive
+    # controller's velocity smoother limits the acceleration only)
+    base_jerk: list[float] = dc.field(default_factory=list)
+    arm_acceleration: list[float] = dc.field(
+        default_factory=lambda: list(PANDA_ACCELERATION_LIMITS))  # [rad/s^2]
+    arm_jerk: list[float] = dc.field(default_factory=lambda: list(PANDA_JERK_LIMITS))  # [rad/s^3]
+    base_lag_s: float = 0.05  # the wheels' velocity loop, first order [s]
+    arm_lag_s: float = 0.005  # the joints' velocity loop under Franka's controller [s]
+    base_command_latency_s: float = 0.01  # cmd_vel to the wheels (ROS 1 over a network) [s]
+    arm_command_latency_s: float = 0.002  # the FCI: a command is sent at the next 1 kHz cycle [s]
+    base_state_latency_s: float = 0.01  # odometry's age when it reaches the controller [s]
+    base_state_jitter_s: float = 0.01  # ... plus up to this (a 100 Hz odometry's sampling) [s]
+    arm_state_latency_s: float = 0.001  # the FCI's joint state: one cycle [s]
+    arm_state_jitter_s: float = 0.0  # [s]
+    mocap_latency_s: float = 0.006  # camera exposure to the controller (Qualisys: 6-7 ms) [s]
+    mocap_jitter_s: float = 0.002  # [s]
+
+    def acceleration_limits(self) -> list[float]:
+        """The 9 inputs' acceleration limits [SI]."""
+        return [*self.base_acceleration, *self.arm_acceleration]
+
+    def jerk_limits(self) -> list[float]:
+        """The 9 inputs' jerk limits [SI]; inf where there is none."""
+        base = self.base_jerk if self.base_jerk else [math.inf, math.inf]
+        return [*base, *self.arm_jerk]
+
+
 @dc.dataclass
 class SimDriver:
-    """The simulated station: kinematic integration of q' = N(phi) u and scripted obstacles."""
+    """The simulated station: the robot integrated through q' = N(phi) u after its drives
+    (``robot``: "realistic", the default, with ``drives``; "ideal": the commanded u within
+    one step, the paper's kinematic simulation), and scripted obstacles seen by a motion
+    capture."""
 
     time_step_s: float = 0.002  # integration step of the robot [s]
     measurement_rate_hz: float = 100.0  # obstacle measurement ("motion capture") rate [Hz]
     measurement_noise_m: float = 0.003  # std of the obstacle position noise [m]
     measurement_dropout: float = 0.0  # probability that one measurement is NaN
+    robot: str = "realistic"  # "realistic" (drives below) or "ideal" (the paper's)
+    drives: Drives = dc.field(default_factory=Drives)
+
+
+def drives_of(scenario: "Scenario") -> Drives | None:
+    """The drives the station's robot has, as the controller plans with them: the
+    realistic sim robot's; a hardware driver's limits (its acceleration and jerk limits,
+    the defaults' latencies and lags); None for the ideal sim robot."""
+    d = scenario.driver
+    if isinstance(d, SimDriver):
+        return None if d.robot == "ideal" else d.drives
+    if isinstance(d, RosDriver):
+        return Drives(base_acceleration=[d.base_acceleration_max,
+                                         d.base_angular_acceleration_max],
+                      arm_acceleration=list(d.arm_acceleration_max))
+    if isinstance(d, FciDriver):
+        base = (Drives().base_acceleration if d.base_source != "ros" else
+                [d.ros.base_acceleration_max, d.ros.base_angular_acceleration_max])
+        return Drives(base_acceleration=list(base),
+                      arm_acceleration=list(d.joint_acceleration_limits),
+                      arm_jerk=list(d.joint_jerk_limits))
+    return None
 
 
 # YAML tags !SimDriver, !RosDriver, !FciDriver; an untagged driver: is the first, SimDriver.
@@ -401,6 +481,37 @@ def _finite_pos(x: float) -> bool:
     return math.isfinite(x) and x > 0
 
 
+def _real(x: typing.Any) -> bool:
+    return isinstance(x, (int, float)) and not isinstance(x, bool) and math.isfinite(x)
+
+
+def validate_drives(d: Drives, where: str, predictor_horizon_s: float) -> None:
+    """Every limit > 0, every lag and latency >= 0, all finite; no latency, with its
+    jitter, longer than the predictor's horizon (the controller predicts over both)."""
+    for key, n in (("base_acceleration", 2), ("arm_acceleration", 7), ("arm_jerk", 7),
+                   ("base_jerk", 2)):
+        values = getattr(d, key)
+        if key == "base_jerk" and not values:
+            continue
+        _check(len(values) == n and all(_real(x) and x > 0 for x in values), f"{where}.{key}",
+               values, f"{n} finite numbers > 0" + (" (or [] for none)" if key == "base_jerk"
+                                                    else ""))
+    for key in ("base_lag_s", "arm_lag_s", "base_command_latency_s", "arm_command_latency_s",
+                "base_state_latency_s", "base_state_jitter_s", "arm_state_latency_s",
+                "arm_state_jitter_s", "mocap_latency_s", "mocap_jitter_s"):
+        value = getattr(d, key)
+        _check(_real(value) and value >= 0, f"{where}.{key}", value, "a finite number >= 0 [s]")
+    for latency, jitter in (("base_command_latency_s", None), ("arm_command_latency_s", None),
+                            ("base_state_latency_s", "base_state_jitter_s"),
+                            ("arm_state_latency_s", "arm_state_jitter_s"),
+                            ("mocap_latency_s", "mocap_jitter_s")):
+        total = getattr(d, latency) + (getattr(d, jitter) if jitter else 0.0)
+        if total > predictor_horizon_s:
+            named = f"{where}.{latency}" + (f" + {jitter}" if jitter else "")
+            raise ScenarioError(f"{named} = {total!r} s: expected at most the predictor's "
+                                f"horizon, predictor.horizon_s = {predictor_horizon_s!r} s")
+
+
 def validate_scenario(s: Scenario) -> None:
     """Raises ScenarioError naming the first bad field."""
     _check(_finite_pos(s.time_limit_s), "time_limit_s", s.time_limit_s, "> 0 [s]")
@@ -486,6 +597,10 @@ def validate_scenario(s: Scenario) -> None:
     _check(_finite_pos(c.double_cbf_distance), "controller.double_cbf_distance",
            c.double_cbf_distance, "> 0 [m]")
     _check(c.double_cbf_gain >= 0, "controller.double_cbf_gain", c.double_cbf_gain, ">= 0")
+    _check(isinstance(c.plan_drives, bool), "controller.plan_drives", c.plan_drives,
+           "true or false")
+    _check(_real(c.brake_fraction) and 0 < c.brake_fraction <= 1, "controller.brake_fraction",
+           c.brake_fraction, "in (0, 1]")
     _check(_finite_pos(c.circulation_gain), "controller.circulation_gain", c.circulation_gain,
            "> 0")
     _check(_finite_pos(c.circulation_distance), "controller.circulation_distance",
@@ -520,6 +635,8 @@ def validate_scenario(s: Scenario) -> None:
                ">= 0 [m]")
         _check(0 <= d.measurement_dropout < 1, "driver.measurement_dropout",
                d.measurement_dropout, "in [0, 1)")
+        _check(d.robot in SIM_ROBOTS, "driver.robot", d.robot, f"one of {SIM_ROBOTS}")
+        validate_drives(d.drives, "driver.drives", s.predictor.horizon_s)
     elif isinstance(d, RosDriver):
         validate_ros_driver(d, s.obstacles, "driver")
     elif isinstance(d, FciDriver):

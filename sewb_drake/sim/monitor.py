@@ -170,7 +170,7 @@ class RunMonitor(LeafSystem):
         name: RunMonitor
         input_ports:
         - truth.query
-        - mm.state_measured
+        - truth.state
         - truth.obstacle_position
         - mm.velocity_commanded
         - sewb.status
@@ -184,11 +184,19 @@ class RunMonitor(LeafSystem):
     def __init__(self, *, world: WorldModel, num_targets: int, rate_hz: float,
                  log_rate_hz: float, threats: list[tuple[int, str, Threat]] = (),
                  stall_timeout_s: float | None = None, stall_progress_m: float = 0.02,
-                 monitor_distances: str = "analytic"):
+                 monitor_distances: str = "analytic", tolerance_m: float = 0.05,
+                 settle_s: float = 0.0):
         """``threats``: (sphere index, sphere name, threat) for every threat of the scene;
         ``stall_timeout_s``: see TaskConfig (checked on log ticks); ``monitor_distances``:
-        see the module docstring."""
+        see the module docstring; ``tolerance_m``, ``settle_s``: the task's (the true EE
+        reached the last target when it has been this close this long)."""
         super().__init__()
+        self._tolerance, self._settle = float(tolerance_m), float(settle_s)
+        # the true EE's entry into the last target's tolerance [s], and the tick it had
+        # stayed there settle_s with the path up to it (the run's end in truth)
+        self._entered_s: float | None = None
+        self._reached: tuple[float, float] | None = None
+        self._reached_now = False
         self._reader = MonitorDistances(world, monitor_distances)
         self._num_obstacles = world.num_spheres + world.num_static
         self._stall = (stall_timeout_s, stall_progress_m)
@@ -203,7 +211,7 @@ class RunMonitor(LeafSystem):
         self._in_collision = False
         self._query = self.DeclareAbstractInputPort("truth.query",
                                                     AbstractValue.Make(QueryObject()))
-        self._state = self.DeclareVectorInputPort("mm.state_measured", 2 * NQ)
+        self._state = self.DeclareVectorInputPort("truth.state", 2 * NQ)
         self._p_true = self.DeclareVectorInputPort("truth.obstacle_position", 3 * self._n)
         self._u = self.DeclareVectorInputPort("mm.velocity_commanded", NU)
         self._status = self.DeclareVectorInputPort("sewb.status", len(STATUS_FIELDS))
@@ -215,6 +223,7 @@ class RunMonitor(LeafSystem):
     @staticmethod
     def columns(num_spheres: int) -> list[str]:
         cols = ["t"] + [f"q{i}" for i in range(NQ)] + [f"u{i}" for i in range(NU)]
+        cols += [f"v{i}" for i in range(NU)]  # the robot's true u (after its drives)
         cols += ["ee_x", "ee_y", "ee_z", "target_index", "ee_err_x", "ee_err_y", "ee_err_z",
                  "ee_err", "min_distance", "min_distance_base", "min_distance_arm"]
         for k in range(num_spheres):
@@ -253,13 +262,20 @@ class RunMonitor(LeafSystem):
                                  ~is_absent(p_true))
         index = int(self._index.Eval(context)[0])
         r.targets_reached = index
+        self._reached_now = False
+        if index == self._num_targets - 1 and self._reached is None:
+            self._track_last_target(t, p_WE, np.array(self._target.Eval(context)))
         if index >= self._num_targets and r.done_time_s is None:
-            # The task sequencer took the last target at the previous tick (on the EE there);
-            # its index shows from this one: done then, with the path up to there.
-            r.done_time_s, r.path_length_at_done_m = r.last_time_s, r.path_length_m
+            # The task sequencer took the last target (from the measured state, on the ideal
+            # robot the true one: then at the previous tick); done when the true EE had.
+            r.done_time_s, r.path_length_at_done_m = (
+                self._reached if self._reached is not None
+                else (r.last_time_s, r.path_length_m))
         if self._last_ee is not None and r.done_time_s is None:
             step = p_WE - self._last_ee
             r.path_length_m += math.sqrt(step.dot(step))  # np.linalg.norm's arithmetic
+        if self._reached_now and self._reached is None:  # with the path up to this tick
+            self._reached = (t, r.path_length_m)
         self._last_ee = p_WE
         r.last_time_s = t
         if log_row and self._stall[0] is not None and index < self._num_targets:
@@ -270,7 +286,10 @@ class RunMonitor(LeafSystem):
             p_true[is_absent(p_true)] = np.nan  # out of the scene / no track: NaN
             pred[is_absent(pred)] = np.nan
             obs = np.hstack([p_true, pred]).reshape(-1) if self._n else np.zeros(0)
-            r.rows.append([t, *q, *self._u.Eval(context), *p_WE, index, *err,
+            x = self._state.Eval(context)
+            c, s = math.cos(q[2]), math.sin(q[2])
+            r.rows.append([t, *q, *self._u.Eval(context), c * x[NQ] + s * x[NQ + 1],
+                           x[NQ + 2], *x[NQ + 3:], *p_WE, index, *err,
                            float(np.linalg.norm(err)), d, d_base, d_arm, *obs,
                            *(status[STATUS[s]] for s in LOGGED_STATUS)])
         kind = int(self._status.Eval(context)[STATUS["fallback"]])
@@ -334,6 +353,15 @@ class RunMonitor(LeafSystem):
                 c = max(c, th.closest_m)
         return min(TRUTH_CUTOFF_M, c)
 
+    def _track_last_target(self, t: float, p_WE: np.ndarray, target: np.ndarray) -> None:
+        """The sequencer's rule on the true EE: within tolerance_m for settle_s."""
+        if math.dist(p_WE.tolist(), target.tolist()) <= self._tolerance:
+            self._entered_s = t if self._entered_s is None else self._entered_s
+            if t - self._entered_s >= self._settle:
+                self._reached_now = True
+        else:
+            self._entered_s = None
+
     def _update_threats(self, t: float, distances: tuple, cutoff: float, ee_err: float,
                         present: np.ndarray) -> None:
         """``distances``: WorldModel.read_distances' (part, obstacle, distance)."""
@@ -354,7 +382,9 @@ class RunMonitor(LeafSystem):
         r = self.record
         r.targets_reached = max(r.targets_reached, targets_reached)
         if r.targets_reached >= self._num_targets and r.done_time_s is None:
-            r.done_time_s, r.path_length_at_done_m = r.last_time_s, r.path_length_m
+            r.done_time_s, r.path_length_at_done_m = (
+                self._reached if self._reached is not None
+                else (r.last_time_s, r.path_length_m))
         r.last_time_s = t
 
     def metrics(self, status: np.ndarray) -> dict:

@@ -8,6 +8,7 @@
     output_ports:
     - mm.state_measured
     - obstacles.measured
+    - truth.state
     - truth.query
     - truth.obstacle_position
     - truth.obstacle_velocity
@@ -19,10 +20,15 @@ dispatched in :func:`MakeStation` alone: ``!SimDriver`` here, ``!RosDriver`` in
 :mod:`sewb_drake.drivers.ros_station` (ports ``mm.velocity_commanded`` in,
 ``mm.state_measured``, ``obstacles.measured`` and ``driver.status`` out; no truth).
 
-The sim driver integrates the commanded u through q' = N(phi) u (exact unicycle arcs for
-the base; the robot's velocity limits enforced as the hardware would, joints stopped at
-their position limits), moves the scripted obstacles, and measures them like a motion
-capture system (Gaussian noise, optional drop-outs, at ``measurement_rate_hz``).
+The sim driver integrates the robot through q' = N(phi) u (exact unicycle arcs for the
+base, joints stopped at their position limits), u what the drives make of the command:
+the realistic robot's (``SimDriver.robot``, the default) wait a latency, pass the
+drivers' own limiter (velocity, acceleration, jerk: model/drives.py) and lag; the ideal
+robot's (the paper's simulation) are the command within the velocity limits, at once. It
+moves the scripted obstacles and measures them like a motion capture system (Gaussian
+noise, optional drop-outs, at ``measurement_rate_hz``; late by a jittered latency on the
+realistic robot), and the realistic robot's state reaches the controller late too
+(:class:`StateSensor`); ``truth.state`` is the state as it is.
 """
 
 from __future__ import annotations
@@ -44,6 +50,7 @@ from pydrake.systems.framework import (
 
 from sewb_drake.errors import ScenarioError
 from sewb_drake.model import robot as robot_model
+from sewb_drake.model.drives import DriveModel, drive_step
 from sewb_drake.model.kinematics import KinematicsEvaluator
 from sewb_drake.model.robot import NQ, NU, RobotLimits
 from sewb_drake.model.world_model import RobotGeometry, WorldModel
@@ -60,27 +67,39 @@ class KinematicRobot(LeafSystem):
         input_ports:
         - mm.velocity_commanded
         output_ports:
-        - mm.state_measured
+        - truth.state
 
-    ``mm.state_measured`` = (q (10), v (10)) with v the plant's generalized velocity
-    N(phi) u. A non-finite command is replaced by zero and counted (``rejected_commands``
-    in the state); commands beyond the limits are saturated, as the robot's own drives do.
+    ``truth.state`` = (q (10), v (10)) with v the plant's generalized velocity N(phi) u.
+    A non-finite command is replaced by zero and counted (``rejected_commands`` in the
+    state); commands beyond the limits are counted (saturated). The ideal robot (``drives``
+    None) moves at the command, clipped to the limits, within the step; the realistic one
+    moves at what its drives make of it (:class:`~sewb_drake.model.drives.DriveModel`:
+    latency, the drivers' limiter, lag).
     """
 
-    def __init__(self, *, q0: np.ndarray, limits: RobotLimits, time_step: float):
+    def __init__(self, *, q0: np.ndarray, limits: RobotLimits, time_step: float,
+                 drives: DriveModel | None = None):
         super().__init__()
         self._limits = limits
         self._dt = time_step
+        self._drives = drives
         self._q, self._u = np.zeros(NQ), np.zeros(NU)  # the step's scratch
-        _robot_step(np.zeros(2 * NQ), np.zeros(2), np.zeros(NU), time_step,  # compiled here,
-                    limits.u_max, limits.q_lower, limits.q_upper, self._q, self._u)  # not in a run
+        if drives is None:
+            _robot_step(np.zeros(2 * NQ), np.zeros(2), np.zeros(NU), time_step,  # compiled
+                        limits.u_max, limits.q_lower, limits.q_upper, self._q, self._u)
+        else:  # compiled here, not in a run; a copy's arrays (the run's start at rest)
+            probe = DriveModel(v_max=drives.v_max, a_max=drives.a_max, j_max=drives.j_max,
+                               lag_s=np.zeros(NU), latency_s=np.zeros(NU), dt=time_step)
+            _realistic_step(np.zeros(2 * NQ), np.zeros(2), np.zeros(NU), time_step,
+                            limits.u_max, limits.q_lower, limits.q_upper, self._q, self._u,
+                            *probe.state())
         self._u_in = self.DeclareVectorInputPort("mm.velocity_commanded", NU)
         # state: (q (10), v (10)), output as it is (no Python in its readers' evaluation, at
         # every step), and the counters (rejected commands, saturated commands)
         self._xd = self.DeclareDiscreteState(np.concatenate([q0, np.zeros(NQ)]))
         self._counts = self.DeclareDiscreteState(2)
         self.DeclarePeriodicDiscreteUpdateEvent(time_step, 0.0, self._update)
-        self.DeclareStateOutputPort("mm.state_measured", self._xd)
+        self.DeclareStateOutputPort("truth.state", self._xd)
 
     def counters(self, context: Context) -> tuple[int, int]:
         """(rejected commands, saturated commands) so far, in this system's context."""
@@ -90,9 +109,80 @@ class KinematicRobot(LeafSystem):
     def _update(self, context: Context, discrete_state: DiscreteValues) -> None:
         # the update's state starts as the current one: stepped in place
         limits = self._limits
-        _robot_step(discrete_state.get_mutable_value(self._xd),
-                    discrete_state.get_mutable_value(self._counts), self._u_in.Eval(context),
-                    self._dt, limits.u_max, limits.q_lower, limits.q_upper, self._q, self._u)
+        x = discrete_state.get_mutable_value(self._xd)
+        counts = discrete_state.get_mutable_value(self._counts)
+        if self._drives is None:
+            _robot_step(x, counts, self._u_in.Eval(context), self._dt, limits.u_max,
+                        limits.q_lower, limits.q_upper, self._q, self._u)
+        else:  # the drives' state is the system's own: one run per context (a fresh
+            # station per run, as MakeStation builds)
+            _realistic_step(x, counts, self._u_in.Eval(context), self._dt, limits.u_max,
+                            limits.q_lower, limits.q_upper, self._q, self._u,
+                            *self._drives.state())
+
+
+class StateSensor(LeafSystem):
+    """Odometry and joint encoders as they reach the controller: late, by a jittered delay.
+
+    .. pydrake_system::
+
+        name: StateSensor
+        input_ports:
+        - truth.state
+        output_ports:
+        - mm.state_measured
+
+    At every step the true state is sampled; sample k (taken at t_k) arrives at
+    t_k + latency + U(0, jitter), the base's (x, y, phi and their rates) and the arm's
+    (joints and their rates) each with their own latency and jitter. The output is, per
+    part, the newest sample that has arrived. The random numbers of sample k come from
+    (seed, k): a rerun reproduces them.
+    """
+
+    def __init__(self, *, x0: np.ndarray, time_step: float, base_latency_s: float,
+                 base_jitter_s: float, arm_latency_s: float, arm_jitter_s: float, seed: int):
+        super().__init__()
+        self._dt = time_step
+        self._latency = np.array([base_latency_s, arm_latency_s])
+        self._jitter = np.array([base_jitter_s, arm_jitter_s])
+        self._seed = seed
+        # samples kept: every one that can still be the newest to arrive
+        self._k = int(math.ceil((self._latency + self._jitter).max() / time_step)) + 2
+        self._x_in = self.DeclareVectorInputPort("truth.state", 2 * NQ)
+        # ring of (stamp, base arrival, arm arrival, x (20)) per sample, then the output
+        self._ring = self.DeclareDiscreteState(np.tile(
+            np.concatenate([[-np.inf, -np.inf, -np.inf], x0]), self._k))
+        self._out = self.DeclareDiscreteState(np.array(x0, dtype=float))
+        self.DeclarePeriodicDiscreteUpdateEvent(time_step, 0.0, self._update)
+        self.DeclareStateOutputPort("mm.state_measured", self._out)
+
+    def _update(self, context: Context, discrete_state: DiscreteValues) -> None:
+        t = context.get_time()
+        k = int(round(t / self._dt))
+        ring = discrete_state.get_mutable_value(self._ring).reshape(self._k, 3 + 2 * NQ)
+        rng = np.random.default_rng([self._seed, k])
+        delay = self._latency + (rng.random(2) * self._jitter if self._jitter.any() else 0.0)
+        row = ring[k % self._k]
+        row[0], row[1:3] = t, t + delay
+        row[3:] = self._x_in.Eval(context)
+        _newest_arrived(ring, t, discrete_state.get_mutable_value(self._out))
+
+
+@numba.njit(cache=True)
+def _newest_arrived(ring: np.ndarray, t: float, out: np.ndarray) -> None:
+    """Per part (base: q 0-2 and v 0-2; arm: the rest), the newest sample of ``ring`` that
+    has arrived by ``t`` (its stamp the largest among those with arrival <= t), into out."""
+    for part in range(2):
+        best, stamp = -1, -np.inf
+        for r in range(ring.shape[0]):
+            if ring[r, 1 + part] <= t + 1e-12 and ring[r, 0] > stamp:
+                best, stamp = r, ring[r, 0]
+        if best < 0:
+            continue
+        for i in range(NQ):
+            if (i < 3) == (part == 0):
+                out[i] = ring[best, 3 + i]
+                out[NQ + i] = ring[best, 3 + NQ + i]
 
 
 class ScriptedObstacles(LeafSystem):
@@ -102,7 +192,7 @@ class ScriptedObstacles(LeafSystem):
 
         name: ScriptedObstacles
         input_ports:
-        - mm.state_measured
+        - truth.state
         - truth.query
         output_ports:
         - truth.obstacle_position
@@ -130,7 +220,7 @@ class ScriptedObstacles(LeafSystem):
                                     "the sim station moves a shaft with its pole, so the "
                                     "pole's motion must be a Stab, a Swing or a PoleAttack, "
                                     f"not {type(spheres[pole].motion).__name__}")
-        self._state_in = self.DeclareVectorInputPort("mm.state_measured", 2 * NQ)
+        self._state_in = self.DeclareVectorInputPort("truth.state", 2 * NQ)
         self._query_in = self.DeclareAbstractInputPort("truth.query",
                                                        AbstractValue.Make(QueryObject()))
         # the motions as resolved: None where a reactive motion is not resolved yet
@@ -211,24 +301,36 @@ class ObstacleSensor(LeafSystem):
 
     Noise: N(0, noise_m^2) per axis [m]; with probability ``dropout`` a sphere's row is NaN
     (not seen); a sphere out of the scene (``obstacles.ABSENT_POSITION``) is never seen.
-    The random numbers of sample k come from (seed, k): a rerun reproduces them.
+    With ``latency_s`` or ``jitter_s``, the sample taken at t_k is output from
+    t_k + latency + U(0, jitter) on (checked every ``time_step`` [s]), the newest sample
+    that has arrived. The random numbers of sample k come from (seed, k): a rerun
+    reproduces them.
     """
 
     def __init__(self, *, num_spheres: int, rate_hz: float, noise_m: float, dropout: float,
-                 seed: int):
+                 seed: int, latency_s: float = 0.0, jitter_s: float = 0.0,
+                 time_step: float = 0.002):
         super().__init__()
         self._n = num_spheres
         self._noise = noise_m
         self._dropout = dropout
         self._seed = seed
         self._period = 1.0 / rate_hz
+        self._latency, self._jitter = float(latency_s), float(jitter_s)
         self._p_in = self.DeclareVectorInputPort("truth.obstacle_position", 3 * num_spheres)
         self._xd = self.DeclareDiscreteState(np.full(3 * num_spheres, np.nan))
-        self.DeclarePeriodicDiscreteUpdateEvent(self._period, 0.0, self._update)
+        if self._latency == 0.0 and self._jitter == 0.0:
+            self.DeclarePeriodicDiscreteUpdateEvent(self._period, 0.0, self._update)
+        else:
+            self._step = time_step
+            self._k = int(math.ceil((self._latency + self._jitter) / self._period)) + 2
+            self._ring = self.DeclareDiscreteState(np.tile(
+                np.concatenate([[-np.inf, np.inf], np.full(3 * num_spheres, np.nan)]),
+                self._k))
+            self.DeclarePeriodicDiscreteUpdateEvent(time_step, 0.0, self._update_late)
         self.DeclareStateOutputPort("obstacles.measured", self._xd)
 
-    def _update(self, context: Context, discrete_state: DiscreteValues) -> None:
-        k = int(round(context.get_time() / self._period))
+    def _sample(self, context: Context, k: int) -> np.ndarray:
         rng = np.random.default_rng([self._seed, k])
         p = np.array(self._p_in.Eval(context)).reshape(self._n, 3)
         absent = is_absent(p)
@@ -236,7 +338,26 @@ class ObstacleSensor(LeafSystem):
         p[absent] = np.nan
         if self._dropout > 0:
             p[rng.random(self._n) < self._dropout] = np.nan
-        discrete_state.get_mutable_vector(self._xd).set_value(p.reshape(-1))
+        return p.reshape(-1)
+
+    def _update(self, context: Context, discrete_state: DiscreteValues) -> None:
+        k = int(round(context.get_time() / self._period))
+        discrete_state.get_mutable_vector(self._xd).set_value(self._sample(context, k))
+
+    def _update_late(self, context: Context, discrete_state: DiscreteValues) -> None:
+        t = context.get_time()
+        ring = discrete_state.get_mutable_value(self._ring).reshape(self._k, 2 + 3 * self._n)
+        k = int(round(t / self._period))
+        if abs(t - k * self._period) < 0.5 * self._step and ring[k % self._k, 0] != k:
+            row = ring[k % self._k]  # a new sample, stamped with its index
+            jitter = (np.random.default_rng([self._seed, k, 1]).random() * self._jitter
+                      if self._jitter > 0 else 0.0)
+            row[0], row[1] = k, t + self._latency + jitter
+            row[2:] = self._sample(context, k)
+        arrived = ring[:, 1] <= t + 1e-12
+        if arrived.any():
+            newest = int(np.argmax(np.where(arrived, ring[:, 0], -np.inf)))
+            discrete_state.get_mutable_vector(self._xd).set_value(ring[newest, 2:])
 
 
 class TruthPositions(LeafSystem):
@@ -246,7 +367,7 @@ class TruthPositions(LeafSystem):
         super().__init__()
         self._world = world
         n = world.num_spheres
-        self._state_in = self.DeclareVectorInputPort("mm.state_measured", 2 * NQ)
+        self._state_in = self.DeclareVectorInputPort("truth.state", 2 * NQ)
         self._p_in = self.DeclareVectorInputPort("truth.obstacle_position", 3 * n)
         self._q = world.default_positions()
         self.DeclareVectorOutputPort("truth.positions", world.num_positions, self._calc)
@@ -259,15 +380,9 @@ class TruthPositions(LeafSystem):
 
 
 @numba.njit(cache=True)
-def _robot_step(x: np.ndarray, counts: np.ndarray, u_in: np.ndarray, dt: float,
-                u_max: np.ndarray, q_lower: np.ndarray, q_upper: np.ndarray, q: np.ndarray,
-                u: np.ndarray) -> None:
-    """One step of the sim robot, in place on its state x = (q (10), v (10)) and counts =
-    (rejected commands, saturated commands): a non-finite u_in is replaced by zero and
-    counted, a u_in beyond u_max (by more than 1e-9 relative) is counted, u is clipped to
-    +-u_max, v = N(phi) u with phi at the step's start, q integrated
-    (robot.integrate_into), and the joints' v = (q_i(t + dt) - q_i(t)) / dt (a joint held
-    at its limit is still). ``q`` and ``u`` are scratch (10, 9)."""
+def _sanitize(u_in: np.ndarray, u_max: np.ndarray, counts: np.ndarray, u: np.ndarray) -> None:
+    """u = u_in clipped to +-u_max; a non-finite u_in is zero; counts = (rejected commands,
+    saturated commands: beyond u_max by more than 1e-9 relative) counted."""
     finite = True
     for i in range(NU):
         finite = finite and math.isfinite(u_in[i])
@@ -280,6 +395,13 @@ def _robot_step(x: np.ndarray, counts: np.ndarray, u_in: np.ndarray, dt: float,
         counts[0] += 1
     if saturated:
         counts[1] += 1
+
+
+@numba.njit(cache=True)
+def _integrate(x: np.ndarray, u: np.ndarray, dt: float, q_lower: np.ndarray,
+               q_upper: np.ndarray, q: np.ndarray) -> None:
+    """v = N(phi) u with phi at the step's start, q integrated (robot.integrate_into), and
+    the joints' v = (q_i(t + dt) - q_i(t)) / dt (a joint held at its limit is still)."""
     q[:] = x[:NQ]
     x[NQ] = math.cos(q[2]) * u[0]
     x[NQ + 1] = math.sin(q[2]) * u[0]
@@ -289,34 +411,84 @@ def _robot_step(x: np.ndarray, counts: np.ndarray, u_in: np.ndarray, dt: float,
         x[NQ + i] = (x[i] - q[i]) / dt
 
 
+@numba.njit(cache=True)
+def _robot_step(x: np.ndarray, counts: np.ndarray, u_in: np.ndarray, dt: float,
+                u_max: np.ndarray, q_lower: np.ndarray, q_upper: np.ndarray, q: np.ndarray,
+                u: np.ndarray) -> None:
+    """One step of the ideal sim robot, in place on its state x = (q (10), v (10)) and
+    counts (_sanitize): u is the command within the limits, then integrated. ``q`` and
+    ``u`` are scratch (10, 9)."""
+    _sanitize(u_in, u_max, counts, u)
+    _integrate(x, u, dt, q_lower, q_upper, q)
+
+
+@numba.njit(cache=True)
+def _realistic_step(x, counts, u_in, dt, u_max, q_lower, q_upper, q, u, delays, line, head,
+                    v_max, a_max, j_max, keep, shaped, acceleration, velocity, hits, delayed):
+    """One step of the realistic sim robot: the sanitized command through the drives
+    (model/drives.py: latency, limiter, lag; their arrays after ``u``), then integrated at
+    the drives' velocity."""
+    _sanitize(u_in, u_max, counts, u)
+    drive_step(u, delays, line, head, v_max, a_max, j_max, keep, dt, shaped, acceleration,
+               velocity, hits, delayed)
+    _integrate(x, velocity, dt, q_lower, q_upper, q)
+
+
+def drive_model(scenario: Scenario, driver: SimDriver) -> DriveModel | None:
+    """The realistic sim robot's drives at the sim step; None for the ideal robot."""
+    if driver.robot == "ideal":
+        return None
+    d = driver.drives
+    limits = RobotLimits.from_config(scenario.robot)
+    return DriveModel(v_max=limits.u_max, a_max=d.acceleration_limits(),
+                      j_max=d.jerk_limits(), lag_s=[d.base_lag_s] * 2 + [d.arm_lag_s] * 7,
+                      latency_s=[d.base_command_latency_s] * 2 + [d.arm_command_latency_s] * 7,
+                      dt=driver.time_step_s)
+
+
 def _make_sim_station(scenario: Scenario, driver: SimDriver) -> tuple[Diagram, WorldModel]:
     builder = DiagramBuilder()
     limits = RobotLimits.from_config(scenario.robot)
+    q0 = draw_start_pose(scenario)
     robot = builder.AddNamedSystem("robot", KinematicRobot(
-        q0=draw_start_pose(scenario), limits=limits, time_step=driver.time_step_s))
+        q0=q0, limits=limits, time_step=driver.time_step_s,
+        drives=drive_model(scenario, driver)))
     spheres = list(scenario.obstacles)
     world = WorldModel(robot=scenario.robot, spheres=spheres,
                        statics=scenario.static_obstacles, with_predicted=False)
     obstacles = builder.AddNamedSystem("obstacles", ScriptedObstacles(
         spheres=spheres, world=world, time_step=driver.time_step_s))
+    realistic = driver.robot != "ideal"
+    d = driver.drives
     sensor = builder.AddNamedSystem("mocap", ObstacleSensor(
         num_spheres=len(spheres), rate_hz=driver.measurement_rate_hz,
         noise_m=driver.measurement_noise_m, dropout=driver.measurement_dropout,
-        seed=scenario.random_seed + 7919))
+        seed=scenario.random_seed + 7919, latency_s=d.mocap_latency_s if realistic else 0.0,
+        jitter_s=d.mocap_jitter_s if realistic else 0.0, time_step=driver.time_step_s))
     builder.Connect(obstacles.GetOutputPort("truth.obstacle_position"),
                     sensor.GetInputPort("truth.obstacle_position"))
     sg, to_pose = world.add_to_builder(builder, "truth")
-    builder.Connect(robot.GetOutputPort("mm.state_measured"),
-                    obstacles.GetInputPort("mm.state_measured"))
+    truth_state = robot.GetOutputPort("truth.state")
+    builder.Connect(truth_state, obstacles.GetInputPort("truth.state"))
     builder.Connect(sg.get_query_output_port(), obstacles.GetInputPort("truth.query"))
     positions = builder.AddNamedSystem("truth.positions", TruthPositions(world=world))
-    builder.Connect(robot.GetOutputPort("mm.state_measured"),
-                    positions.GetInputPort("mm.state_measured"))
+    builder.Connect(truth_state, positions.GetInputPort("truth.state"))
     builder.Connect(obstacles.GetOutputPort("truth.obstacle_position"),
                     positions.GetInputPort("truth.obstacle_position"))
     builder.Connect(positions.get_output_port(), to_pose.get_input_port())
     builder.ExportInput(robot.GetInputPort("mm.velocity_commanded"), "mm.velocity_commanded")
-    builder.ExportOutput(robot.GetOutputPort("mm.state_measured"), "mm.state_measured")
+    if realistic:  # odometry and the joint encoders, late
+        state_sensor = builder.AddNamedSystem("odometry", StateSensor(
+            x0=np.concatenate([q0, np.zeros(NQ)]), time_step=driver.time_step_s,
+            base_latency_s=d.base_state_latency_s, base_jitter_s=d.base_state_jitter_s,
+            arm_latency_s=d.arm_state_latency_s, arm_jitter_s=d.arm_state_jitter_s,
+            seed=scenario.random_seed + 104729))
+        builder.Connect(truth_state, state_sensor.GetInputPort("truth.state"))
+        builder.ExportOutput(state_sensor.GetOutputPort("mm.state_measured"),
+                             "mm.state_measured")
+    else:  # the paper's: the state as it is
+        builder.ExportOutput(truth_state, "mm.state_measured")
+    builder.ExportOutput(truth_state, "truth.state")
     builder.ExportOutput(sensor.GetOutputPort("obstacles.measured"), "obstacles.measured")
     builder.ExportOutput(sg.get_query_output_port(), "truth.query")
     builder.ExportOutput(obstacles.GetOutputPort("truth.obstacle_position"),
