@@ -130,7 +130,9 @@ def test_exp1_sewb_reaches_every_target_without_collision(exp1_sewb):
     assert m["min_obstacle_distance_m"] > 0
     assert r.col("min_distance").min() > 0
     assert 0 < m["total_time_s"] < r.scenario.time_limit_s
-    assert m["simulated_s"] == pytest.approx(m["total_time_s"], abs=0.01)
+    # the run ends when the sequencer sees the true EE there: within the measurement's
+    # latency on the realistic robot
+    assert 0 <= m["simulated_s"] - m["total_time_s"] <= 0.025
     # the targets are taken in order, one at a time
     index = r.col("target_index")
     assert index[0] == 0

@@ -140,6 +140,18 @@ def predict_state(x: np.ndarray, history: np.ndarray, head: int, period: float,
 
 
 @numba.njit(cache=True)
+def plan_tick(state, ring, period, window, a_max, u_max, u_prev, x_pred, lb, ub, soft_ub):
+    """One tick's planning in one compiled call: the state predicted (``ring``: the
+    history's rows flat, then the head's index) into ``x_pred``, and the reachable bounds
+    from ``u_prev`` into the QP's ``lb``, ``ub`` and the soft brake's ``soft_ub``."""
+    k = (ring.shape[0] - 1) // NU
+    predict_state(state, ring[:k * NU].reshape(k, NU), int(ring[-1]), period, window, x_pred)
+    _reachable(u_prev, a_max, u_max, period, lb, ub)
+    for i in range(NU):
+        soft_ub[i] = ub[i]
+
+
+@numba.njit(cache=True)
 def braking_rhs(alpha_rhs: float, h: float, grad: np.ndarray, a_max: np.ndarray,
                 fraction: float, tau: float, scale: float) -> float:
     """The tighter of a CBF row's -alpha h (``alpha_rhs``) and the braking bound -scale
@@ -161,3 +173,6 @@ def compile_drive_plan() -> None:
     predict_state(np.zeros(2 * NQ), history, 0, 0.002, np.full(NU, 0.003), np.zeros(2 * NQ))
     _reachable(np.zeros(NU), np.ones(NU), np.ones(NU), 0.002, np.zeros(NU), np.zeros(NU))
     braking_rhs(-1.0, 0.5, np.ones(NU), np.ones(NU), 0.5, 0.05, 1.0)
+    plan_tick(np.zeros(2 * NQ), np.zeros(3 * NU + 1), 0.002, np.full(NU, 0.003), np.ones(NU),
+              np.ones(NU), np.zeros(NU), np.zeros(2 * NQ), np.zeros(NU), np.zeros(NU),
+              np.zeros(NU))

@@ -149,6 +149,11 @@ class SewbPolicy:
         self._failure: NoSolutionFound | None = None
         self._failure_problem = QpProblem.allocate(nx, self.problem.num_rows)
 
+    def bound_views(self) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+        """(lb, ub, the soft brake's ub) of the command (9 each), views to write the
+        bounds of the next solves into in place (as set_bounds does)."""
+        return self.problem.lb[:NU], self.problem.ub[:NU], self._soft_ub[:NU]
+
     def set_bounds(self, lb: np.ndarray, ub: np.ndarray) -> None:
         """The command's bounds for the next solves (9 each, inside +-u_max): the drives'
         reachable set (DrivePlan.bounds_into); the soft brake keeps them too."""

@@ -67,10 +67,15 @@ def MakeController(scenario: Scenario, profiler: TickProfiler | None = None) -> 
                                                         rate_hz=rate, profiler=profiler))
     nominal = builder.AddNamedSystem("nominal", NominalController(
         config=scenario.nominal, limits=limits, kinematics=kin))
+    drives = drives_of(scenario)
+    # Planning within the drives, SEWB evaluates the predicted state, the others the
+    # measured one: each its own evaluator, whose cache of the last q then hits.
+    sewb_kin = (KinematicsEvaluator(world.plant, world.robot_instance, world.ee_frame)
+                if drives is not None and scenario.controller.plan_drives else kin)
     sewb = builder.AddNamedSystem("sewb", SewbController(
-        config=scenario.controller, limits=limits, world=world, kinematics=kin,
+        config=scenario.controller, limits=limits, world=world, kinematics=sewb_kin,
         profiler=profiler, nominal=scenario.nominal,
-        predictor_horizon_s=scenario.predictor.horizon_s, drives=drives_of(scenario)))
+        predictor_horizon_s=scenario.predictor.horizon_s, drives=drives))
 
     state_ports = [positions.GetInputPort("mm.state_measured"),
                    task.GetInputPort("mm.state_measured"),

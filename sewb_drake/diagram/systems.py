@@ -22,7 +22,7 @@ from pydrake.systems.framework import (
 
 import sewb_drake.baselines  # noqa: F401  (registers the baselines' methods and plug-ins)
 from sewb_drake.control.constraints import Memory, Tick, cutoff_distance
-from sewb_drake.control.drive_plan import DrivePlan, compile_drive_plan, predict_state
+from sewb_drake.control.drive_plan import DrivePlan, compile_drive_plan, plan_tick
 from sewb_drake.control.escape import BrakeEscape, EscapeModel, compile_escape
 from sewb_drake.control.landing import (
     StaticFootprints,
@@ -359,11 +359,16 @@ class SewbController(LeafSystem):
         if self._plan is not None:
             compile_drive_plan()
             self._x_pred = np.zeros(STATE_SIZE)
-            self._lb, self._ub = np.zeros(NU), np.zeros(NU)
+            self._p_lead = np.zeros((world.num_spheres, 3))
+            self._pred_lead = np.zeros((world.num_spheres, 3))
+            _lead_into(self._p_lead, self._p_lead, self._p_lead, 0.0, self._p_lead.copy(),
+                       self._p_lead.copy())  # compiled here, not in a tick
         self._policy = SewbPolicy(config=config, limits=limits,
                                   num_obstacles=self._num_obstacles,
                                   escape=self._make_escape(config, world, limits),
                                   predictor_horizon_s=self._horizon, plan=self._plan)
+        if self._plan is not None:  # where the tick writes the command's bounds
+            self._bounds = self._policy.bound_views()
         self._cutoff = cutoff_distance(config)
         self._m_arm = max(1, world.num_arm_geometries * self._num_obstacles)
         # with the analytic backend, the pairs, their gradients and velocities and the
@@ -487,11 +492,9 @@ class SewbController(LeafSystem):
             return np.zeros(NU)
         plan = self._plan
         if plan is not None:  # the state when this command takes effect; the reachable bounds
-            predict_state(state, history[:-1].reshape(plan.history, NU), int(history[-1]),
-                          plan.period_s, plan.window_s, self._x_pred)
+            plan_tick(state, history, plan.period_s, plan.window_s, plan.a_max, plan.u_max,
+                      u_prev, self._x_pred, *self._bounds)
             state = self._x_pred
-            plan.bounds_into(u_prev, self._lb, self._ub)
-            self._policy.set_bounds(self._lb, self._ub)
             escape = self._policy.escape
             if escape is not None:  # its arcs start from the base's velocity
                 escape.model.set_base_velocity(float(u_prev[0]), float(u_prev[1]))
@@ -501,8 +504,7 @@ class SewbController(LeafSystem):
         n = self._world.num_spheres
         p, v, pred = self._estimate_in.Eval(context).reshape(3, n, 3)  # one read for the three
         if plan is not None and n:  # the obstacles when the command takes effect
-            lead = plan.lead_s * np.nan_to_num(v)
-            p, pred = p + lead, pred + lead
+            p, pred = _lead_into(p, v, pred, plan.lead_s, self._p_lead, self._pred_lead)
         self._v_obstacles[:n] = v if all_finite(v) else np.nan_to_num(v)
         if self._pair_barriers is not None:  # the pairs to the barriers in one compiled call
             pairs, grad, v_pairs, bars = self._pair_barriers(kin, q, self._cutoff, p,
@@ -549,6 +551,18 @@ class SewbController(LeafSystem):
 
 def _no_lap(part: str) -> None:
     pass
+
+
+@numba.njit(cache=True)
+def _lead_into(p, v, pred, lead, p_out, pred_out):
+    """The obstacles' positions and predictions moved on by v lead [s] (a NaN velocity:
+    not moved), into the outputs; returns them."""
+    for k in range(p.shape[0]):
+        for i in range(3):
+            step = v[k, i] * lead if math.isfinite(v[k, i]) else 0.0
+            p_out[k, i] = p[k, i] + step
+            pred_out[k, i] = pred[k, i] + step
+    return p_out, pred_out
 
 
 @numba.njit(cache=True)
