@@ -315,10 +315,14 @@ def falling_ball(obstacle: int, p: np.ndarray, v: np.ndarray, a_z: float, radius
 def landing_barriers(kin: Kinematics, balls: typing.Sequence[FallingBall],
                      footprint: BaseFootprint, margin_m: float, escape_speed: float,
                      v_max: float, statics: StaticFootprints | None = None,
-                     senses: np.ndarray | None = None) -> list[LandingBarrier]:
+                     senses: np.ndarray | None = None,
+                     drive: tuple[float, float] | None = None) -> list[LandingBarrier]:
     """One barrier per falling ball. ``v_max`` [m/s]: the base's top speed; ``statics``:
     the map, for the room each way (:func:`escape_sense`; None: no obstacle); ``senses``
-    (by obstacle index): each ball's way, last tick's in (0: none yet), this tick's out."""
+    (by obstacle index): each ball's way, last tick's in (0: none yet), this tick's out.
+    ``drive`` (v0 [m/s], a [m/s^2]): the base's speed now and its acceleration limit: H
+    then counts the distance the base covers by tau_P getting to the escape speed from v0
+    (:func:`escape_reach`) instead of s tau_P (None: at s at once, the ideal robot)."""
     out: list[LandingBarrier] = []
     heading = kin.heading[:2]
     perp = np.array([-heading[1], heading[0]])
@@ -348,8 +352,23 @@ def landing_barriers(kin: Kinematics, balls: typing.Sequence[FallingBall],
         grad = np.zeros(NU)
         grad[0], grad[1] = g_v, g_w
         P = c + lx * heading + ly * perp
-        out.append(LandingBarrier(k, h + escape_speed * tau, h, tau, grad, P))
+        reach = (escape_speed * tau if drive is None
+                 else escape_reach(sense * drive[0], escape_speed, drive[1], tau))
+        out.append(LandingBarrier(k, h + reach, h, tau, grad, P))
     return out
+
+
+def escape_reach(v0: float, speed: float, accel: float, tau: float) -> float:
+    """The distance [m] driven in ``tau`` [s] from ``v0`` [m/s] along the escape, getting
+    to ``speed`` [m/s] at ``accel`` [m/s^2] and holding it (above it: at speed)."""
+    if tau <= 0.0:
+        return 0.0
+    if v0 >= speed:
+        return speed * tau
+    t_r = (speed - v0) / accel
+    if tau <= t_r:
+        return v0 * tau + 0.5 * accel * tau * tau
+    return v0 * t_r + 0.5 * accel * t_r * t_r + speed * (tau - t_r)
 
 
 def _path_points(l1, vl, tau1: float, tau2: float, rho: float,

@@ -305,8 +305,9 @@ class SoftBrakeSolver:
         if base_box is not None:
             v_lo, v_hi, w_lo, w_hi = base_box
             for i, lo, hi in ((0, v_lo, v_hi), (1, w_lo, w_hi)):
-                if lo <= q.ub[i] and hi >= q.lb[i]:  # else out of the drives' reach this
-                    q.lb[i], q.ub[i] = max(q.lb[i], lo), min(q.ub[i], hi)  # tick: not held
+                if not (lo <= q.ub[i] and hi >= q.lb[i]):  # out of the drives' reach this
+                    lo = hi = q.ub[i] if hi > q.ub[i] else q.lb[i]  # tick: towards it at
+                q.lb[i], q.ub[i] = max(q.lb[i], lo), min(q.ub[i], hi)  # their most
         _soft_rows(p.A, p.lower, self._all_rows if rows is None else rows, w, q.A, q.lower,
                    q.ub, n)
         x = self._inner.solve(q)

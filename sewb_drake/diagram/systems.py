@@ -450,8 +450,11 @@ class SewbController(LeafSystem):
                 senses[k] = 0.0
         if not balls:  # most ticks
             return []
+        drive = (None if self._plan is None
+                 else (float(self._u_now[0]), float(self._plan.a_max[0])))
         return landing_barriers(kin, balls, self._footprint, c.safety_margin_m,
-                                c.landing_escape_speed, self._v_max, self._statics, senses)
+                                c.landing_escape_speed, self._v_max, self._statics, senses,
+                                drive)
 
     @property
     def policy(self) -> SewbPolicy:
@@ -495,6 +498,7 @@ class SewbController(LeafSystem):
             plan_tick(state, history, plan.period_s, plan.window_s, plan.a_max, plan.u_max,
                       u_prev, self._x_pred, *self._bounds)
             state = self._x_pred
+            self._u_now = u_prev  # the base's speed now, for the landing barrier
             escape = self._policy.escape
             if escape is not None:  # its arcs start from the base's velocity
                 escape.model.set_base_velocity(float(u_prev[0]), float(u_prev[1]))

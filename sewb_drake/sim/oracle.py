@@ -14,9 +14,10 @@ The robot's limits: the velocity limits of :class:`sewb_drake.model.robot.RobotL
 velocity within u_max at once (a maneuver is a constant command); for ``robot:
 realistic`` each input keeps its current velocity during its command latency
 (``*_command_latency_s``), then changes it at most at its acceleration limit
-(``Drives.acceleration_limits``). The jerk limits and the drives' first-order lags are
-ignored: the maneuvers are slightly more agile than the realistic robot is (a witness is
-slightly optimistic).
+(``Drives.acceleration_limits``), and the robot moves at that velocity through the
+drives' first-order lag (``*_lag_s``). The jerk limits are ignored (the arm's reach its
+acceleration within 2-3 ms): the maneuvers are a little more agile than the realistic
+robot is (a witness slightly optimistic).
 
 How each threat is labelled, in this order:
 
@@ -60,7 +61,7 @@ How each threat is labelled, in this order:
    cut-off); the run's own (step 1) are the monitor's.
 
 Completeness: a witness makes ``True`` certain up to the model's simplifications (jerk
-and lag ignored; the witness's clearance sampled every ``WITNESS_DT_S``; the initial
+ignored; the witness's clearance sampled every ``WITNESS_DT_S``; the initial
 velocity the commanded one when log.csv has no true velocities); ``False`` is certain
 (by the reachable-set proof only); everything else is ``"unknown"``: the search is a
 finite family of maneuvers (constant targets from t_seen on, no switching), so an
@@ -358,19 +359,23 @@ def _min_distance(q, slot_R, slot_t, ka, used, cutoff):
 
 @numba.njit(cache=True)
 def _simulate(q0, u0, targets, scales, accel, latency, u_max, q_lower, q_upper, dt, R_all,
-              t_all, ka, used, cutoff, prune_below, bound, out_min):
+              t_all, ka, used, cutoff, prune_below, bound, out_min, keep):
     """Each maneuver m (per input a target velocity ``targets[m]`` approached at
     ``scales[m] * accel``, after ``latency``), from (q0, u0), simulated over the samples
     of the obstacle poses (R_all, t_all: S x K x ..., one every dt from t_seen); its least
     distance into ``out_min[m]``. A maneuver is dropped once below ``prune_below`` (its
     value is then some distance below that); with ``bound`` the threshold rises to the best
-    maneuver's so far (branch and bound: the largest value is still exact)."""
+    maneuver's so far (branch and bound: the largest value is still exact). The robot
+    moves at the drives' lagged velocity w: w follows the shaped u through a first-order
+    lag, w <- keep w + (1 - keep) mean(u) per step (keep = exp(-dt / T); 0: no lag)."""
     S = t_all.shape[0]
     q, q_next = np.empty(NQ), np.empty(NQ)
     u, u_mean = np.empty(NU), np.empty(NU)
+    w, w_mean = np.empty(NU), np.empty(NU)
     for m in range(targets.shape[0]):
         q[:] = q0
         u[:] = u0
+        w[:] = u0
         best = _min_distance(q, R_all[0], t_all[0], ka, used, cutoff)
         for s in range(1, S):
             if best < prune_below:
@@ -400,7 +405,11 @@ def _simulate(q0, u0, targets, scales, accel, latency, u_max, q_lower, q_upper, 
                     u_mean[i] = (u[i] * hold + 0.5 * (u[i] + target) * reach
                                  + target * (ramp - reach)) / dt
                 u[i] = end
-            integrate_into(q, u_mean, dt, q_lower, q_upper, q_next)
+            for i in range(NU):
+                w_next = keep[i] * w[i] + (1.0 - keep[i]) * u_mean[i]
+                w_mean[i] = 0.5 * (w[i] + w_next)
+                w[i] = w_next
+            integrate_into(q, w_mean, dt, q_lower, q_upper, q_next)
             q[:] = q_next
             d = _min_distance(q, R_all[s], t_all[s], ka, used, cutoff)
             if d < best:
@@ -459,6 +468,9 @@ class _Checker:
         self.parts = _base_rigid_parts(self.world)
         self.limits = RobotLimits.from_config(scenario.robot)
         self.num_spheres = len(scenario.obstacles)
+        d = scenario.driver
+        self.lag_s = (np.array([d.drives.base_lag_s] * 2 + [d.drives.arm_lag_s] * 7)
+                      if isinstance(d, SimDriver) and d.robot != "ideal" else np.zeros(NU))
 
     def poses(self, tracks: dict[int, np.ndarray], samples: int
               ) -> tuple[np.ndarray, np.ndarray]:
@@ -486,7 +498,9 @@ class _Checker:
                   np.ascontiguousarray(targets, float), np.ascontiguousarray(scales, float),
                   accel, latency, lim.u_max, lim.q_lower, lim.q_upper, float(dt), R_all, t_all,
                   self.distances.kernel_arrays(), self.distances.num_slots, CUTOFF_M,
-                  float(prune_below), bool(bound), out)
+                  float(prune_below), bool(bound), out,
+                  np.where(self.lag_s > 0, np.exp(-float(dt) / np.maximum(self.lag_s, 1e-300)),
+                           0.0))
         return out
 
 
