@@ -32,7 +32,7 @@ in-simulation figures here.
 
 The host comes first: its CPU and the reference workload's time (``sewb_drake.app.host``),
 measured before and after the runs; the tick's p50 is also given as a multiple of it, the
-figure to compare between hosts (the same code ticks three times slower on one machine
+figure to compare between hosts (the same code ticks about 4.5 times slower on one machine
 of this project's kind than on another: docs/speed.md).
 """
 

@@ -1,8 +1,9 @@
 """The host that wall times were measured on: what it is, and how fast it runs a fixed
 reference workload.
 
-A tick's wall time says as much about the CPU as about the code: the same commit ticks in
-140 us on one machine of this project's kind and in 420-550 us on another (docs/speed.md).
+A tick's wall time says as much about the CPU as about the code: the same commit ticks
+about 4.5 times slower on one machine of this project's kind than on another
+(docs/speed.md).
 ``describe()`` names the host in every run's ``metrics.json``; ``reference_us()`` times
 the kind of work a tick is made of, so that a tick measured on one host can be read
 against a tick measured on another, as a multiple of the reference measured with it.

@@ -125,7 +125,10 @@ class TaskConfig:
 class ControllerConfig:
     """SEWB's parameters (paper §5, §6) and the choice of constraint families.
 
-    The defaults are the paper's: zeta = 0.8, d_b = 0.3, d_m = 0.25, gamma_jl = gamma_sc = 0.1.
+    The paper's values: zeta = 0.8, d_b = 0.3, d_m = 0.25, gamma_jl = gamma_sc = 0.1. Where a
+    default differs from the paper (aci_gain_base = 3, soft ACI rows, the lookahead base
+    ACI, the time-varying term, the landing barrier, the escape, planning within the
+    drives) docs/how-it-works.md says so, with the measured reason.
     """
 
     rate_hz: float = 500.0  # control rate [Hz]
