@@ -43,7 +43,7 @@ import math
 import numba
 import numpy as np
 
-from sewb_drake.model.robot import NQ, NU
+from sewb_drake.model.robot import NQ, NU, arc_step
 from sewb_drake.scene.scenario import Drives
 
 
@@ -121,15 +121,8 @@ def predict_state(x: np.ndarray, history: np.ndarray, head: int, period: float,
         dt = min(period, left - s * period) if s == steps - 1 else period
         if dt <= 0:
             continue
-        v = history[(head - s) % k, 0]
-        w = history[(head - s) % k, 1]
-        if abs(w) > 1e-9:
-            px += v / w * (math.sin(phi + w * dt) - math.sin(phi))
-            py -= v / w * (math.cos(phi + w * dt) - math.cos(phi))
-        else:
-            px += v * dt * math.cos(phi)
-            py += v * dt * math.sin(phi)
-        phi += w * dt
+        px, py, phi = arc_step(px, py, phi, history[(head - s) % k, 0],
+                               history[(head - s) % k, 1], dt)
     out[0], out[1], out[2] = px, py, phi
     u = history[head % k]
     out[NQ] = math.cos(phi) * u[0]

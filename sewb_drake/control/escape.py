@@ -75,6 +75,7 @@ import numpy as np
 from sewb_drake.control.landing import SENSE_SWITCH_M, StaticFootprints
 from sewb_drake.model.kinematics import Kinematics
 from sewb_drake.model.primitive_distances import _sdf_rect
+from sewb_drake.model.robot import arc_step
 from sewb_drake.model.world_model import BaseFootprint
 
 ACCEL_CAP_M_S2 = 12.0  # the estimate's acceleration is capped at this [m/s^2] (g fits)
@@ -287,13 +288,7 @@ def _arc_clearance_on(v_base, w_base, x0, y0, phi0, offset, R, top, p, v, a, rad
                 mid = horizon * (i - 1) / SAMPLES + (j + 0.5) * dt
                 vm = _ramp(drive[0], v_base, drive[2], mid - drive[4])
                 wm = _ramp(drive[1], w_base, drive[3], mid - drive[4])
-                if abs(wm) > 1e-9:
-                    xs += vm / wm * (math.sin(ps + wm * dt) - math.sin(ps))
-                    ys -= vm / wm * (math.cos(ps + wm * dt) - math.cos(ps))
-                else:
-                    xs += vm * dt * math.cos(ps)
-                    ys += vm * dt * math.sin(ps)
-                ps += wm * dt
+                xs, ys, ps = arc_step(xs, ys, ps, vm, wm, dt)
             x, y, phi = xs, ys, ps
         bx, by = x + offset * math.cos(phi), y + offset * math.sin(phi)
         if with_statics:

@@ -80,21 +80,27 @@ def integrate(q: np.ndarray, u: np.ndarray, dt: float, limits: RobotLimits) -> n
 
 
 @numba.njit(cache=True)
-def integrate_into(q: np.ndarray, u: np.ndarray, dt: float, q_lower: np.ndarray,
-                   q_upper: np.ndarray, out: np.ndarray) -> None:
-    """:func:`integrate` written into ``out`` (10; not ``q``). The base moves on the arc of
-    constant (v, omega), (x, y) += v / omega (sin(phi + omega dt) - sin phi, -(cos(phi +
-    omega dt) - cos phi)), on the straight line for |omega| <= 1e-9 rad/s; each joint
-    q_i + qdot_i dt is clipped to [q_lower, q_upper] (a NaN stays NaN)."""
-    x, y, phi = q[0], q[1], q[2]
-    v, w = u[0], u[1]
+def arc_step(x: float, y: float, phi: float, v: float, w: float,
+             dt: float) -> tuple[float, float, float]:
+    """The base's pose (x, y, phi) after dt [s] at constant (v [m/s], omega [rad/s]): the
+    arc (x, y) += v / omega (sin(phi + omega dt) - sin phi, -(cos(phi + omega dt) -
+    cos phi)), the straight line for |omega| <= 1e-9 rad/s."""
     if abs(w) > 1e-9:
         x += v / w * (math.sin(phi + w * dt) - math.sin(phi))
         y -= v / w * (math.cos(phi + w * dt) - math.cos(phi))
     else:
         x += v * dt * math.cos(phi)
         y += v * dt * math.sin(phi)
-    out[0], out[1], out[2] = x, y, phi + w * dt
+    return x, y, phi + w * dt
+
+
+@numba.njit(cache=True)
+def integrate_into(q: np.ndarray, u: np.ndarray, dt: float, q_lower: np.ndarray,
+                   q_upper: np.ndarray, out: np.ndarray) -> None:
+    """:func:`integrate` written into ``out`` (10; not ``q``). The base moves on the arc of
+    constant (v, omega) (:func:`arc_step`); each joint q_i + qdot_i dt is clipped to
+    [q_lower, q_upper] (a NaN stays NaN)."""
+    out[0], out[1], out[2] = arc_step(q[0], q[1], q[2], u[0], u[1], dt)
     for i in range(3, NQ):
         a = q[i] + u[i - 1] * dt
         if a < q_lower[i - 3]:
