@@ -78,10 +78,6 @@ class DrivePlan:
             brake_fraction=float(brake_fraction),
             history=int(math.ceil(window.max() / period_s)) + 1)
 
-    def bounds_into(self, u_prev: np.ndarray, lb: np.ndarray, ub: np.ndarray) -> None:
-        """The reachable bounds on the next command, from the last one (item 2)."""
-        _reachable(u_prev, self.a_max, self.u_max, self.period_s, lb, ub)
-
 
 @numba.njit(cache=True)
 def _reachable(u_prev, a_max, u_max, period, lb, ub):

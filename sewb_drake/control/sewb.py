@@ -151,15 +151,8 @@ class SewbPolicy:
 
     def bound_views(self) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
         """(lb, ub, the soft brake's ub) of the command (9 each), views to write the
-        bounds of the next solves into in place (as set_bounds does)."""
+        bounds of the next solves into in place (drive_plan.plan_tick: the drives' reach)."""
         return self.problem.lb[:NU], self.problem.ub[:NU], self._soft_ub[:NU]
-
-    def set_bounds(self, lb: np.ndarray, ub: np.ndarray) -> None:
-        """The command's bounds for the next solves (9 each, inside +-u_max): the drives'
-        reachable set (DrivePlan.bounds_into); the soft brake keeps them too."""
-        self.problem.lb[:NU] = lb
-        self.problem.ub[:NU] = ub
-        self._soft_ub[:NU] = ub
 
     def rows(self, tick: Tick) -> list[Rows]:
         return [f.compute_qp_inequalities(tick) for f in self.families]
@@ -402,6 +395,18 @@ def _first_nonfinite(A, lower, n):
 
 
 @numba.njit(cache=True)
+def _row_range(A, i, lb, ub):
+    """(lo, hi, |G|_1) of row i's G u over the bounds lb <= u <= ub (its first NU columns)."""
+    hi = lo = g1 = 0.0
+    for j in range(NU):
+        g = A[i, j]
+        hi += g * ub[j] if g > 0.0 else g * lb[j]
+        lo += g * lb[j] if g > 0.0 else g * ub[j]
+        g1 += abs(g)
+    return lo, hi, g1
+
+
+@numba.njit(cache=True)
 def _clamp_to_reach(A, lower, lb, ub, n, family, directional, share):
     """Each of the n used rows G u >= h of a family the fallbacks keep whose h no u within
     the bounds [lb, ub] (the drives' reach this tick) meets gets h = lo + share (hi - lo),
@@ -411,11 +416,7 @@ def _clamp_to_reach(A, lower, lb, ub, n, family, directional, share):
     for i in range(n):
         if directional[family[i]]:
             continue
-        hi = lo = 0.0
-        for j in range(NU):
-            g = A[i, j]
-            hi += g * ub[j] if g > 0.0 else g * lb[j]
-            lo += g * lb[j] if g > 0.0 else g * ub[j]
+        lo, hi, _ = _row_range(A, i, lb, ub)
         if lower[i] > hi:
             lower[i] = lo + share * (hi - lo)
             changed += 1
@@ -436,11 +437,7 @@ def _out_of_reach(A, lower, lb, ub, n, family, directional, tol):
     for i in range(n):
         if directional[family[i]]:
             continue
-        best = g1 = 0.0
-        for j in range(NU):
-            g = A[i, j]
-            best += g * ub[j] if g > 0.0 else g * lb[j]
-            g1 += abs(g)
+        _, best, g1 = _row_range(A, i, lb, ub)
         if best < lower[i] - slack * (1.0 + g1):
             return i
     return -1

@@ -432,7 +432,8 @@ class SewbController(LeafSystem):
                            self._horizon, max(1, round(config.escape_after_s * config.rate_hz)),
                            ignored=~read, steer_ignored=~steer if steer.any() else None)
 
-    def _landing(self, kin, p: np.ndarray, pred: np.ndarray, senses: np.ndarray) -> list:
+    def _landing(self, kin, p: np.ndarray, pred: np.ndarray, senses: np.ndarray,
+                 u_prev: np.ndarray) -> list:
         """The landing barriers of the balls that come down on the deck plane within the
         horizon (sewb_drake/control/landing.py); ``senses`` (memory) keeps each ball's way while it
         is in the air, also through ticks where the estimate, still settling, does not
@@ -451,7 +452,7 @@ class SewbController(LeafSystem):
         if not balls:  # most ticks
             return []
         drive = (None if self._plan is None
-                 else (float(self._u_now[0]), float(self._plan.a_max[0])))
+                 else (float(u_prev[0]), float(self._plan.a_max[0])))
         return landing_barriers(kin, balls, self._footprint, c.safety_margin_m,
                                 c.landing_escape_speed, self._v_max, self._statics, senses,
                                 drive)
@@ -498,7 +499,6 @@ class SewbController(LeafSystem):
             plan_tick(state, history, plan.period_s, plan.window_s, plan.a_max, plan.u_max,
                       u_prev, self._x_pred, *self._bounds)
             state = self._x_pred
-            self._u_now = u_prev  # the base's speed now, for the landing barrier
             escape = self._policy.escape
             if escape is not None:  # its arcs start from the base's velocity
                 escape.model.set_base_velocity(float(u_prev[0]), float(u_prev[1]))
@@ -522,7 +522,7 @@ class SewbController(LeafSystem):
             v_pairs = self._world.pair_velocities(pairs, self._v_obstacles, p, pred)
             bars = evaluate_barriers(pairs, grad, v_pairs, self._config, self._m_arm, n)
         if self._airborne:
-            bars.landing = self._landing(kin, p, pred, memory.landing_sense)
+            bars.landing = self._landing(kin, p, pred, memory.landing_sense, u_prev)
         lap("gradients")
         if self._baseline is not None:
             u, ok = self._baseline(kin, self._target_in.Eval(context), pairs, grad, v_pairs)

@@ -77,7 +77,7 @@ def shape_velocity(target: np.ndarray, v_max: np.ndarray, a_max: np.ndarray,
 
 
 @numba.njit(cache=True)
-def _drive_step(command: np.ndarray, delays: np.ndarray, line: np.ndarray, head: np.ndarray,
+def drive_step(command: np.ndarray, delays: np.ndarray, line: np.ndarray, head: np.ndarray,
                 v_max: np.ndarray, a_max: np.ndarray, j_max: np.ndarray, keep: np.ndarray,
                 dt: float, shaped: np.ndarray, acceleration: np.ndarray, out: np.ndarray,
                 hits: np.ndarray, delayed: np.ndarray) -> None:
@@ -125,16 +125,9 @@ class DriveModel:
         self.hits = np.zeros(n, np.int64)
         self._delayed = np.zeros(n)
 
-    def reset(self, velocity: np.ndarray) -> None:
-        """At ``velocity`` in steady state: every stage and the delay line hold it."""
-        self._line[:] = velocity
-        self.shaped[:] = velocity
-        self.velocity[:] = velocity
-        self.acceleration[:] = 0.0
-
     def step(self, command: np.ndarray) -> np.ndarray:
         """One step with ``command`` (finite) sent now; the velocity after it (a view)."""
-        _drive_step(command, self.delays, self._line, self._head, self.v_max, self.a_max,
+        drive_step(command, self.delays, self._line, self._head, self.v_max, self.a_max,
                     self.j_max, self.keep, self.dt, self.shaped, self.acceleration,
                     self.velocity, self.hits, self._delayed)
         return self.velocity
@@ -144,6 +137,3 @@ class DriveModel:
         return (self.delays, self._line, self._head, self.v_max, self.a_max, self.j_max,
                 self.keep, self.shaped, self.acceleration, self.velocity, self.hits,
                 self._delayed)
-
-
-drive_step = _drive_step  # the compiled step, for callers that keep the arrays themselves

@@ -196,7 +196,6 @@ class RunMonitor(LeafSystem):
         # stayed there settle_s with the path up to it (the run's end in truth)
         self._entered_s: float | None = None
         self._reached: tuple[float, float] | None = None
-        self._reached_now = False
         self._reader = MonitorDistances(world, monitor_distances)
         self._num_obstacles = world.num_spheres + world.num_static
         self._stall = (stall_timeout_s, stall_progress_m)
@@ -262,9 +261,9 @@ class RunMonitor(LeafSystem):
                                  ~is_absent(p_true))
         index = int(self._index.Eval(context)[0])
         r.targets_reached = index
-        self._reached_now = False
-        if index == self._num_targets - 1 and self._reached is None:
-            self._track_last_target(t, p_WE, np.array(self._target.Eval(context)))
+        reached_now = (index == self._num_targets - 1 and self._reached is None
+                       and self._last_target_reached(t, p_WE,
+                                                     np.array(self._target.Eval(context))))
         if index >= self._num_targets and r.done_time_s is None:
             # The task sequencer took the last target (from the measured state, on the ideal
             # robot the true one: then at the previous tick); done when the true EE had.
@@ -274,7 +273,7 @@ class RunMonitor(LeafSystem):
         if self._last_ee is not None and r.done_time_s is None:
             step = p_WE - self._last_ee
             r.path_length_m += math.sqrt(step.dot(step))  # np.linalg.norm's arithmetic
-        if self._reached_now and self._reached is None:  # with the path up to this tick
+        if reached_now:  # with the path up to this tick
             self._reached = (t, r.path_length_m)
         self._last_ee = p_WE
         r.last_time_s = t
@@ -353,14 +352,13 @@ class RunMonitor(LeafSystem):
                 c = max(c, th.closest_m)
         return min(TRUTH_CUTOFF_M, c)
 
-    def _track_last_target(self, t: float, p_WE: np.ndarray, target: np.ndarray) -> None:
+    def _last_target_reached(self, t: float, p_WE: np.ndarray, target: np.ndarray) -> bool:
         """The sequencer's rule on the true EE: within tolerance_m for settle_s."""
-        if math.dist(p_WE.tolist(), target.tolist()) <= self._tolerance:
-            self._entered_s = t if self._entered_s is None else self._entered_s
-            if t - self._entered_s >= self._settle:
-                self._reached_now = True
-        else:
+        if not math.dist(p_WE.tolist(), target.tolist()) <= self._tolerance:
             self._entered_s = None
+            return False
+        self._entered_s = t if self._entered_s is None else self._entered_s
+        return t - self._entered_s >= self._settle
 
     def _update_threats(self, t: float, distances: tuple, cutoff: float, ee_err: float,
                         present: np.ndarray) -> None:

@@ -160,8 +160,8 @@ class StateSensor(LeafSystem):
         t = context.get_time()
         k = int(round(t / self._dt))
         ring = discrete_state.get_mutable_value(self._ring).reshape(self._k, 3 + 2 * NQ)
-        rng = np.random.default_rng([self._seed, k])
-        delay = self._latency + (rng.random(2) * self._jitter if self._jitter.any() else 0.0)
+        delay = (self._latency + np.random.default_rng([self._seed, k]).random(2) * self._jitter
+                 if self._jitter.any() else self._latency)
         row = ring[k % self._k]
         row[0], row[1:3] = t, t + delay
         row[3:] = self._x_in.Eval(context)
