@@ -520,3 +520,95 @@ def test_the_steering_drives_its_arc_slower_when_that_keeps_the_deck_clear_enoug
         if results[name] < 1.0:
             assert out[0] >= STEER_CLEAR_M
     assert results["late"] == pytest.approx(STEER_FRACTIONS[0]) and results["close"] == 1.0
+
+
+def test_the_arcs_carry_the_arm_and_standing_reads_the_deck_alone(robot_world):
+    """A ball held still at the hand's height 0.5 m ahead of it, above the deck: the arcs
+    ahead reach it with the arm outline (model/arm_outline.py) and pass under it without;
+    the arcs back keep clear either way, and standing (the deck alone) is the same."""
+    from sewb_drake.model.arm_outline import ArmOutline
+
+    outline = ArmOutline(robot_world)
+    q = np.array([0.0, 0.0, 0.0, 0.0, -0.785, 0.0, -2.356, 0.0, 1.571, 0.785])
+    kin = Kinematics.make(q, np.zeros(3), np.zeros((6, NU)))
+    hand = outline.spheres(q)[:, :3]
+    front = hand[np.argmax(hand[:, 0])]
+    p = np.array([[front[0] + 0.5, front[1], front[2]]])
+    v = np.zeros((1, 3))
+    deck = _model()
+    armed = dc.replace(deck, arm_outline=outline)
+    stay_deck, deck_c = _clearances(deck, _kin(0.0, 0.0, 0.0), p, v)
+    stay_armed, armed_c = _clearances(armed, kin, p, v)
+    assert stay_deck == stay_armed > 0.2
+    ahead, back = _arc(deck, 1.0, 0.0), _arc(deck, -1.0, 0.0)
+    assert deck_c[ahead] > 0.2 and armed_c[ahead] < 0.0
+    assert armed_c[back] > 0.2 and armed_c[back] <= deck_c[back]
+
+
+@pytest.mark.parametrize("commit", [True, False])
+def test_a_committed_steering_holds_the_base_to_its_arc_through_the_pole_s_base_rows(commit):
+    """A swing coming and the pole's base barrier asking the base to drive against the
+    steered arc: with ``steer_commit`` the base's command stays within STEER_BAND of the
+    steering's (the arc was scored against the pole) and the arm's nominal is kept;
+    without it the barrier's row holds and the base goes the other way."""
+    from sewb_drake.control.escape import STEER_BAND
+
+    config = ControllerConfig(aci_base=False, aci_arm=False, steer_commit=commit)
+    limits = RobotLimits.from_config(RobotConfig())
+    model = _rigid_model()
+    escape = BrakeEscape(model, config.landing_escape_speed, config.landing_turn_max, 0.25,
+                         ignored=np.ones(2, bool), steer_ignored=np.zeros(2, bool))
+    policy = SewbPolicy(config=config, limits=limits, num_obstacles=2, escape=escape)
+    q = np.array([-0.1, 0.0, 0.0, 0.0, -0.785, 0.0, -2.356, 0.0, 1.571, 0.785])
+    p_WE = np.array([0.3, 0.0, 0.8])
+    J_u = np.zeros((6, NU))  # the EE carried by the base (heading +x): the reach row is 0.u
+    J_u[2, 1], J_u[3, 0], J_u[4, 1] = 1.0, 1.0, p_WE[0] - q[0]
+    kin = Kinematics.make(q, p_WE, J_u)
+    u_d = np.zeros(NU)
+    u_d[2:] = 0.1
+    p, v = _swing(math.degrees(math.atan2(0.9, 1.0)) - 50.0)
+    probe = Tick(kin, Barriers([], None), u_d, Memory(np.zeros(2), np.zeros(NU)),
+                 (p, v, p + 0.25 * v))
+    arc, v_cmd, w_cmd = escape.steer(probe)
+    assert arc >= 0 and abs(v_cmd) > 0.3
+    grad = np.zeros(NU)
+    grad[0] = -math.copysign(1.0, v_cmd)  # the row: -sign(v_cmd) v >= -alpha h
+    barrier = BaseBarrier(0, 0.05, grad, grad, np.array([1.0, 0.0, 0.0]), p[0], v[0])
+    out = policy(Tick(kin, Barriers([barrier], None), u_d, Memory(np.zeros(2), np.zeros(NU)),
+                      (p, v, p + 0.25 * v)))
+    assert out.steer_arc == arc + 1
+    if commit:
+        assert abs(out.u[0] - v_cmd) <= STEER_BAND[0] + 1e-9
+        assert abs(out.u[1] - w_cmd) <= STEER_BAND[1] + 1e-9
+        np.testing.assert_allclose(out.u[2:], u_d[2:], atol=1e-6)
+    else:
+        assert -math.copysign(1.0, v_cmd) * out.u[0] >= -config.cbf_alpha * 0.05 - 1e-6
+    # the bounds are the policy's again after the tick
+    lb, ub, soft_ub = policy.bound_views()
+    np.testing.assert_array_equal(ub, limits.u_max)
+    np.testing.assert_array_equal(lb, -limits.u_max)
+    np.testing.assert_array_equal(soft_ub, limits.u_max)
+
+
+@pytest.mark.parametrize("seed, override, hit", [
+    (23, "{}", False),
+    (23, "{controller: {steer_commit: false}}", True),
+    (65, "{}", False),
+    (65, "{controller: {escape_arm: false}}", True)])
+def test_exp3b_on_the_realistic_robot_the_committed_steering_and_the_arm_outline(
+        seed, override, hit):
+    """Exp 3b on the realistic robot (drives' limits and delays). Seed 23, a pole swung at
+    the base from the side: the committed steering drives out of the sweep; with the rows
+    filtering the arc instead they turn the base into it (-0.146 m when measured). Seed
+    65, a swing at the deck and a stab at the arm: with the arm carried along the arcs the
+    base's way out keeps the arm off the other pole; with the deck alone it drives the arm
+    into the stab (-0.073 m when measured)."""
+    from sewb_drake.app.run import simulate
+
+    scenario = load_scenario(project_root() / "diagrams" / "exp3b_two_poles.yaml",
+                             overrides=override)
+    _, metrics = simulate(dc.replace(scenario, random_seed=seed), duration_s=4.5)
+    if hit:
+        assert metrics["min_obstacle_distance_m"] < 0.0
+    else:
+        assert metrics["collisions"] == 0 and metrics["min_obstacle_distance_m"] > 0.0

@@ -57,6 +57,20 @@ nominal's (v, omega) is set to the best one's (kept while no other is SENSE_SWIT
 better), the arm's nominal untouched. The primary QP then filters that nominal as any
 other: every CBF, ACI, joint-limit and reach row still holds.
 
+With drives (the realistic robot, the hardware) filtering the steered nominal through
+the rows was not enough: the base reaches an arc's speed only after half a second, and
+meanwhile the pole's CBF rows, normal to the shaft, asked for the separating velocity
+now and turned the base at its yaw limit into the sweep (Exp 3b seed 0: +2 rad/s against
+the arc's -1 rad/s, hit at -0.066 m). With ``steer_commit`` (the default) the steered arc
+is a backup maneuver the base keeps to: its (v, omega) within STEER_BAND of the
+steering's command, the base's CBF and ACI rows of the steered obstacles left out (the
+arc was scored against them, from the base's velocity now under its accelerations),
+everything else in force (sewb.SewbPolicy). The arcs are scored with the arm carried
+along them (``escape_arm``: the arm's capsules as spheres, model/arm_outline.py, rigid
+with the base), so that the way out of one pole does not drive the arm into another;
+standing (C_0, whether to steer at all) is the deck's alone. On Exp 3b (realistic robot,
+100 seeds) the runs with a collision went from 23 to 11 (docs/results.md).
+
 A ball the landing barrier has taken (landing.py: a landing row this tick, or a way it
 keeps while the ball is in the air) is left out: the escape would otherwise take it over
 as it drops below the deck plane and its row ends, and could turn the way round in the
@@ -73,6 +87,7 @@ import numba
 import numpy as np
 
 from sewb_drake.control.landing import SENSE_SWITCH_M, StaticFootprints
+from sewb_drake.model.arm_outline import ArmOutline
 from sewb_drake.model.kinematics import Kinematics
 from sewb_drake.model.primitive_distances import _sdf_rect
 from sewb_drake.model.robot import arc_step
@@ -87,6 +102,9 @@ AT_ONCE = np.array([0.0, 0.0, np.inf, np.inf, 0.0])  # drives that reach any arc
 # path, v and omega scaled alike) that keeps the deck this clear over the horizon [m]
 STEER_FRACTIONS = (1.0 / 3.0, 2.0 / 3.0)
 STEER_CLEAR_M = 0.1
+# With steer_commit, the base's (v [m/s], omega [rad/s]) are held this close to the
+# steering's command (omega as the brake's escape, landing_turn_max's default)
+STEER_BAND = (0.05, 0.5)
 PARKED_BELOW_M = -10.0  # an estimate below this height is parked: not in the scene [m]
 
 
@@ -109,6 +127,9 @@ class EscapeModel:
     # delay before a command acts [s]; None: every arc is driven at once (the ideal robot)
     base_acceleration: tuple[float, float] | None = None
     delay_s: float = 0.0
+    # the arm's capsules as spheres (model/arm_outline.py), carried along each arc it
+    # scores; None: the deck alone
+    arm_outline: ArmOutline | None = None
     arcs: np.ndarray = dc.field(init=False)  # (A, 2) (v, omega) of each arc
     reach: np.ndarray = dc.field(init=False)  # (n,) each radius plus the margin [m]
     # scratch of the standing check (a box's distance gradient), not allocated per tick
@@ -146,7 +167,9 @@ class EscapeModel:
         if not (arcs.ndim == 2 and arcs.shape[1] == 2 and out.shape == (len(arcs),)):
             raise ValueError(f"EscapeModel.clearances: arcs {arcs.shape}, out {out.shape}: "
                              "expected (k, 2) and (k,)")  # the compiled loop reads them
-        return _clearances(arcs, out, *self._scene(kin, p, v, a, skip), self._drive)
+        arm = (_NO_ARM if self.arm_outline is None
+               else self.arm_outline.spheres(kin.q))
+        return _clearances(arcs, out, *self._scene(kin, p, v, a, skip), self._drive, arm)
 
     def standing(self, kin: Kinematics, p: np.ndarray, v: np.ndarray, a: np.ndarray,
                  skip: np.ndarray) -> float:
@@ -191,7 +214,7 @@ _SHAFT = 3  # a shaft read end to end (the marker): from p, v, a at each sample 
 
 @numba.njit(cache=True)
 def _clearances(arcs, out, x0, y0, phi0, offset, R, top, p, v, a, radius, shaft_tip, rigid,
-                skip, cylinders, boxes, grown, horizon, drive):
+                skip, cylinders, boxes, grown, horizon, drive, arm):
     """Every arc's C into ``out``, and C_0 (standing, the moving obstacles alone): one
     compiled call, not one per arc (each call unboxes sixteen arguments); the obstacles'
     motion, the same for every arc, once (_obstacle_track)."""
@@ -200,10 +223,10 @@ def _clearances(arcs, out, x0, y0, phi0, offset, R, top, p, v, a, radius, shaft_
     for i in range(arcs.shape[0]):
         out[i] = _arc_clearance_on(arcs[i, 0], arcs[i, 1], x0, y0, phi0, offset, R, top, p,
                                    v, a, radius, shaft_tip, cylinders, boxes, grown, horizon,
-                                   True, grad, kind, track, drive)
+                                   True, grad, kind, track, drive, arm)
     return _arc_clearance_on(0.0, 0.0, x0, y0, phi0, offset, R, top, p, v, a, radius,
                              shaft_tip, cylinders, boxes, grown, horizon, False, grad, kind,
-                             track, drive)
+                             track, drive, arm[:0])
 
 
 @numba.njit(cache=True)
@@ -217,10 +240,10 @@ def _arc_clearance(v_base, w_base, x0, y0, phi0, offset, R, top, p, v, a, radius
     if drive is None:
         return _arc_clearance_on(v_base, w_base, x0, y0, phi0, offset, R, top, p, v, a,
                                  radius, shaft_tip, cylinders, boxes, grown, horizon,
-                                 with_statics, grad, kind, track, AT_ONCE)
+                                 with_statics, grad, kind, track, AT_ONCE, _NO_ARM)
     return _arc_clearance_on(v_base, w_base, x0, y0, phi0, offset, R, top, p, v, a, radius,
                              shaft_tip, cylinders, boxes, grown, horizon, with_statics, grad,
-                             kind, track, drive)
+                             kind, track, drive, _NO_ARM)
 
 
 @numba.njit(cache=True)
@@ -262,8 +285,10 @@ def _obstacle_track(p, v, a, radius, shaft_tip, rigid, skip, horizon):
 @numba.njit(cache=True)
 def _arc_clearance_on(v_base, w_base, x0, y0, phi0, offset, R, top, p, v, a, radius,
                       shaft_tip, cylinders, boxes, grown, horizon, with_statics, grad, kind,
-                      track, drive):
+                      track, drive, arm):
     """:func:`_arc_clearance` with the obstacles' track (:func:`_obstacle_track`) given.
+    ``arm`` (m, 4): the arm's spheres in the base frame (model/arm_outline.py), carried
+    rigidly along the arc; read with the statics (the arcs scored), not for standing.
     With finite accelerations in ``drive`` the base reaches the arc's (v, omega) from
     (v0, omega0) at them, after the delay (the drives' latency and lag), its path
     integrated in DRIVE_SUBSTEPS steps per sample at each step's mid velocity."""
@@ -293,6 +318,9 @@ def _arc_clearance_on(v_base, w_base, x0, y0, phi0, offset, R, top, p, v, a, rad
         bx, by = x + offset * math.cos(phi), y + offset * math.sin(phi)
         if with_statics:
             best = min(best, _static_distance(bx, by, cylinders, boxes, grown, grad))
+            if arm.shape[0]:
+                best = min(best, _arm_distance(arm, x, y, phi, tau, i - 1, kind, track, p, v,
+                                               a, radius, shaft_tip))
         for k in range(n):
             c = kind[k]
             if c == _NONE:
@@ -320,6 +348,57 @@ def _arc_clearance_on(v_base, w_base, x0, y0, phi0, offset, R, top, p, v, a, rad
                 best = min(best, _point(pt + f * (pe - pt), vt + f * (ve - vt),
                                         at + f * (ae - at), tau, bx, by, R, top, radius[k]))
     return best
+
+
+_NO_ARM = np.zeros((0, 4))  # no arm spheres: the deck alone
+
+
+@numba.njit(cache=True)
+def _arm_distance(arm, x, y, phi, tau, i, kind, track, p, v, a, radius, shaft_tip):
+    """The least distance [m] of the arm's spheres (``arm`` (m, 4) in the base frame: centre,
+    radius), the base's axle at (x, y) with heading phi, to the obstacles at sample i
+    (tau [s]): a ball's sphere, a pole's tip and its shaft's segment (its radius: ``radius``,
+    each with the margin)."""
+    c, s = math.cos(phi), math.sin(phi)
+    best = math.inf
+    for j in range(arm.shape[0]):
+        px = x + c * arm[j, 0] - s * arm[j, 1]
+        py = y + s * arm[j, 0] + c * arm[j, 1]
+        pz = arm[j, 2]
+        r = arm[j, 3]
+        for k in range(p.shape[0]):
+            g = track[i, k]
+            if kind[k] == _BALL:
+                d = math.sqrt((px - g[0])**2 + (py - g[1])**2 + (pz - g[2])**2)
+                best = min(best, d - r - radius[k])
+            elif kind[k] == _RIGID:  # marker m, marker-to-tip e
+                tip = shaft_tip[k]
+                best = min(best, _to_segment(px, py, pz, g[0], g[1], g[2], g[3], g[4], g[5])
+                           - r - radius[k])
+                best = min(best, math.sqrt((px - g[0] - g[3])**2 + (py - g[1] - g[4])**2
+                                           + (pz - g[2] - g[5])**2) - r - radius[tip])
+            elif kind[k] == _SHAFT:  # end to end, each end by its p, v, a
+                tip = shaft_tip[k]
+                h = 0.5 * tau * tau
+                t0 = p[tip, 0] + v[tip, 0] * tau + a[tip, 0] * h
+                t1 = p[tip, 1] + v[tip, 1] * tau + a[tip, 1] * h
+                t2 = p[tip, 2] + v[tip, 2] * tau + a[tip, 2] * h
+                e0 = p[k, 0] + v[k, 0] * tau + a[k, 0] * h - t0
+                e1 = p[k, 1] + v[k, 1] * tau + a[k, 1] * h - t1
+                e2 = p[k, 2] + v[k, 2] * tau + a[k, 2] * h - t2
+                best = min(best, _to_segment(px, py, pz, t0, t1, t2, e0, e1, e2) - r
+                           - radius[k])
+    return best
+
+
+@numba.njit(cache=True)
+def _to_segment(px, py, pz, o0, o1, o2, e0, e1, e2):
+    """Distance [m] of the point p to the segment o + f e, f in [0, 1] (inf if not finite)."""
+    length2 = e0 * e0 + e1 * e1 + e2 * e2
+    f = 0.0 if length2 < 1e-12 else ((px - o0) * e0 + (py - o1) * e1 + (pz - o2) * e2) / length2
+    f = min(max(f, 0.0), 1.0)
+    d = math.sqrt((px - o0 - f * e0)**2 + (py - o1 - f * e1)**2 + (pz - o2 - f * e2)**2)
+    return d if math.isfinite(d) else math.inf
 
 
 @numba.njit(cache=True)
@@ -566,4 +645,4 @@ def compile_escape() -> None:
     _clearances(np.ones((1, 2)), np.zeros(1), 0.0, 0.0, 0.0, 0.1, 0.3, 0.4, z, z, z,
                 np.ones(1), np.full(1, -1, np.int64), np.zeros(1, bool), np.zeros(1, bool),
                 np.zeros((1, 3)),
-                np.zeros((1, 6)), 0.3, 1.0, AT_ONCE.copy())
+                np.zeros((1, 6)), 0.3, 1.0, AT_ONCE.copy(), np.zeros((1, 4)))

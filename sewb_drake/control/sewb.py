@@ -4,7 +4,9 @@
 kinematics, barriers and nominal command it fills a QP of fixed shape (built once), solves
 it, checks the answer, and falls back when it must. First, while a pole's sweep would hit
 the base where it stands, the nominal's (v, omega) is set to the steering's arc
-(escape.py, ``escape_steer_kinds``); the QP filters it as any nominal. Then:
+(escape.py, ``escape_steer_kinds``); the QP filters it as any nominal, and with
+``steer_commit`` the base is held to the arc, the steered obstacles' base rows left out
+(a backup maneuver: escape.py). Then:
 
 1. the full QP (CBF + ACI + joint limits + self collision + velocity bounds). With
    ``aci_soft_weight`` > 0 (the default) the ACI rows are soft, l.u + s >= T with s >= 0
@@ -46,6 +48,7 @@ from sewb_drake.control.constraints import (
     max_rows,
 )
 from sewb_drake.control.drive_plan import DrivePlan
+from sewb_drake.control.escape import STEER_BAND
 from sewb_drake.control.methods import directional_families, plugins_of
 from sewb_drake.control.qp import INF, QpProblem, SoftBrakeSolver, make_solver
 from sewb_drake.control.scene_barriers import ArmBarrier, Barriers
@@ -247,9 +250,34 @@ class SewbPolicy:
                 u_d = tick.u_d.copy()
                 u_d[0], u_d[1] = v_arc, w_arc
                 tick = dc.replace(tick, u_d=u_d)
-        outcome = self._solve(tick)
+        if steer >= 0 and self.config.steer_commit:
+            outcome = self._solve_committed(tick, v_arc, w_arc)
+        else:
+            outcome = self._solve(tick)
         outcome.steer_arc = steer + 1
         return outcome
+
+    def _solve_committed(self, tick: Tick, v_arc: float, w_arc: float) -> Outcome:
+        """The tick's QP with the base held to the steering's arc (``steer_commit``): its
+        (v, omega) bounds narrowed to STEER_BAND about (v_arc, w_arc), within this tick's
+        (the drives' reach: where the arc's command is out of it, the bound nearest it),
+        and the base's barriers of the steered obstacles left out (the arc was scored
+        against them). The bounds are put back after the solve."""
+        steered = ~self.escape.steer_ignored
+        bars = tick.barriers
+        tick = dc.replace(tick, barriers=dc.replace(
+            bars, base=[b for b in bars.base if not steered[b.obstacle]],
+            closest=[b for b in bars.closest if not steered[b.obstacle]]))
+        p = self.problem
+        saved = (p.lb[:2].copy(), p.ub[:2].copy(), self._soft_ub[:2].copy())
+        for i, (target, band) in enumerate(((v_arc, STEER_BAND[0]), (w_arc, STEER_BAND[1]))):
+            lo, hi = p.lb[i], p.ub[i]
+            p.lb[i] = min(max(target - band, lo), hi)
+            p.ub[i] = self._soft_ub[i] = min(max(target + band, lo), hi)
+        try:
+            return self._solve(tick)
+        finally:
+            p.lb[:2], p.ub[:2], self._soft_ub[:2] = saved
 
     def _solve(self, tick: Tick) -> Outcome:
         blocks = self.rows(tick)

@@ -37,6 +37,7 @@ from sewb_drake.control.scene_barriers import PairBarriers, compile_barriers, ev
 from sewb_drake.control.sewb import Fallback, Outcome, SewbPolicy
 from sewb_drake.diagram.profiling import TickProfiler
 from sewb_drake.model.kinematics import KinematicsEvaluator, point_gradients
+from sewb_drake.model.arm_outline import ArmOutline
 from sewb_drake.model.primitive_distances import PrimitiveDistances
 from sewb_drake.model.robot import NQ, NU, RobotLimits
 from sewb_drake.model.world_model import FAR_BELOW, WorldModel
@@ -426,7 +427,8 @@ class SewbController(LeafSystem):
                             # with drives, the arcs start from the base's velocity at the
                             # predicted state (the delays are in the prediction)
                             base_acceleration=None if self._plan is None else (
-                                float(self._plan.a_max[0]), float(self._plan.a_max[1])))
+                                float(self._plan.a_max[0]), float(self._plan.a_max[1])),
+                            arm_outline=ArmOutline.of(world) if config.escape_arm else None)
         compile_escape()
         return BrakeEscape(model, config.landing_escape_speed, config.landing_turn_max,
                            self._horizon, max(1, round(config.escape_after_s * config.rate_hz)),

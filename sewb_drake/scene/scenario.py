@@ -224,6 +224,17 @@ class ControllerConfig:
     # nominal. A pole with its shaft is read as a rigid body turning about its hands: a
     # swing's sweep, which the CBF rows (normal to the shaft) do not see coming.
     escape_steer_kinds: list[str] = dc.field(default_factory=lambda: ["pole", "shaft"])
+    # While the steering drives an arc, the base keeps to it: its (v, omega) within
+    # escape.STEER_BAND of the arc's command, and the base's CBF and ACI rows of the steered
+    # obstacles give way to the arc, which is scored against them over the horizon with
+    # the drives' accelerations (a backup maneuver). The arm's rows, the other obstacles'
+    # and the joint and reach barriers still hold. false: the arc is only the nominal's,
+    # and the rows filter it (with drives, they turned the base into the sweep: Exp 3b).
+    steer_commit: bool = True
+    # The arcs of the escape and the steering are scored with the arm's capsules carried
+    # along (model/arm_outline.py), not the deck alone: a way out of a sweep at the deck
+    # can drive the arm into a pole (Exp 3b). false: the deck alone.
+    escape_arm: bool = True
     gamma_jl: float = 0.1  # joint-limit barrier gain (Eq. jl) [1/s]
     gamma_sc: float = 0.1  # self-collision reach barrier gain (Eq. sc) [1/s]
     reach_max_m: float = 0.85  # p_max of the reach barrier [m]
