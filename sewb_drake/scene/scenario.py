@@ -28,7 +28,7 @@ from sewb_drake.scene.obstacles import (
     shaft_links,
 )
 from sewb_drake.scene.ros_driver import RosDriver, validate_ros_driver
-from sewb_drake.scene.yaml_fields import misfit
+from sewb_drake.scene.yaml_fields import misfit, not_a_document
 
 HOME_ARM_Q = [0.0, -0.785, 0.0, -2.356, 0.0, 1.571, 0.785]  # Franka "ready"
 
@@ -418,10 +418,7 @@ def load_scenario(filename: str | Path | None = None, *, overrides: str = "",
     text, which so has the last word), validated."""
     scenario = Scenario()
     if filename is not None:
-        path = Path(filename)
-        if not path.exists():
-            raise ScenarioError(f"scenario file {str(filename)!r} does not exist")
-        scenario = _load_typed(path.read_text(), str(filename), scenario)
+        scenario = _load_typed(_read_text(Path(filename)), str(filename), scenario)
     if controller is not None:
         scenario = with_controller(scenario, controller)
     if overrides.strip():
@@ -430,10 +427,33 @@ def load_scenario(filename: str | Path | None = None, *, overrides: str = "",
     return scenario
 
 
+def _read_text(path: Path) -> str:
+    """The scenario file's text; a ScenarioError (one line) for a file that is missing, a
+    folder, unreadable or not UTF-8 text."""
+    if not path.exists():
+        raise ScenarioError(f"scenario file {str(path)!r} does not exist")
+    if path.is_dir():
+        raise ScenarioError(f"{path}: a folder, expected a scenario file (YAML)")
+    try:
+        data = path.read_bytes()
+    except OSError as e:
+        raise ScenarioError(f"{path}: cannot be read ({e.strerror}), expected a readable "
+                            "scenario file") from e
+    try:
+        return data.decode("utf-8")
+    except UnicodeDecodeError as e:
+        raise ScenarioError(f"{path}: byte {e.start} is not UTF-8 text, expected a YAML "
+                            "scenario file") from e
+
+
 def _load_typed(text: str, source: str, defaults: Scenario) -> Scenario:
-    """``text`` read into a Scenario on top of ``defaults``; a field that does not fit is a
-    ScenarioError naming ``source`` (the file, or --set), the field, its value and what was
-    expected (yaml_fields.misfit), else pydrake's own message."""
+    """``text`` read into a Scenario on top of ``defaults``; text that is no YAML mapping
+    (yaml_fields.not_a_document) or a field that does not fit is a ScenarioError naming
+    ``source`` (the file, or --set), the field, its value and what was expected
+    (yaml_fields.misfit), else pydrake's own message."""
+    problem = not_a_document(text, source)
+    if problem is not None:
+        raise ScenarioError(problem)
     try:
         return yaml_load_typed(schema=Scenario, data=text, defaults=defaults)
     except (RuntimeError, ValueError, TypeError, AssertionError) as e:

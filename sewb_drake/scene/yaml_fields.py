@@ -44,6 +44,35 @@ def _tagged(loader: _Loader, suffix: str, node: yaml.Node) -> _Tagged:
 _Loader.add_multi_constructor("!", _tagged)
 
 
+def not_a_document(text: str, source: str) -> str | None:
+    """One line, ``WHERE: WHAT, expected ...``, when ``text`` is no YAML mapping: not YAML
+    (WHERE = ``source:line:column`` of the parser's mark), empty, or another kind of
+    value; None when it is a mapping (its fields are the schema's to judge)."""
+    try:
+        document = yaml.load(text, Loader=_Loader)
+    except yaml.MarkedYAMLError as e:
+        mark = e.problem_mark or e.context_mark
+        where = f"{source}:{mark.line + 1}:{mark.column + 1}" if mark else source
+        what = " ".join(str(e.problem or e.context or "").split())
+        return f"{where}: not valid YAML ({what}), expected a YAML mapping of scenario fields"
+    except yaml.YAMLError as e:  # no mark: a reader's error (a control character, say)
+        what = " ".join(str(e).split())
+        return f"{source}: not valid YAML ({what}), expected a YAML mapping of scenario fields"
+    except RecursionError:
+        return f"{source}: nested too deeply to read, expected a YAML mapping of scenario fields"
+    if document is None:
+        return f"{source}: empty, expected a YAML mapping of scenario fields (name, task, ...)"
+    if not isinstance(document, dict):
+        kind = type(document.value if isinstance(document, _Tagged) else document).__name__
+        return f"{source}: a {kind} {_short(document)}, expected a YAML mapping of scenario fields"
+    return None
+
+
+def _short(value: typing.Any, limit: int = 40) -> str:
+    text = repr(value)
+    return text if len(text) <= limit else text[:limit - 3] + "..."
+
+
 def misfit(schema: type, text: str) -> str | None:
     """``"path = value: expected ..."`` for the first field of the YAML ``text`` that does
     not fit ``schema`` (a dataclass); None when none is found (or the text is not YAML)."""
