@@ -311,16 +311,16 @@ def test_the_escape_acts_once_the_brake_has_steered_long_enough_and_counts_anew(
 
 def test_the_escape_reads_the_kinds_it_is_given():
     """By default the brake's escape reads thrown and rolled balls and the nominal's
-    steering the poles and their shafts, each pole as a rigid body: Exp 3b's poles are
-    steered by and not braked for, Exp 2's balls braked for and not steered by; with the
-    poles' kinds added the brake reads the poles and their shafts too."""
+    steering the poles, their shafts and the balls, each pole as a rigid body: Exp 3b's
+    poles are steered by and not braked for, Exp 2's balls braked for and steered by;
+    with the poles' kinds added the brake reads the poles and their shafts too."""
     root = project_root() / "diagrams"
     poles = load_scenario(root / "exp3b_two_poles.yaml")
     steering = MakeController(poles).sewb.policy.escape
     assert steering.ignored.all() and not steering.steer_ignored.any()
     assert steering.model.rigid.all()  # two tips, two shafts
     balls = MakeController(load_scenario(root / "exp2_flying_balls.yaml")).sewb.policy.escape
-    assert balls is not None and not balls.ignored.any() and balls.steer_ignored is None
+    assert balls is not None and not balls.ignored.any() and not balls.steer_ignored.any()
     assert not balls.model.rigid.any()
     unsteered = load_scenario(root / "exp3b_two_poles.yaml",
                               overrides="controller: {escape_steer_kinds: []}")
@@ -334,8 +334,11 @@ def test_the_escape_reads_the_kinds_it_is_given():
     escape = MakeController(tips).sewb.policy.escape
     kinds = [o.kind for o in tips.obstacles]
     np.testing.assert_array_equal(escape.ignored, [k != "pole" for k in kinds])
+    brake_off = load_scenario(root / "exp2_flying_balls.yaml",
+                              overrides="controller: {brake_escape: false}")
+    assert MakeController(brake_off).sewb.policy.escape.ignored.all()  # the steering's alone
     off = load_scenario(root / "exp2_flying_balls.yaml",
-                        overrides="controller: {brake_escape: false}")
+                        overrides="controller: {brake_escape: false, escape_steer_kinds: []}")
     assert MakeController(off).sewb.policy.escape is None
 
 
@@ -591,15 +594,15 @@ def test_a_committed_steering_holds_the_base_to_its_arc_through_the_pole_s_base_
 
 
 @pytest.mark.parametrize("seed, override, hit", [
-    (23, "{}", False),
-    (23, "{controller: {steer_commit: false}}", True),
+    (0, "{}", False),
+    (0, "{controller: {steer_commit: false}}", True),
     (65, "{}", False),
     (65, "{controller: {escape_arm: false}}", True)])
 def test_exp3b_on_the_realistic_robot_the_committed_steering_and_the_arm_outline(
         seed, override, hit):
-    """Exp 3b on the realistic robot (drives' limits and delays). Seed 23, a pole swung at
+    """Exp 3b on the realistic robot (drives' limits and delays). Seed 0, a pole swung at
     the base from the side: the committed steering drives out of the sweep; with the rows
-    filtering the arc instead they turn the base into it (-0.146 m when measured). Seed
+    filtering the arc instead they turn the base into it (-0.066 m when measured). Seed
     65, a swing at the deck and a stab at the arm: with the arm carried along the arcs the
     base's way out keeps the arm off the other pole; with the deck alone it drives the arm
     into the stab (-0.073 m when measured)."""
@@ -612,3 +615,39 @@ def test_exp3b_on_the_realistic_robot_the_committed_steering_and_the_arm_outline
         assert metrics["min_obstacle_distance_m"] < 0.0
     else:
         assert metrics["collisions"] == 0 and metrics["min_obstacle_distance_m"] > 0.0
+
+
+def test_a_committed_steering_keeps_the_base_rows_of_what_it_does_not_steer_from():
+    """The statics' barriers (indexed after the spheres) and an unsteered ball's stay rows
+    of the committed QP; only the steered pole's base row gives way."""
+    config = ControllerConfig(aci_base=False, aci_arm=False)
+    limits = RobotLimits.from_config(RobotConfig())
+    model = dc.replace(_rigid_model(), radius=np.array([0.04, 0.015, 0.1]),
+                       shaft_tip=np.array([-1, 0, -1], np.int64),
+                       rigid=np.array([True, True, False]))
+    escape = BrakeEscape(model, config.landing_escape_speed, config.landing_turn_max, 0.25,
+                         ignored=np.ones(3, bool),
+                         steer_ignored=np.array([False, False, True]))
+    policy = SewbPolicy(config=config, limits=limits, num_obstacles=4, escape=escape)
+    q = np.array([-0.1, 0.0, 0.0, 0.0, -0.785, 0.0, -2.356, 0.0, 1.571, 0.785])
+    p_WE = np.array([0.3, 0.0, 0.8])
+    J_u = np.zeros((6, NU))  # the EE carried by the base (heading +x): the reach row is 0.u
+    J_u[2, 1], J_u[3, 0], J_u[4, 1] = 1.0, 1.0, p_WE[0] - q[0]
+    kin = Kinematics.make(q, p_WE, J_u)
+    p, v = _swing(math.degrees(math.atan2(0.9, 1.0)) - 50.0)
+    p = np.vstack([p, [[5.0, 5.0, 0.5]]])  # the ball, far
+    v = np.vstack([v, [[0.0, 0.0, 0.0]]])
+    grad = np.zeros(NU)
+    grad[1] = 1e-3  # rows that any command near the arc meets
+    far = 1.0
+
+    def barrier(k):
+        return BaseBarrier(k, far, grad, grad, np.array([1.0, 0.0, 0.0]), p[0], v[0])
+
+    rows = {}
+    for name, obstacles in (("pole", [0]), ("all", [0, 2, 3])):
+        out = policy(Tick(kin, Barriers([barrier(k) for k in obstacles], None), np.zeros(NU),
+                          Memory(np.zeros(4), np.zeros(NU)), (p, v, p + 0.25 * v)))
+        assert out.steer_arc > 0 and out.fallback == Fallback.NONE
+        rows[name] = out.num_rows
+    assert rows["all"] == rows["pole"] + 2  # the ball's and the static's rows, not the pole's

@@ -383,11 +383,13 @@ def test_the_footprint_is_read_from_the_model():
                                                    pytest.approx(z + length / 2))
 
 
-def _drop_on_deck(landing: bool, escape: bool = False, robot: str = "ideal"):
+def _drop_on_deck(landing: bool, escape: bool = False, robot: str = "ideal",
+                  steer: bool = False):
     """The robot holds its EE; a ball drops from above onto the rear of its deck. The
     distance's normal points up, so moving the base does not change it to first order. The
     arm's rows act on the arm alone here (``arm_only``), so that only the base's own rows
-    can move the base (whole-body, the arm's row pushes the base clear of this ball too)."""
+    can move the base (whole-body, the arm's row pushes the base clear of this ball too).
+    The nominal's steering (escape.py) reads the ball only with ``steer``."""
     scenario = load_scenario(project_root() / "diagrams/exp2_flying_balls.yaml", overrides=(
         "{start: {x_range: [-1.9, -1.9], y_range: [-1.5, -1.5], yaw_range: [0.0, 0.0]}, "
         "task: {targets: [[-1.5, -1.5, 1.1]]}, static_obstacles: [], "
@@ -395,15 +397,17 @@ def _drop_on_deck(landing: bool, escape: bool = False, robot: str = "ideal"):
         "{launch_position: [-2.1, -1.5, 1.6], launch_velocity: [0.0, 0.0, 0.0], "
         "launch_time_s: 0.3, end_height_m: 0.15}}], "
         f"controller: {{base_landing: {str(landing).lower()}, arm_cbf_inputs: arm_only, "
-        f"brake_escape: {str(escape).lower()}}}, driver: !SimDriver {{robot: {robot}}}}}"))
+        f"brake_escape: {str(escape).lower()}"
+        + ("" if steer else ", escape_steer_kinds: []")
+        + f"}}, driver: !SimDriver {{robot: {robot}}}}}"))
     _, metrics = simulate(with_controller(scenario, "sewb"), duration_s=1.2)
     return metrics
 
 
 def test_a_ball_dropped_onto_the_deck_is_dodged_only_with_the_landing_barrier():
-    """... or with the brake's escape (escape.py), which looks ahead too: the CBF rows
-    alone cannot move the base out from under it. With both, the landing barrier has the
-    ball (the escape leaves it alone)."""
+    """... or with the brake's escape or the nominal's steering (escape.py), which look
+    ahead too: the CBF rows alone cannot move the base out from under it. With the barrier
+    and the escape, the landing barrier has the ball (the escape leaves it alone)."""
     without, with_ = _drop_on_deck(False), _drop_on_deck(True)
     assert without["min_base_distance_m"] < 0  # the CBF rows cannot move a base sideways
     assert with_["collisions"] == 0 and with_["min_obstacle_distance_m"] > 0
@@ -415,6 +419,10 @@ def test_a_ball_dropped_onto_the_deck_is_dodged_only_with_the_landing_barrier():
     assert escape_only["collisions"] == 0 and escape_only["min_obstacle_distance_m"] > 0
     both = _drop_on_deck(True, escape=True)
     assert both["min_obstacle_distance_m"] == with_["min_obstacle_distance_m"]
+    # the steering alone drives out from under it too (ideal only: on the realistic robot
+    # its arcs, scored without the ball's fall being a landing, start late: -0.02 m)
+    steer_only = _drop_on_deck(False, steer=True)
+    assert steer_only["collisions"] == 0 and steer_only["min_obstacle_distance_m"] > 0
 
 
 def test_a_base_that_is_no_upright_cylinder_is_refused_with_the_switch_named(tmp_path):
@@ -435,4 +443,8 @@ def test_a_base_that_is_no_upright_cylinder_is_refused_with_the_switch_named(tmp
     off = dc.replace(scenario, controller=dc.replace(scenario.controller, base_landing=False))
     with pytest.raises(ValueError, match="brake_escape"):  # the brake's escape reads it too
         MakeController(off)
-    MakeController(dc.replace(off, controller=dc.replace(off.controller, brake_escape=False)))
+    no_brake = dc.replace(off, controller=dc.replace(off.controller, brake_escape=False))
+    with pytest.raises(ValueError, match="escape_steer_kinds"):  # and the steering
+        MakeController(no_brake)
+    MakeController(dc.replace(no_brake, controller=dc.replace(no_brake.controller,
+                                                              escape_steer_kinds=[])))

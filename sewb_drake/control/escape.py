@@ -130,6 +130,7 @@ class EscapeModel:
     # the arm's capsules as spheres (model/arm_outline.py), carried along each arc it
     # scores; None: the deck alone
     arm_outline: ArmOutline | None = None
+    standing_arm: bool = False  # standing (C_0 of :meth:`standing`) with the arm too
     arcs: np.ndarray = dc.field(init=False)  # (A, 2) (v, omega) of each arc
     reach: np.ndarray = dc.field(init=False)  # (n,) each radius plus the margin [m]
     # scratch of the standing check (a box's distance gradient), not allocated per tick
@@ -175,8 +176,10 @@ class EscapeModel:
                  skip: np.ndarray) -> float:
         """C_0 alone (the base standing, the moving obstacles), as :meth:`clearances`
         returns it: one arc's work instead of eleven."""
+        arm = (self.arm_outline.spheres(kin.q) if self.standing_arm
+               and self.arm_outline is not None else _NO_ARM)
         return _arc_clearance(0.0, 0.0, *self._scene(kin, p, v, a, skip), False, self._grad,
-                              self._drive)
+                              self._drive, arm)
 
     def _scene(self, kin: Kinematics, p: np.ndarray, v: np.ndarray, a: np.ndarray,
                skip: np.ndarray) -> tuple:
@@ -232,18 +235,20 @@ def _clearances(arcs, out, x0, y0, phi0, offset, R, top, p, v, a, radius, shaft_
 @numba.njit(cache=True)
 def _arc_clearance(v_base, w_base, x0, y0, phi0, offset, R, top, p, v, a, radius, shaft_tip,
                    rigid, skip, cylinders, boxes, grown, horizon, with_statics, grad,
-                   drive=None):
+                   drive=None, arm=None):
     """C of one arc (v_base, w_base) [m]: the least distance of the deck, driven along it,
     to the obstacles (and, ``with_statics``, the statics' outlines) over the horizon.
     ``drive`` (v0, omega0, a_v, a_omega, delay): the base's drives (None: the arc at once)."""
     kind, track = _obstacle_track(p, v, a, radius, shaft_tip, rigid, skip, horizon)
+    if arm is None:
+        arm = _NO_ARM
     if drive is None:
         return _arc_clearance_on(v_base, w_base, x0, y0, phi0, offset, R, top, p, v, a,
                                  radius, shaft_tip, cylinders, boxes, grown, horizon,
-                                 with_statics, grad, kind, track, AT_ONCE, _NO_ARM)
+                                 with_statics, grad, kind, track, AT_ONCE, arm)
     return _arc_clearance_on(v_base, w_base, x0, y0, phi0, offset, R, top, p, v, a, radius,
                              shaft_tip, cylinders, boxes, grown, horizon, with_statics, grad,
-                             kind, track, drive, _NO_ARM)
+                             kind, track, drive, arm)
 
 
 @numba.njit(cache=True)
@@ -288,7 +293,7 @@ def _arc_clearance_on(v_base, w_base, x0, y0, phi0, offset, R, top, p, v, a, rad
                       track, drive, arm):
     """:func:`_arc_clearance` with the obstacles' track (:func:`_obstacle_track`) given.
     ``arm`` (m, 4): the arm's spheres in the base frame (model/arm_outline.py), carried
-    rigidly along the arc; read with the statics (the arcs scored), not for standing.
+    rigidly along the arc (none: the deck alone).
     With finite accelerations in ``drive`` the base reaches the arc's (v, omega) from
     (v0, omega0) at them, after the delay (the drives' latency and lag), its path
     integrated in DRIVE_SUBSTEPS steps per sample at each step's mid velocity."""
@@ -318,9 +323,9 @@ def _arc_clearance_on(v_base, w_base, x0, y0, phi0, offset, R, top, p, v, a, rad
         bx, by = x + offset * math.cos(phi), y + offset * math.sin(phi)
         if with_statics:
             best = min(best, _static_distance(bx, by, cylinders, boxes, grown, grad))
-            if arm.shape[0]:
-                best = min(best, _arm_distance(arm, x, y, phi, tau, i - 1, kind, track, p, v,
-                                               a, radius, shaft_tip))
+        if arm.shape[0]:
+            best = min(best, _arm_distance(arm, x, y, phi, tau, i - 1, kind, track, p, v, a,
+                                           radius, shaft_tip))
         for k in range(n):
             c = kind[k]
             if c == _NONE:
@@ -560,9 +565,15 @@ class BrakeEscape:
     steer_ignored: np.ndarray | None = None
     # the obstacles' accelerations (n, 3), written by each tick that reads them
     _a: np.ndarray = dc.field(init=False, repr=False, compare=False)
+    _skip: np.ndarray = dc.field(init=False, repr=False, compare=False)
+    steered: np.ndarray = dc.field(init=False, repr=False, compare=False)
 
     def __post_init__(self):
-        object.__setattr__(self, "_a", np.empty((len(self.model.radius), 3)))
+        n = len(self.model.radius)
+        object.__setattr__(self, "_a", np.empty((n, 3)))
+        object.__setattr__(self, "_skip", np.zeros(n, bool))
+        # (n,) bool: the obstacles the last steer() read (its own array, rewritten per call)
+        object.__setattr__(self, "steered", np.zeros(n, bool))
 
     def steer(self, tick) -> tuple[int, float, float]:
         """(arc, v, omega): the arc (index into the model's arcs; -1 none) the base's
@@ -572,17 +583,24 @@ class BrakeEscape:
         clear (a full-speed arc drove the base 1.5 m out of a sweep and the EE was not
         back before the run's end: Exp 3b, 158 attacks recovered from against 166). The
         arc is kept in ``tick.memory.steer_arc`` (index + 1; 0 none) until another is
-        SENSE_SWITCH_M better, as the brake's."""
+        SENSE_SWITCH_M better, as the brake's. A ball the landing barrier has taken (a
+        landing row this tick, or a way kept in the air) is left to it, as in
+        :meth:`bounds`; :attr:`steered` says which obstacles this tick read."""
         memory = tick.memory.steer_arc
         if self.steer_ignored is None or tick.threats is None:
             return -1, 0.0, 0.0
         p, v, pred = tick.threats
         a = accelerations(p, v, pred, self.predictor_dt, self._a)
-        stay = self.model.standing(tick.kin, p, v, a, self.steer_ignored)
+        skip = self._skip
+        np.logical_or(self.steer_ignored, tick.memory.landing_sense[:len(p)] != 0.0, out=skip)
+        for b in tick.barriers.landing:
+            skip[b.obstacle] = True
+        np.logical_not(skip, out=self.steered)
+        stay = self.model.standing(tick.kin, p, v, a, skip)
         arc = -1
         if stay < 0.0:  # most ticks are clear standing: the arcs are scored only then
             clearance = np.empty(len(self.model.arcs))
-            self.model.clearances(tick.kin, p, v, a, self.steer_ignored, clearance)
+            self.model.clearances(tick.kin, p, v, a, skip, clearance)
             arc = choose_arc(stay, clearance, int(memory[0]) - 1)
         memory[0] = arc + 1
         if arc < 0:
@@ -591,7 +609,7 @@ class BrakeEscape:
         if clearance[arc] > STEER_CLEAR_M:  # the same path slower, if it is clear too
             slower = np.outer(STEER_FRACTIONS, self.model.arcs[arc])
             out = np.empty(len(slower))
-            self.model.clearances_of(slower, tick.kin, p, v, a, self.steer_ignored, out)
+            self.model.clearances_of(slower, tick.kin, p, v, a, skip, out)
             for i in range(len(slower)):
                 if out[i] >= STEER_CLEAR_M:
                     return arc, float(slower[i, 0]), float(slower[i, 1])

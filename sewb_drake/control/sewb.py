@@ -263,11 +263,12 @@ class SewbPolicy:
         (the drives' reach: where the arc's command is out of it, the bound nearest it),
         and the base's barriers of the steered obstacles left out (the arc was scored
         against them). The bounds are put back after the solve."""
-        steered = ~self.escape.steer_ignored
+        steered = self.escape.steered  # per sphere, this tick's; the statics (after them) not
+        n = len(steered)
         bars = tick.barriers
         tick = dc.replace(tick, barriers=dc.replace(
-            bars, base=[b for b in bars.base if not steered[b.obstacle]],
-            closest=[b for b in bars.closest if not steered[b.obstacle]]))
+            bars, base=[b for b in bars.base if b.obstacle >= n or not steered[b.obstacle]],
+            closest=[b for b in bars.closest if b.obstacle >= n or not steered[b.obstacle]]))
         p = self.problem
         saved = (p.lb[:2].copy(), p.ub[:2].copy(), self._soft_ub[:2].copy())
         for i, (target, band) in enumerate(((v_arc, STEER_BAND[0]), (w_arc, STEER_BAND[1]))):

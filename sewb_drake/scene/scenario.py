@@ -219,11 +219,14 @@ class ControllerConfig:
     # predictor's constant-acceleration model follows; a hand-held pole's is a guess.
     escape_kinds: list[str] = dc.field(default_factory=lambda: ["airborne", "ground"])
     # The nominal's steering (escape.py, not in the paper): while an obstacle of these
-    # kinds would hit the base where it stands within escape_horizon_s, the nominal's
-    # (v, omega) is the arc that keeps the deck clearest, and the QP filters it as any
-    # nominal. A pole with its shaft is read as a rigid body turning about its hands: a
-    # swing's sweep, which the CBF rows (normal to the shaft) do not see coming.
-    escape_steer_kinds: list[str] = dc.field(default_factory=lambda: ["pole", "shaft"])
+    # kinds would hit the robot where it stands within escape_horizon_s (the deck, and
+    # with escape_arm the arm as it is), the nominal's (v, omega) is the arc that keeps
+    # the robot clearest. A pole with its shaft is read as a rigid body turning about its
+    # hands: a swing's sweep, which the CBF rows (normal to the shaft) do not see coming.
+    # The balls are in since the arm is: on the realistic robot Exp 1's air ball hit the
+    # arm in 3 of 50 runs while the base turned on the spot, and 0 with the steering.
+    escape_steer_kinds: list[str] = dc.field(
+        default_factory=lambda: ["pole", "shaft", "airborne", "ground"])
     # While the steering drives an arc, the base keeps to it: its (v, omega) within
     # escape.STEER_BAND of the arc's command, and the base's CBF and ACI rows of the steered
     # obstacles give way to the arc, which is scored against them over the horizon with
@@ -231,9 +234,10 @@ class ControllerConfig:
     # and the joint and reach barriers still hold. false: the arc is only the nominal's,
     # and the rows filter it (with drives, they turned the base into the sweep: Exp 3b).
     steer_commit: bool = True
-    # The arcs of the escape and the steering are scored with the arm's capsules carried
-    # along (model/arm_outline.py), not the deck alone: a way out of a sweep at the deck
-    # can drive the arm into a pole (Exp 3b). false: the deck alone.
+    # The escape's and the steering's look ahead (the arcs, and standing) carries the
+    # arm's capsules along with the deck (model/arm_outline.py): a way out of a sweep at
+    # the deck can drive the arm into a pole (Exp 3b), and a ball at the arm is no threat
+    # to the deck alone (Exp 1). false: the deck alone.
     escape_arm: bool = True
     gamma_jl: float = 0.1  # joint-limit barrier gain (Eq. jl) [1/s]
     gamma_sc: float = 0.1  # self-collision reach barrier gain (Eq. sc) [1/s]
