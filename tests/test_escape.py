@@ -10,6 +10,7 @@ import pytest
 from sewb_drake.control.constraints import Memory, Tick
 from sewb_drake.control.escape import (
     ARC_TURNS,
+    AT_ONCE,
     STEER_CLEAR_M,
     STEER_FRACTIONS,
     BrakeEscape,
@@ -651,3 +652,42 @@ def test_a_committed_steering_keeps_the_base_rows_of_what_it_does_not_steer_from
         assert out.steer_arc > 0 and out.fallback == Fallback.NONE
         rows[name] = out.num_rows
     assert rows["all"] == rows["pole"] + 2  # the ball's and the static's rows, not the pole's
+
+
+def test_standing_skips_the_look_ahead_only_when_nothing_can_come_near(robot_world):
+    """The bound that spares most ticks the standing check (escape._none_near) is never
+    wrong: on random balls and rigid poles around the robot, wherever it says none comes
+    near, the full look ahead (deck and arm) finds standing clear."""
+    from sewb_drake.control.escape import _arc_clearance, _none_near
+    from sewb_drake.model.arm_outline import ArmOutline
+
+    outline = ArmOutline(robot_world)
+    rng = np.random.default_rng(11)
+    skipped = checked = 0
+    for _ in range(400):
+        q = np.concatenate([rng.uniform(-1, 1, 2), rng.uniform(-np.pi, np.pi, 1),
+                            [0.0, -0.785, 0.0, -2.356, 0.0, 1.571, 0.785]])
+        kin = Kinematics.make(q, np.zeros(3), np.zeros((6, NU)))
+        ball = np.concatenate([q[:2] + rng.uniform(-6, 6, 2), rng.uniform(0.1, 1.5, 1)])
+        hands = np.concatenate([q[:2] + rng.uniform(-6, 6, 2), [1.0]])
+        tip = hands + rng.normal(0, 1, 3) * [1, 1, 0.2]
+        p = np.array([ball, tip, hands])
+        v = rng.normal(0, 1.0, (3, 3))
+        a = rng.normal(0, 1.0, (3, 3))
+        model = EscapeModel(DECK, NO_STATICS, np.array([0.1, 0.04, 0.015]),
+                            np.array([-1, -1, 1], np.int64), v_max=1.5, omega_max=2.0,
+                            margin_m=MARGIN, horizon_s=1.0, rigid=np.array([False, True, True]),
+                            arm_outline=outline, standing_arm=True)
+        arm = outline.spheres(q)
+        skip = np.zeros(3, bool)
+        full = _arc_clearance(0.0, 0.0, *model._scene(kin, p, v, a, skip), False, np.zeros(2),
+                              AT_ONCE.copy(), arm)
+        near = not _none_near(p, v, a, skip, model.reach, model.shaft_tip, q[0], q[1],
+                              DECK.offset_m + DECK.radius_m, arm, 1.0)
+        checked += near
+        if not near:
+            skipped += 1
+            assert full > 0.0 and model.standing(kin, p, v, a, skip) == math.inf
+        else:
+            assert model.standing(kin, p, v, a, skip) == full
+    assert skipped > 50 and checked > 50  # both ways taken

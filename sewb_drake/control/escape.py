@@ -175,11 +175,17 @@ class EscapeModel:
     def standing(self, kin: Kinematics, p: np.ndarray, v: np.ndarray, a: np.ndarray,
                  skip: np.ndarray) -> float:
         """C_0 alone (the base standing, the moving obstacles), as :meth:`clearances`
-        returns it: one arc's work instead of eleven."""
+        returns it: one arc's work instead of eleven; inf without that work when no
+        obstacle can come within its reach of the robot's floor plan over the horizon
+        (:func:`_none_near`: most ticks)."""
         arm = (self.arm_outline.spheres(kin.q) if self.standing_arm
                and self.arm_outline is not None else _NO_ARM)
-        return _arc_clearance(0.0, 0.0, *self._scene(kin, p, v, a, skip), False, self._grad,
-                              self._drive, arm)
+        scene = self._scene(kin, p, v, a, skip)
+        fp = self.footprint
+        if _none_near(p, v, a, skip, self.reach, self.shaft_tip, float(kin.p_axle[0]),
+                      float(kin.p_axle[1]), fp.offset_m + fp.radius_m, arm, self.horizon_s):
+            return math.inf
+        return _arc_clearance(0.0, 0.0, *scene, False, self._grad, self._drive, arm)
 
     def _scene(self, kin: Kinematics, p: np.ndarray, v: np.ndarray, a: np.ndarray,
                skip: np.ndarray) -> tuple:
@@ -356,6 +362,37 @@ def _arc_clearance_on(v_base, w_base, x0, y0, phi0, offset, R, top, p, v, a, rad
 
 
 _NO_ARM = np.zeros((0, 4))  # no arm spheres: the deck alone
+
+
+@numba.njit(cache=True)
+def _none_near(p, v, a, skip, reach, shaft_tip, x0, y0, deck_extent, arm, horizon):
+    """True when no obstacle read (not ``skip``, in the scene) can come within its
+    ``reach`` (radius + margin) of the robot standing over ``horizon``, on the floor plan:
+    its horizontal distance now to the axle (a shaft: its segment's, tip to marker) less
+    the most it travels, |v| T + |a| T^2 / 2 (a shaft: the faster end's), is beyond the
+    robot's extent about the axle (the deck's, ``deck_extent``, or the arm spheres' (B
+    frame), the larger). A bound: False says only that the clearance has to be worked
+    out."""
+    extent = deck_extent
+    for j in range(arm.shape[0]):
+        extent = max(extent, math.hypot(arm[j, 0], arm[j, 1]) + arm[j, 3])
+    T = horizon
+    for k in range(p.shape[0]):
+        if skip[k] or not p[k, 2] > PARKED_BELOW_M:  # not read, parked or not finite
+            continue
+        travel = math.hypot(v[k, 0], v[k, 1]) * T + 0.5 * math.hypot(a[k, 0], a[k, 1]) * T * T
+        tip = shaft_tip[k]
+        if tip < 0:
+            gap = math.hypot(p[k, 0] - x0, p[k, 1] - y0)
+        else:
+            travel = max(travel, math.hypot(v[tip, 0], v[tip, 1]) * T
+                         + 0.5 * math.hypot(a[tip, 0], a[tip, 1]) * T * T)
+            ex, ey = p[k, 0] - p[tip, 0], p[k, 1] - p[tip, 1]
+            f = _nearest_fraction(x0, y0, p[tip, 0], p[tip, 1], ex, ey)
+            gap = math.hypot(p[tip, 0] + f * ex - x0, p[tip, 1] + f * ey - y0)
+        if not gap - travel - reach[k] > extent:  # near (or a velocity not finite)
+            return False
+    return True
 
 
 @numba.njit(cache=True)
@@ -660,6 +697,8 @@ def compile_escape() -> None:
                    np.zeros((1, 3)),
                    np.zeros((1, 6)), 0.3, 1.0, True, np.zeros(2), AT_ONCE.copy())
     _accelerations(z, z, z, 0.25, np.zeros((1, 3)))
+    _none_near(z, z, z, np.zeros(1, bool), np.ones(1), np.full(1, -1, np.int64), 0.0, 0.0,
+               0.45, np.zeros((1, 4)), 1.0)
     _clearances(np.ones((1, 2)), np.zeros(1), 0.0, 0.0, 0.0, 0.1, 0.3, 0.4, z, z, z,
                 np.ones(1), np.full(1, -1, np.int64), np.zeros(1, bool), np.zeros(1, bool),
                 np.zeros((1, 3)),
