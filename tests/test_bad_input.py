@@ -136,3 +136,54 @@ def test_the_cli_exits_2_with_one_line_and_no_traceback(tmp_path, capsys):
         err = capsys.readouterr().err
         assert err.startswith("sewb: error: ") and err.count("\n") == 1, err
         assert "Traceback" not in err
+
+
+def _run_folder(folder: Path) -> Path:
+    """A run folder as tests/test_plots.py makes it: Exp 1's scenario, a made-up log."""
+    import csv as csv_module
+
+    from test_plots import EXP1, _synthetic_rows
+
+    from sewb_drake.scene.scenario import dump_scenario
+    from sewb_drake.sim.monitor import RunMonitor
+
+    folder.mkdir(parents=True, exist_ok=True)
+    (folder / "scenario.yaml").write_text(dump_scenario(load_scenario(EXP1)))
+    columns = RunMonitor.columns(2)
+    with open(folder / "log.csv", "w", newline="") as f:
+        w = csv_module.writer(f)
+        w.writerow(columns)
+        w.writerows([f"{x:.6g}" for x in row] for row in _synthetic_rows(columns))
+    (folder / "metrics.json").write_text('{"threats": []}')
+    return folder
+
+
+@_fuzz(60)
+@given(st.sampled_from(["log.csv", "metrics.json", "scenario.yaml"]),
+       st.sampled_from(["truncate", "insert", "bytes"]), st.data())
+def test_a_mangled_run_folder_is_plotted_or_refused_with_one_line(name, how, data):
+    """``sewb plot`` and ``sewb oracle`` on a run folder one of whose files is cut off, has
+    bytes put in, or is random bytes: exit 0, or 2 with one line on stderr."""
+    import contextlib
+    import io
+
+    with tempfile.TemporaryDirectory() as tmp:
+        folder = _run_folder(Path(tmp) / "run")
+        path = folder / name
+        text = path.read_bytes()
+        if how == "truncate":
+            text = text[:data.draw(st.integers(0, len(text)))]
+        elif how == "insert":
+            at = data.draw(st.integers(0, len(text)))
+            text = text[:at] + data.draw(st.binary(min_size=1, max_size=12)) + text[at:]
+        else:
+            text = data.draw(st.binary(max_size=200))
+        path.write_bytes(text)
+        for command in ("plot", "oracle"):
+            err = io.StringIO()
+            with contextlib.redirect_stderr(err):
+                code = main([command, str(folder)])
+            assert code in (0, 2), (command, code, err.getvalue())
+            if code == 2:
+                lines = [x for x in err.getvalue().splitlines() if x.startswith("sewb")]
+                assert len(lines) == 1 and "Traceback" not in err.getvalue(), err.getvalue()

@@ -51,8 +51,14 @@ def read_log(path: Path) -> Log:
     path = Path(path)
     if not path.is_file():
         raise SewbError(f"{path} does not exist: expected a run's log.csv")
-    with open(path, newline="") as f:
-        table = list(csv.reader(f))
+    try:
+        with open(path, newline="", encoding="utf-8") as f:
+            table = list(csv.reader(f))
+    except UnicodeDecodeError as e:
+        raise SewbError(f"{path}: byte {e.start} is not UTF-8 text, expected a run's "
+                        "log.csv") from e
+    except (OSError, csv.Error) as e:
+        raise SewbError(f"{path}: cannot be read ({e}), expected a run's log.csv") from e
     if not table:
         raise SewbError(f"{path} is empty: expected a header row")
     header, rows = table[0], table[1:]

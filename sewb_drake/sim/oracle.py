@@ -115,8 +115,13 @@ class _Log:
         if not path.is_file():
             raise RunFolderError(f"{path}: no such file; expected the run's log.csv (what "
                                  "`sewb run` writes)")
-        with open(path) as f:
-            header = f.readline().strip().split(",")
+        try:
+            with open(path, encoding="utf-8") as f:
+                header = f.readline().strip().split(",")
+                f.read()  # the rest is text too (np.loadtxt below would raise otherwise)
+        except UnicodeDecodeError as e:
+            raise RunFolderError(f"{path}: byte {e.start} is not UTF-8 text; expected the "
+                                 "run's log.csv") from e
         need = (["t"] + [f"q{i}" for i in range(NQ)] + [f"u{i}" for i in range(NU)]
                 + [f"obs{k}_{c}" for k in range(num_spheres) for c in "xyz"])
         missing = [c for c in need if c not in header]
@@ -128,7 +133,8 @@ class _Log:
         try:
             data = np.loadtxt(path, delimiter=",", skiprows=1, ndmin=2)
         except ValueError as e:
-            raise RunFolderError(f"{path}: {e}; expected rows of {len(header)} numbers") from e
+            what = " ".join(str(e).split())
+            raise RunFolderError(f"{path}: {what}; expected rows of {len(header)} numbers") from e
         if data.shape[0] < 2 or data.shape[1] != len(header):
             raise RunFolderError(f"{path}: {data.shape[0]} row(s) of {data.shape[1]} values; "
                                  f"expected at least 2 rows of {len(header)} numbers")
