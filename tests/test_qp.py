@@ -211,6 +211,23 @@ def test_daqp_c_path_off_with_another_daqp_version(monkeypatch, caplog):
         DaqpSolver(9, 20, direct=True)
 
 
+def test_daqp_c_path_off_when_its_layout_is_wrong(monkeypatch, caplog):
+    """A layout that does not fit the library (here the upper and the lower bounds' pointers
+    swapped: the same sizes, so nothing is read out of bounds) fails the check against
+    daqp.Model on its small problem: no C path, a warning naming both versions and the
+    failed check, and the solver answers through daqp.Model."""
+    monkeypatch.setattr(daqp_c, "_CHECKED", [])
+    monkeypatch.setattr(daqp_c, "_PROBLEM_POINTERS", ("H", "f", "A", "bl", "bu", "sense"))
+    with caplog.at_level("WARNING", logger="sewb_drake.control.daqp_c"):
+        assert not daqp_c.available()
+    assert daqp_c.installed_version() in caplog.text and daqp_c.LAYOUT_VERSION in caplog.text
+    assert "layout check failed" in caplog.text
+    solver = DaqpSolver(9, 20)
+    assert not solver._direct
+    p, _ = _random_feasible(np.random.default_rng(6))
+    assert p.violation(solver.solve(p)) <= 1e-9
+
+
 def test_daqp_call_benchmark_prints_both_paths():
     out = subprocess.run([sys.executable, str(PYPROJECT.parent / "benchmarks" / "daqp_call.py"),
                           "--problems", "5", "--repeats", "1"],

@@ -53,6 +53,10 @@ LAYOUT_VERSION = "0.11.0"
 UPDATE_H, UPDATE_A, UPDATE_F, UPDATE_BOUNDS, UPDATE_SENSE = 1, 2, 4, 8, 16
 
 _PROBLEM_BYTES, _RESULT_BYTES, _WORKSPACE_BYTES = 256, 128, 2048
+# DAQPProblem's pointer fields from byte 16 on, in their order (the layout above), by the
+# Workspace arrays they point to; the layout check (_layout_holds) is what catches a
+# wrong one (tests/test_qp.py swaps two)
+_PROBLEM_POINTERS = ("H", "f", "A", "bu", "bl", "sense")
 
 
 def installed_version() -> str:
@@ -119,8 +123,7 @@ class Workspace:
         self.result = np.zeros(_RESULT_BYTES // 8, np.int64)
         ints = self.problem.view(np.int32)
         ints[0], ints[1], ints[2] = n, n + m, n
-        self.problem[2:8] = [a.ctypes.data for a in (self.H, self.f, self.A, self.bu,
-                                                     self.bl, self.sense)]
+        self.problem[2:8] = [getattr(self, name).ctypes.data for name in _PROBLEM_POINTERS]
         self.result[0], self.result[1] = self.x.ctypes.data, self.lam.ctypes.data
         self.is_set_up = False
         self._finalizer: weakref.finalize | None = None  # frees DAQP's memory once set up
