@@ -620,16 +620,19 @@ class BrakeEscape:
         clear (a full-speed arc drove the base 1.5 m out of a sweep and the EE was not
         back before the run's end: Exp 3b, 158 attacks recovered from against 166). The
         arc is kept in ``tick.memory.steer_arc`` (index + 1; 0 none) until another is
-        SENSE_SWITCH_M better, as the brake's. A ball the landing barrier has taken (a
-        landing row this tick, or a way kept in the air) is left to it, as in
-        :meth:`bounds`; :attr:`steered` says which obstacles this tick read."""
+        SENSE_SWITCH_M better, as the brake's. A ball with a landing row this tick is
+        left to the landing barrier; not one whose way the barrier only keeps in the air
+        (as :meth:`bounds` does): a ball that flies level at the arm keeps a way from one
+        tick whose noisy estimate brought it down, for as long as it flies (Exp 1's air
+        ball, on the realistic robot: hit in 3 runs of 50 with it skipped, 0 steered).
+        :attr:`steered` says which obstacles this tick read."""
         memory = tick.memory.steer_arc
         if self.steer_ignored is None or tick.threats is None:
             return -1, 0.0, 0.0
         p, v, pred = tick.threats
         a = accelerations(p, v, pred, self.predictor_dt, self._a)
         skip = self._skip
-        np.logical_or(self.steer_ignored, tick.memory.landing_sense[:len(p)] != 0.0, out=skip)
+        skip[:] = self.steer_ignored
         for b in tick.barriers.landing:
             skip[b.obstacle] = True
         np.logical_not(skip, out=self.steered)
