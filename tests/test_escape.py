@@ -691,3 +691,22 @@ def test_standing_skips_the_look_ahead_only_when_nothing_can_come_near(robot_wor
         else:
             assert model.standing(kin, p, v, a, skip) == full
     assert skipped > 50 and checked > 50  # both ways taken
+
+
+def test_the_steering_leaves_a_ball_to_the_landing_barrier_only_while_it_has_a_row():
+    """A ball coming at the deck: with a landing row this tick the steering leaves it to
+    the barrier (not steered from); with only a way kept in the air from an earlier tick
+    (landing_sense set, no row: a level ball whose estimate once dipped) it steers."""
+    config = ControllerConfig(aci_base=False, aci_arm=False)
+    model = _model()
+    escape = BrakeEscape(model, config.landing_escape_speed, config.landing_turn_max, 0.25,
+                         ignored=np.ones(1, bool), steer_ignored=np.zeros(1, bool))
+    kin = _kin(0.0, 0.0, 0.0)
+    p, v = np.array([[1.2, 0.0, 0.3]]), np.array([[-2.0, 0.0, 0.0]])  # at the deck, 2 m/s
+    row = LandingBarrier(obstacle=0, H=0.2, h_L=0.1, tau_P=0.3, grad=np.zeros(NU),
+                         p_P=np.zeros(2))
+    for landing, sense, steered in (([row], 0.0, False), ([], 1.0, True), ([], 0.0, True)):
+        memory = Memory(np.zeros(1), np.zeros(NU), landing_sense=np.array([sense]))
+        bars = Barriers([], None, landing=landing)
+        arc, _, _ = escape.steer(Tick(kin, bars, np.zeros(NU), memory, (p, v, p + 0.25 * v)))
+        assert (arc >= 0) == steered and bool(escape.steered[0]) == steered
