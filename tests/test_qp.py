@@ -515,6 +515,31 @@ def test_policy_falls_back_when_the_full_qp_is_infeasible(kin_eval):
     assert policy.last_failure is not None
 
 
+def test_the_paper_s_stop_where_the_qp_has_no_solution(kin_eval):
+    """``fallback: stop`` (the paper preset's): the same infeasible tick as above stops at
+    once, zero velocity, without the soft brake; a feasible tick is solved as ever."""
+    kin = kin_eval(_q_home())
+    policy = SewbPolicy(config=dc.replace(CONFIG, fallback="stop"), limits=LIMITS,
+                        num_obstacles=1)
+    grad = np.zeros(NU)
+    grad[0] = -1.0
+    u_d = np.zeros(NU)
+    u_d[0] = 1.0
+
+    def tick(h):
+        base = BaseBarrier(obstacle=0, h=h, grad=grad, grad_predicted=grad.copy(),
+                           nhat_W=np.array([-1.0, 0.0, 0.0]), p_WO=np.array([0.5, 0.0, 0.2]),
+                           v_obstacle=np.zeros(3))
+        return Tick(kin=kin, barriers=Barriers([base], None), u_d=u_d,
+                    memory=Memory(np.zeros(1), np.zeros(NU)))
+
+    out = policy(tick(-2.0))
+    assert out.fallback == Fallback.STOP and not out.u.any()
+    clear = policy(tick(5.0))  # -u_0 >= -10: the nominal holds
+    assert clear.fallback == Fallback.NONE
+    np.testing.assert_allclose(clear.u[0], 1.0, atol=1e-6)
+
+
 def test_policy_keeps_a_failed_solve_without_its_frames(kin_eval):
     """Two CBF rows each within reach and not together (u_0 >= 1 and u_0 <= -1): the
     solves fail, and the failure is kept for diagnosis without the frames that raised it.

@@ -16,6 +16,7 @@ from sewb_drake.scene.scenario import (
     draw_start_pose,
     dump_scenario,
     load_scenario,
+    preset_of,
     with_controller,
 )
 
@@ -216,6 +217,16 @@ def test_with_controller_presets():
             assert getattr(t.controller, key) == value
     cbf = with_controller(s, "cbf")
     assert not cbf.controller.aci_base and not cbf.controller.aci_arm
+    assert cbf.nominal == s.nominal  # a preset without nominal fields keeps the scenario's
+    paper = with_controller(s, "paper")  # the paper as printed: hard ACI, T = d - h, a stop
+    c = paper.controller
+    assert (c.aci_soft_weight, c.aci_gain_base, c.aci_gain_arm, c.fallback) == (0, 1, 1, "stop")
+    assert (c.arm_cbf_inputs, c.arm_aci_inputs, c.base_aci_point) == ("arm_only", "arm_only",
+                                                                      "witness")
+    assert not (c.time_varying or c.base_landing or c.brake_escape or c.escape_steer_kinds
+                or c.brake_urgency or c.plan_drives or c.side_lock or c.safety_margin_m)
+    assert paper.nominal.posture_gain == 0.0 and s.nominal.posture_gain > 0.0
+    assert preset_of(c) == "paper" and preset_of(s.controller) == "sewb"
     assert s.controller.aci_base  # the original is not modified
     with pytest.raises(ScenarioError, match="foo"):
         with_controller(s, "foo")

@@ -99,6 +99,11 @@ class SewbPolicy:
         # the arm's first, then both) and a plug-in's shaped reference (control.methods)
         self._base_directional, self._arm_directional = directional_families(config)
         self._soft_families = self._base_directional + self._arm_directional
+        # the QPs tried in turn: the full one, then (fallback "cascade") without the arm's
+        # ACI row, then without any directional row
+        self._attempts = ((Fallback.NONE, ()),) + (() if config.fallback == "stop" else (
+            (Fallback.NO_ARM_ACI, self._arm_directional),
+            (Fallback.CBF_ONLY, self._soft_families)))
         shapers = [p.shape_reference for p in plugins_of(config) if p.shape_reference]
         if len(shapers) > 1:
             raise ValueError(f"controller: {len(shapers)} plug-ins shape the reference: "
@@ -302,9 +307,7 @@ class SewbPolicy:
             self._keep_failure(NoSolutionFound("bounds", f"row {row} ({family}) out of reach"),
                                p)
         else:
-            for fallback, skip in ((Fallback.NONE, ()),
-                                   (Fallback.NO_ARM_ACI, self._arm_directional),
-                                   (Fallback.CBF_ONLY, self._soft_families)):
+            for fallback, skip in self._attempts:
                 if skip and not any(b.family in skip and len(b.h) for b in blocks):
                     continue  # nothing to drop: the same QP again would fail again
                 if skip:
@@ -318,6 +321,9 @@ class SewbPolicy:
                 tick.memory.brake_ticks[0] = 0.0
                 return Outcome(x[:NU], fallback, self._solver.last_status,
                                self._active(p, x, margin), self._num_used, slack)
+        if self.config.fallback == "stop":  # no fallback: zero velocity, counted as a stop
+            return Outcome(np.zeros(NU), Fallback.STOP, status or "no solution", {},
+                           self._num_used)
         # The soft brake: the rows built last (the full QP's, or the CBF-only fallback's)
         # but the directional ones, in their order, with no slack columns of the primary
         # QP: the problem the build without the directional families gives, without that

@@ -249,6 +249,10 @@ class ControllerConfig:
     # signed-distance query: any shape, slower).
     distance_backend: str = "analytic"
     solver: str = "daqp"  # "daqp", "clarabel" or "osqp"
+    # What a tick does when the primary QP has no solution: "cascade" (sewb.py: drop the
+    # arm's ACI row, then every ACI row, then the least-violation soft brake) or "stop"
+    # (zero velocity at once, counted: the paper gives no fallback; preset "paper")
+    fallback: str = "cascade"
 
 
 @dc.dataclass
@@ -398,6 +402,20 @@ CONTROLLER_PRESETS: dict[str, dict[str, typing.Any]] = {
     "sewb": dict(aci_base=True, aci_arm=True),  # CBF + ACI(b, m)
     # the same with the paper's witness-point base ACI (docs/how-it-works.md)
     "sewb_paper": dict(aci_base=True, aci_arm=True, base_aci_point="witness"),
+    # The paper's formulation as printed (docs/how-it-works.md, "The paper preset"): CBF
+    # rows on each part's own inputs without the time-varying term, hard ACI rows with
+    # T = d - h and l* at the witness point of the base's own distance, no margin on h_b,
+    # nothing this project added (side lock, the arm's continuity term, the landing
+    # barrier, the escape and the steering, the urgency weights, planning within the
+    # drives), and a stop where the QP has no solution; the nominal without its posture
+    # term (NOMINAL_PRESETS)
+    "paper": dict(aci_base=True, aci_arm=True, base_aci_point="witness",
+                  base_aci_distance="base", aci_gain_base=1.0, aci_gain_arm=1.0,
+                  aci_soft_weight=0.0, side_lock=False, continuity_kappa=0.0,
+                  arm_cbf_inputs="arm_only", arm_aci_inputs="arm_only", time_varying=False,
+                  safety_margin_m=0.0, base_landing=False, brake_escape=False,
+                  escape_steer_kinds=[], brake_urgency=False, plan_drives=False,
+                  fallback="stop"),
     "cbf": dict(aci_base=False, aci_arm=False),  # CBF rows only
     "cbf_aci_b": dict(aci_base=True, aci_arm=False),  # ACI on the base only
     # Gonçalves et al.: a fixed-direction circulation row beside each CBF row
@@ -408,6 +426,13 @@ CONTROLLER_PRESETS: dict[str, dict[str, typing.Any]] = {
     "neo": dict(method="neo", aci_base=False, aci_arm=False),
     # receding horizon over the linearized kinematics, distance rows along the horizon
     "mpc": dict(method="mpc", aci_base=False, aci_arm=False),
+}
+
+
+# A preset's nominal fields, where it has any (the others keep the scenario's)
+NOMINAL_PRESETS: dict[str, dict[str, typing.Any]] = {
+    # the paper's QP_v: H and g (manipulability, the base's heading), no posture term
+    "paper": dict(posture_gain=0.0, posture_arm_weight=1.0),
 }
 
 
@@ -471,7 +496,8 @@ def with_controller(scenario: Scenario, name: str) -> Scenario:
             f"controller {name!r} is unknown: expected one of {sorted(CONTROLLER_PRESETS)}"
         )
     controller = dc.replace(scenario.controller, **CONTROLLER_PRESETS[name])
-    return dc.replace(scenario, controller=controller)
+    nominal = dc.replace(scenario.nominal, **NOMINAL_PRESETS.get(name, {}))
+    return dc.replace(scenario, controller=controller, nominal=nominal)
 
 
 def preset_of(controller: ControllerConfig) -> str | None:
@@ -610,6 +636,8 @@ def validate_scenario(s: Scenario) -> None:
     _check(c.l_star in ("closed_form", "sampling"), "controller.l_star", c.l_star,
            "'closed_form' or 'sampling'")
     _check(c.l_star_samples >= 2, "controller.l_star_samples", c.l_star_samples, ">= 2")
+    _check(c.fallback in ("cascade", "stop"), "controller.fallback", c.fallback,
+           "'cascade' or 'stop'")
     _check(c.base_aci_point in ("witness", "lookahead"), "controller.base_aci_point",
            c.base_aci_point, "'witness' or 'lookahead'")
     _check(c.base_aci_distance in ("base", "closest_part"), "controller.base_aci_distance",
