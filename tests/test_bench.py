@@ -228,3 +228,24 @@ def test_progress_is_ten_lines_in_a_log_and_one_bar_on_a_terminal():
         4, 8, 12, 15, 19, 23, 26, 30, 34, 37]
     assert terminal.getvalue().count("\r") == 37 and terminal.getvalue().endswith("\n")
     assert terminal.getvalue().count("\n") == 1
+
+
+def test_sewb_ablate_runs_every_step_in_one_bench(tmp_path, capsys):
+    """``sewb ablate``: one bench over the ablation's steps (the paper, then each addition
+    stacked), a table row per step, results for each trial and the plot against the step."""
+    from sewb_drake.app.cli import main
+    from sewb_drake.scene.scenario import ablation_steps, project_root
+
+    out = tmp_path / "ablate"
+    code = main(["ablate", str(project_root() / "diagrams" / "static_stall.yaml"),
+                 "--trials", "1", "--jobs", "2", "--out", str(out),
+                 "--set", "time_limit_s: 0.3"])
+    assert code == 0
+    table = (out / "table.md").read_text()
+    for step in ablation_steps():
+        assert f"| {step} |" in table
+    with open(out / "results.csv") as f:
+        rows = list(csv.DictReader(f))
+    assert [r["controller"] for r in rows] == ablation_steps()
+    assert (out / "ablation.png").stat().st_size > 10_000
+    assert main(["ablate", "--trials", "0"]) == 2

@@ -366,3 +366,21 @@ def test_back_and_forth_positions_and_velocities_follow_its_segment():
     np.testing.assert_allclose(m.position_at(0.5), [0.0, 0.5, 1.0])
     np.testing.assert_allclose(m.velocity_at(5.0), [0.0, -1.0, 0.0])
     assert m == BackAndForth(a=[0.0, 0.0, 1.0], b=[0.0, 4.0, 1.0], speed=1.0)
+
+
+def test_the_ablation_stacks_every_addition_from_the_paper_to_sewb():
+    """The ablation's steps: the paper preset, then each addition on top of the ones
+    before it, in order; the last step is sewb itself (its controller and its nominal),
+    and every step differs from the one before."""
+    from sewb_drake.scene.scenario import ADDITIONS, ablation_steps
+
+    steps = ablation_steps()
+    assert steps[0] == "paper" and len(steps) == len(ADDITIONS) + 1
+    s = load_scenario(STALL)
+    configs = [with_controller(s, step) for step in steps]
+    sewb = with_controller(s, "sewb")
+    assert configs[-1].controller == sewb.controller and configs[-1].nominal == sewb.nominal
+    for before, after in zip(configs, configs[1:]):
+        assert (before.controller, before.nominal) != (after.controller, after.nominal)
+    with pytest.raises(ScenarioError, match="ablation step"):
+        with_controller(s, "paper+nothing")

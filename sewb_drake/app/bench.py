@@ -33,7 +33,7 @@ from pathlib import Path
 import numpy as np
 
 from sewb_drake.app.cells import finite_number
-from sewb_drake.scene.scenario import CONTROLLER_PRESETS, load_scenario
+from sewb_drake.scene.scenario import CONTROLLER_PRESETS, is_controller, load_scenario
 
 log = logging.getLogger("sewb")
 
@@ -255,8 +255,9 @@ def bench(scenario: str, controllers: Iterable[str], trials: int, seed: int, job
     the interrupt is raised again."""
     controllers = list(controllers)
     for c in controllers:
-        if c not in CONTROLLER_PRESETS:
-            raise ValueError(f"controller {c!r}: expected one of {sorted(CONTROLLER_PRESETS)}")
+        if not is_controller(c):
+            raise ValueError(f"controller {c!r}: expected one of {sorted(CONTROLLER_PRESETS)} "
+                             "or an ablation step")
     load_scenario(scenario, overrides=overrides)  # fail early, before any process starts
     out.mkdir(parents=True, exist_ok=True)
     work = [Trial(str(scenario), overrides, c, k, seed + k, str(out / "runs" / c / f"trial{k}"))

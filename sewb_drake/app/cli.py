@@ -34,6 +34,7 @@ from sewb_drake.errors import ScenarioError, SewbError
 from sewb_drake.scene.scenario import (
     CONTROLLER_PRESETS,
     SimDriver,
+    ablation_steps,
     load_scenario,
     preset_of,
     project_root,
@@ -137,6 +138,16 @@ def _parser() -> argparse.ArgumentParser:
     sw.add_argument("--out", type=Path, default=None)
     sw.add_argument("--set", default="", metavar="YAML", help="YAML overrides")
     sw.add_argument("--verbose", "-v", action="store_true", help="debug logs, tracebacks")
+    ablate = sub.add_parser("ablate", help="from the paper's formulation to sewb, one "
+                            "addition at a time, over randomized trials")
+    ablate.add_argument("scenario", nargs="?", default=DEFAULT_SCENARIO)
+    ablate.add_argument("--trials", type=int, default=50)
+    ablate.add_argument("--seed", type=_seed, default=0, help="trial k uses seed + k")
+    ablate.add_argument("--jobs", type=_jobs, default=None,
+                        help="processes (default or 0: one per CPU)")
+    ablate.add_argument("--out", type=Path, default=None, help="ablation folder (default runs/)")
+    ablate.add_argument("--set", default="", metavar="YAML", help="YAML overrides")
+    ablate.add_argument("--verbose", "-v", action="store_true", help="debug logs, tracebacks")
     plot = sub.add_parser("plot", help="redraw the PNG plots of a run folder")
     plot.add_argument("dir", type=Path, help="a run folder (with log.csv and scenario.yaml)")
     plot.add_argument("--verbose", "-v", action="store_true", help="debug logs, tracebacks")
@@ -249,6 +260,35 @@ def cmd_bench(args: argparse.Namespace) -> int:
     return 0
 
 
+def cmd_ablate(args: argparse.Namespace) -> int:
+    """The bench over the ablation's steps (scene.scenario.ablation_steps) in one run: the
+    same scene, seeds and host for every step; table.md has a row per step, ablation.png
+    the metrics against the step."""
+    import os
+
+    from sewb_drake.app.bench import bench
+    from sewb_drake.app.plots import plot_ablation
+
+    if args.trials < 1:
+        raise ScenarioError(f"--trials {args.trials}: expected >= 1")
+    steps = ablation_steps()
+    path = resolve_scenario(args.scenario)
+    name = load_scenario(path, overrides=args.set).name
+    out = args.out or (project_root() / "runs"
+                       / f"ablate-{name}-{time.strftime('%Y%m%d-%H%M%S')}")
+    _setup_logging(args.verbose, None)
+    jobs = args.jobs or os.cpu_count() or 1
+    log.info("ablate %s: %d steps x %d trials, %d processes -> %s", path, len(steps),
+             args.trials, jobs, out)
+    wall = time.perf_counter()
+    _, summary = bench(str(path), steps, args.trials, args.seed, jobs, out, args.set)
+    fig = plot_ablation(summary, steps)
+    fig.savefig(out / "ablation.png", dpi=110)
+    print((out / "table.md").read_text())
+    print(f"{len(steps) * args.trials} runs in {time.perf_counter() - wall:.0f} s -> {out}")
+    return 0
+
+
 def cmd_sweep(args: argparse.Namespace) -> int:
     import os
 
@@ -326,6 +366,8 @@ def main(argv: list[str] | None = None) -> int:
             return cmd_bench(args)
         if args.command == "sweep":
             return cmd_sweep(args)
+        if args.command == "ablate":
+            return cmd_ablate(args)
         if args.command == "oracle":
             return cmd_oracle(args)
     except SewbError as e:

@@ -249,6 +249,36 @@ def plot_bench_time(rows: list[dict]) -> Figure:
     return fig
 
 
+def plot_ablation(summary: dict, steps: list[str]) -> Figure:
+    """The ablation's metrics against its step (``sewb ablate``): the share of trials that
+    reached every target and the share with a collision (left axis), the worst and the
+    mean true min distance (right axis), one point per step in order."""
+    fig, (ax,) = _figure(height=4.2)
+    steps = [s for s in steps if s in summary]
+    x = np.arange(len(steps))
+    trials = [max(1, summary[s]["trials"]) for s in steps]
+    _curve(ax, x, [summary[s]["successes"] / n for s, n in zip(steps, trials, strict=True)],
+           marker="o", label="success")
+    _curve(ax, x, [summary[s]["runs_with_collision"] / n
+                   for s, n in zip(steps, trials, strict=True)], marker="s",
+           label="runs with a collision")
+    ax.set_ylabel("share of the trials")
+    ax.set_ylim(-0.05, 1.05)
+    right = ax.twinx()
+    for key, label, style in (("min_distance_worst_m", "min distance, worst", "--"),
+                              ("min_distance_mean_m", "min distance, mean", ":")):
+        values = [summary[s].get(key) for s in steps]
+        right.plot(x, [np.nan if v is None else v for v in values], style, marker=".",
+                   color="gray", gid=CURVE, label=label)
+    right.axhline(0.0, color="k", linewidth=0.6)
+    right.set_ylabel("true min distance [m]")
+    ax.set_xticks(x, [s.replace("paper+", "+") for s in steps], rotation=45, ha="right")
+    ax.set_title("Ablation: from the paper's formulation to sewb, one addition at a time")
+    lines = ax.get_lines() + right.get_lines()
+    ax.legend(lines, [line.get_label() for line in lines], fontsize=7, loc="center left")
+    return fig
+
+
 def write_bench_plots(out: Path, rows: list[dict]) -> list[Path]:
     """bench_min_distance.png and bench_time.png into the bench folder."""
     paths = []

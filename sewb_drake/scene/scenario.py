@@ -436,6 +436,56 @@ NOMINAL_PRESETS: dict[str, dict[str, typing.Any]] = {
 }
 
 
+# What sewb adds to the paper's formulation, in the order it stacks them: each addition's
+# controller and nominal fields, switched to sewb's values (ControllerConfig's and
+# NominalConfig's defaults). ``sewb ablate`` runs the paper preset, then the paper with the
+# first k additions for each k: the last step is sewb (tests/test_scenario.py checks it).
+ADDITIONS: dict[str, tuple[tuple[str, ...], tuple[str, ...]]] = {
+    "soft_aci": (("aci_soft_weight",), ()),
+    "cascade": (("fallback",), ()),
+    "aci_gain": (("aci_gain_base",), ()),
+    "lookahead": (("base_aci_point",), ()),
+    "closest_part": (("base_aci_distance",), ()),
+    "side_lock": (("side_lock", "continuity_kappa"), ()),
+    "whole_body_arm": (("arm_cbf_inputs",), ()),
+    "time_varying": (("time_varying",), ()),
+    "margin": (("safety_margin_m",), ()),
+    "urgency": (("brake_urgency",), ()),
+    "landing": (("base_landing",), ()),
+    "brake_escape": (("brake_escape",), ()),
+    "steering": (("escape_steer_kinds",), ()),
+    "posture": ((), ("posture_gain", "posture_arm_weight")),
+    "plan_drives": (("plan_drives",), ()),
+}
+ABLATION_PREFIX = "paper+"  # an ablation step's name: paper+<the last addition it has>
+
+
+def ablation_steps() -> list[str]:
+    """The ablation's steps, as controller names: ``paper``, then ``paper+<addition>`` for
+    each addition in order (each with every addition before it)."""
+    return ["paper"] + [ABLATION_PREFIX + name for name in ADDITIONS]
+
+
+def is_controller(name: str) -> bool:
+    """A preset's name or an ablation step's."""
+    return name in CONTROLLER_PRESETS or name in ablation_steps()
+
+
+def _ablation_fields(name: str) -> tuple[dict, dict]:
+    """(controller fields, nominal fields) of an ablation step: the paper preset's, then
+    sewb's values of every addition up to the step's."""
+    controller = dict(CONTROLLER_PRESETS["paper"])
+    nominal = dict(NOMINAL_PRESETS["paper"])
+    sewb_c, sewb_n = ControllerConfig(), NominalConfig()
+    last = name[len(ABLATION_PREFIX):]
+    for addition, (c_fields, n_fields) in ADDITIONS.items():
+        controller.update({f: getattr(sewb_c, f) for f in c_fields})
+        nominal.update({f: getattr(sewb_n, f) for f in n_fields})
+        if addition == last:
+            break
+    return controller, nominal
+
+
 def project_root() -> Path:
     return Path(__file__).resolve().parents[2]
 
@@ -490,13 +540,19 @@ def _load_typed(text: str, source: str, defaults: Scenario) -> Scenario:
 
 
 def with_controller(scenario: Scenario, name: str) -> Scenario:
-    """A copy of ``scenario`` with a named controller preset (``sewb``, ``cbf``, ...)."""
-    if name not in CONTROLLER_PRESETS:
+    """A copy of ``scenario`` with a named controller preset (``sewb``, ``cbf``, ...) or an
+    ablation step (``paper+<addition>``, :func:`ablation_steps`)."""
+    if not is_controller(name):
         raise ScenarioError(
-            f"controller {name!r} is unknown: expected one of {sorted(CONTROLLER_PRESETS)}"
-        )
-    controller = dc.replace(scenario.controller, **CONTROLLER_PRESETS[name])
-    nominal = dc.replace(scenario.nominal, **NOMINAL_PRESETS.get(name, {}))
+            f"controller {name!r} is unknown: expected one of {sorted(CONTROLLER_PRESETS)} "
+            f"or an ablation step ({ABLATION_PREFIX}<addition>, additions: "
+            f"{', '.join(ADDITIONS)})")
+    if name.startswith(ABLATION_PREFIX):
+        fields, nominal_fields = _ablation_fields(name)
+    else:
+        fields, nominal_fields = CONTROLLER_PRESETS[name], NOMINAL_PRESETS.get(name, {})
+    controller = dc.replace(scenario.controller, **fields)
+    nominal = dc.replace(scenario.nominal, **nominal_fields)
     return dc.replace(scenario, controller=controller, nominal=nominal)
 
 
