@@ -41,6 +41,8 @@ from sewb_drake.scene.scenario import (
 )
 
 DEFAULT_SCENARIO = "diagrams/exp1_dynamic.yaml"
+# --controller: a preset, or an ablation step (paper+<addition>, sewb ablate)
+_CONTROLLER_CHOICES = sorted(CONTROLLER_PRESETS) + ablation_steps()[1:]
 log = logging.getLogger("sewb")
 
 
@@ -88,7 +90,7 @@ def _parser() -> argparse.ArgumentParser:
     sub = parser.add_subparsers(dest="command", required=True)
     run = sub.add_parser("run", help="run one scenario and save the run folder")
     run.add_argument("scenario", nargs="?", default=DEFAULT_SCENARIO)
-    run.add_argument("--controller", default=None, choices=sorted(CONTROLLER_PRESETS),
+    run.add_argument("--controller", default=None, choices=_CONTROLLER_CHOICES,
                      help="a preset: sewb = CBF+ACI(b,m), cbf = CBF rows only, cbf_aci_b = ACI "
                      "on the base, ... (default: the scenario file's controller fields; --set "
                      "applies on top of the preset)")
@@ -134,7 +136,7 @@ def _parser() -> argparse.ArgumentParser:
     sw.add_argument("--seed", type=_seed, default=0, help="trial k uses seed + k")
     sw.add_argument("--jobs", type=_jobs, default=None,
                     help="processes (default or 0: one per CPU)")
-    sw.add_argument("--controller", default="sewb", choices=sorted(CONTROLLER_PRESETS))
+    sw.add_argument("--controller", default="sewb", choices=_CONTROLLER_CHOICES)
     sw.add_argument("--out", type=Path, default=None)
     sw.add_argument("--set", default="", metavar="YAML", help="YAML overrides")
     sw.add_argument("--verbose", "-v", action="store_true", help="debug logs, tracebacks")
