@@ -16,6 +16,7 @@ from sewb_drake.scene.scenario import (
     draw_start_pose,
     dump_scenario,
     load_scenario,
+    preset_of,
     with_controller,
 )
 
@@ -216,6 +217,16 @@ def test_with_controller_presets():
             assert getattr(t.controller, key) == value
     cbf = with_controller(s, "cbf")
     assert not cbf.controller.aci_base and not cbf.controller.aci_arm
+    assert cbf.nominal == s.nominal  # a preset without nominal fields keeps the scenario's
+    paper = with_controller(s, "paper")  # the paper as printed: hard ACI, T = d - h, a stop
+    c = paper.controller
+    assert (c.aci_soft_weight, c.aci_gain_base, c.aci_gain_arm, c.fallback) == (0, 1, 1, "stop")
+    assert (c.arm_cbf_inputs, c.arm_aci_inputs, c.base_aci_point) == ("arm_only", "arm_only",
+                                                                      "witness")
+    assert not (c.time_varying or c.base_landing or c.brake_escape or c.escape_steer_kinds
+                or c.brake_urgency or c.plan_drives or c.side_lock or c.safety_margin_m)
+    assert paper.nominal.posture_gain == 0.0 and s.nominal.posture_gain > 0.0
+    assert preset_of(c) == "paper" and preset_of(s.controller) == "sewb"
     assert s.controller.aci_base  # the original is not modified
     with pytest.raises(ScenarioError, match="foo"):
         with_controller(s, "foo")
@@ -355,3 +366,21 @@ def test_back_and_forth_positions_and_velocities_follow_its_segment():
     np.testing.assert_allclose(m.position_at(0.5), [0.0, 0.5, 1.0])
     np.testing.assert_allclose(m.velocity_at(5.0), [0.0, -1.0, 0.0])
     assert m == BackAndForth(a=[0.0, 0.0, 1.0], b=[0.0, 4.0, 1.0], speed=1.0)
+
+
+def test_the_ablation_stacks_every_addition_from_the_paper_to_sewb():
+    """The ablation's steps: the paper preset, then each addition on top of the ones
+    before it, in order; the last step is sewb itself (its controller and its nominal),
+    and every step differs from the one before."""
+    from sewb_drake.scene.scenario import ADDITIONS, ablation_steps
+
+    steps = ablation_steps()
+    assert steps[0] == "paper" and len(steps) == len(ADDITIONS) + 1
+    s = load_scenario(STALL)
+    configs = [with_controller(s, step) for step in steps]
+    sewb = with_controller(s, "sewb")
+    assert configs[-1].controller == sewb.controller and configs[-1].nominal == sewb.nominal
+    for before, after in zip(configs, configs[1:]):
+        assert (before.controller, before.nominal) != (after.controller, after.nominal)
+    with pytest.raises(ScenarioError, match="ablation step"):
+        with_controller(s, "paper+nothing")

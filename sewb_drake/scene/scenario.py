@@ -249,6 +249,10 @@ class ControllerConfig:
     # signed-distance query: any shape, slower).
     distance_backend: str = "analytic"
     solver: str = "daqp"  # "daqp", "clarabel" or "osqp"
+    # What a tick does when the primary QP has no solution: "cascade" (sewb.py: drop the
+    # arm's ACI row, then every ACI row, then the least-violation soft brake) or "stop"
+    # (zero velocity at once, counted: the paper gives no fallback; preset "paper")
+    fallback: str = "cascade"
 
 
 @dc.dataclass
@@ -398,6 +402,20 @@ CONTROLLER_PRESETS: dict[str, dict[str, typing.Any]] = {
     "sewb": dict(aci_base=True, aci_arm=True),  # CBF + ACI(b, m)
     # the same with the paper's witness-point base ACI (docs/how-it-works.md)
     "sewb_paper": dict(aci_base=True, aci_arm=True, base_aci_point="witness"),
+    # The paper's formulation as printed (docs/how-it-works.md, "The paper preset"): CBF
+    # rows on each part's own inputs without the time-varying term, hard ACI rows with
+    # T = d - h and l* at the witness point of the base's own distance, no margin on h_b,
+    # nothing this project added (side lock, the arm's continuity term, the landing
+    # barrier, the escape and the steering, the urgency weights, planning within the
+    # drives), and a stop where the QP has no solution; the nominal without its posture
+    # term (NOMINAL_PRESETS)
+    "paper": dict(aci_base=True, aci_arm=True, base_aci_point="witness",
+                  base_aci_distance="base", aci_gain_base=1.0, aci_gain_arm=1.0,
+                  aci_soft_weight=0.0, side_lock=False, continuity_kappa=0.0,
+                  arm_cbf_inputs="arm_only", arm_aci_inputs="arm_only", time_varying=False,
+                  safety_margin_m=0.0, base_landing=False, brake_escape=False,
+                  escape_steer_kinds=[], brake_urgency=False, plan_drives=False,
+                  fallback="stop"),
     "cbf": dict(aci_base=False, aci_arm=False),  # CBF rows only
     "cbf_aci_b": dict(aci_base=True, aci_arm=False),  # ACI on the base only
     # Gonçalves et al.: a fixed-direction circulation row beside each CBF row
@@ -409,6 +427,63 @@ CONTROLLER_PRESETS: dict[str, dict[str, typing.Any]] = {
     # receding horizon over the linearized kinematics, distance rows along the horizon
     "mpc": dict(method="mpc", aci_base=False, aci_arm=False),
 }
+
+
+# A preset's nominal fields, where it has any (the others keep the scenario's)
+NOMINAL_PRESETS: dict[str, dict[str, typing.Any]] = {
+    # the paper's QP_v: H and g (manipulability, the base's heading), no posture term
+    "paper": dict(posture_gain=0.0, posture_arm_weight=1.0),
+}
+
+
+# What sewb adds to the paper's formulation, in the order it stacks them: each addition's
+# controller and nominal fields, switched to sewb's values (ControllerConfig's and
+# NominalConfig's defaults). ``sewb ablate`` runs the paper preset, then the paper with the
+# first k additions for each k: the last step is sewb (tests/test_scenario.py checks it).
+ADDITIONS: dict[str, tuple[tuple[str, ...], tuple[str, ...]]] = {
+    "soft_aci": (("aci_soft_weight",), ()),
+    "cascade": (("fallback",), ()),
+    "aci_gain": (("aci_gain_base",), ()),
+    "lookahead": (("base_aci_point",), ()),
+    "closest_part": (("base_aci_distance",), ()),
+    "side_lock": (("side_lock", "continuity_kappa"), ()),
+    "whole_body_arm": (("arm_cbf_inputs",), ()),
+    "time_varying": (("time_varying",), ()),
+    "margin": (("safety_margin_m",), ()),
+    "urgency": (("brake_urgency",), ()),
+    "landing": (("base_landing",), ()),
+    "brake_escape": (("brake_escape",), ()),
+    "steering": (("escape_steer_kinds",), ()),
+    "posture": ((), ("posture_gain", "posture_arm_weight")),
+    "plan_drives": (("plan_drives",), ()),
+}
+ABLATION_PREFIX = "paper+"  # an ablation step's name: paper+<the last addition it has>
+
+
+def ablation_steps() -> list[str]:
+    """The ablation's steps, as controller names: ``paper``, then ``paper+<addition>`` for
+    each addition in order (each with every addition before it)."""
+    return ["paper"] + [ABLATION_PREFIX + name for name in ADDITIONS]
+
+
+def is_controller(name: str) -> bool:
+    """A preset's name or an ablation step's."""
+    return name in CONTROLLER_PRESETS or name in ablation_steps()
+
+
+def _ablation_fields(name: str) -> tuple[dict, dict]:
+    """(controller fields, nominal fields) of an ablation step: the paper preset's, then
+    sewb's values of every addition up to the step's."""
+    controller = dict(CONTROLLER_PRESETS["paper"])
+    nominal = dict(NOMINAL_PRESETS["paper"])
+    sewb_c, sewb_n = ControllerConfig(), NominalConfig()
+    last = name[len(ABLATION_PREFIX):]
+    for addition, (c_fields, n_fields) in ADDITIONS.items():
+        controller.update({f: getattr(sewb_c, f) for f in c_fields})
+        nominal.update({f: getattr(sewb_n, f) for f in n_fields})
+        if addition == last:
+            break
+    return controller, nominal
 
 
 def project_root() -> Path:
@@ -465,13 +540,20 @@ def _load_typed(text: str, source: str, defaults: Scenario) -> Scenario:
 
 
 def with_controller(scenario: Scenario, name: str) -> Scenario:
-    """A copy of ``scenario`` with a named controller preset (``sewb``, ``cbf``, ...)."""
-    if name not in CONTROLLER_PRESETS:
+    """A copy of ``scenario`` with a named controller preset (``sewb``, ``cbf``, ...) or an
+    ablation step (``paper+<addition>``, :func:`ablation_steps`)."""
+    if not is_controller(name):
         raise ScenarioError(
-            f"controller {name!r} is unknown: expected one of {sorted(CONTROLLER_PRESETS)}"
-        )
-    controller = dc.replace(scenario.controller, **CONTROLLER_PRESETS[name])
-    return dc.replace(scenario, controller=controller)
+            f"controller {name!r} is unknown: expected one of {sorted(CONTROLLER_PRESETS)} "
+            f"or an ablation step ({ABLATION_PREFIX}<addition>, additions: "
+            f"{', '.join(ADDITIONS)})")
+    if name.startswith(ABLATION_PREFIX):
+        fields, nominal_fields = _ablation_fields(name)
+    else:
+        fields, nominal_fields = CONTROLLER_PRESETS[name], NOMINAL_PRESETS.get(name, {})
+    controller = dc.replace(scenario.controller, **fields)
+    nominal = dc.replace(scenario.nominal, **nominal_fields)
+    return dc.replace(scenario, controller=controller, nominal=nominal)
 
 
 def preset_of(controller: ControllerConfig) -> str | None:
@@ -610,6 +692,8 @@ def validate_scenario(s: Scenario) -> None:
     _check(c.l_star in ("closed_form", "sampling"), "controller.l_star", c.l_star,
            "'closed_form' or 'sampling'")
     _check(c.l_star_samples >= 2, "controller.l_star_samples", c.l_star_samples, ">= 2")
+    _check(c.fallback in ("cascade", "stop"), "controller.fallback", c.fallback,
+           "'cascade' or 'stop'")
     _check(c.base_aci_point in ("witness", "lookahead"), "controller.base_aci_point",
            c.base_aci_point, "'witness' or 'lookahead'")
     _check(c.base_aci_distance in ("base", "closest_part"), "controller.base_aci_distance",
