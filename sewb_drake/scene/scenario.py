@@ -529,14 +529,20 @@ def _load_typed(text: str, source: str, defaults: Scenario) -> Scenario:
     """``text`` read into a Scenario on top of ``defaults``; text that is no YAML mapping
     (yaml_fields.not_a_document) or a field that does not fit is a ScenarioError naming
     ``source`` (the file, or --set), the field, its value and what was expected
-    (yaml_fields.misfit), else pydrake's own message."""
+    (yaml_fields.misfit), else pydrake's own message on one line. Whatever the typed
+    loader raises on a document it cannot read (a tag on a scalar where a mapping is
+    expected, a key that is not a name) is such an error, not a traceback."""
     problem = not_a_document(text, source)
     if problem is not None:
         raise ScenarioError(problem)
     try:
         return yaml_load_typed(schema=Scenario, data=text, defaults=defaults)
-    except (RuntimeError, ValueError, TypeError, AssertionError) as e:
-        raise ScenarioError(f"{source}: {misfit(Scenario, text) or e}") from e
+    except Exception as e:  # noqa: BLE001 - any refusal of the typed loader is bad input
+        found = misfit(Scenario, text)
+        if found is None:
+            what = " ".join(str(e).split()) or type(e).__name__
+            found = f"{what}: expected the fields of a scenario (docs/scenarios.md)"
+        raise ScenarioError(f"{source}: {found}") from e
 
 
 def with_controller(scenario: Scenario, name: str) -> Scenario:
@@ -632,8 +638,84 @@ def validate_drives(d: Drives, where: str, predictor_horizon_s: float) -> None:
                                 f"horizon, predictor.horizon_s = {predictor_horizon_s!r} s")
 
 
+def _first_null(obj: typing.Any, path: str) -> str | None:
+    """The path of the first field, in ``obj`` (a dataclass) and the dataclasses and lists
+    in it, that is null where its type does not allow None (a YAML key with no value)."""
+    if dc.is_dataclass(obj):
+        for f in dc.fields(obj):
+            value = getattr(obj, f.name)
+            where = f"{path}.{f.name}" if path else f.name
+            if value is None and "None" not in str(f.type):
+                return where
+            found = _first_null(value, where)
+            if found is not None:
+                return found
+    elif isinstance(obj, list):
+        for i, item in enumerate(obj):
+            found = (f"{path}[{i}]" if item is None else _first_null(item, f"{path}[{i}]"))
+            if found is not None:
+                return found
+    return None
+
+
+def _default_of(f: dc.Field) -> typing.Any:
+    if f.default is not dc.MISSING:
+        return f.default
+    if f.default_factory is not dc.MISSING:  # type: ignore[misc]
+        return f.default_factory()  # type: ignore[misc]
+    return None
+
+
+def _first_wrong_kind(obj: typing.Any, path: str) -> tuple[str, typing.Any, str] | None:
+    """(path, value, expected) of the first field whose value is not of its default's kind
+    (a section, a list, a number, a text), in ``obj`` (a dataclass) and the sections and
+    lists in it: what the typed loader lets through when a section is given a scalar."""
+    if not dc.is_dataclass(obj):
+        return None
+    for f in dc.fields(obj):
+        value, default = getattr(obj, f.name), _default_of(f)
+        where = f"{path}.{f.name}" if path else f.name
+        if value is None or default is None:
+            continue
+        if dc.is_dataclass(default) and not dc.is_dataclass(value):
+            return where, value, "a section (a mapping of fields)"
+        if isinstance(default, list) and not isinstance(value, list):
+            return where, value, "a list"
+        if (isinstance(default, (int, float)) and not isinstance(default, bool)
+                and (isinstance(value, bool) or not isinstance(value, (int, float)))):
+            return where, value, "a number"
+        if isinstance(default, str) and not isinstance(value, str):
+            return where, value, "a text"
+        items = value if isinstance(value, list) else [value]
+        for i, item in enumerate(items):
+            found = _first_wrong_kind(item, f"{where}[{i}]" if isinstance(value, list)
+                                      else where)
+            if found is not None:
+                return found
+    return None
+
+
 def validate_scenario(s: Scenario) -> None:
     """Raises ScenarioError naming the first bad field."""
+    null = _first_null(s, "")
+    if null is not None:
+        raise ScenarioError(f"{null} = null: expected a value (a key with nothing after "
+                            "it reads as null)")
+    wrong = _first_wrong_kind(s, "")
+    if wrong is not None:
+        raise ScenarioError(f"{wrong[0]} = {wrong[1]!r}: expected {wrong[2]}")
+    try:
+        _validate_fields(s)
+    except ScenarioError:
+        raise
+    except Exception as e:  # noqa: BLE001 - a value the checks below cannot even compare
+        what = " ".join(str(e).split()) or type(e).__name__
+        raise ScenarioError(f"a field's value cannot be checked ({what}): expected the "
+                            "fields of a scenario (docs/scenarios.md)") from e
+
+
+def _validate_fields(s: Scenario) -> None:
+    """validate_scenario's checks, field by field."""
     _check(_finite_pos(s.time_limit_s), "time_limit_s", s.time_limit_s, "> 0 [s]")
     _check(isinstance(s.random_seed, int) and not isinstance(s.random_seed, bool)
            and s.random_seed >= 0, "random_seed", s.random_seed, "an integer >= 0")
