@@ -40,8 +40,8 @@ import numpy as np
 
 sys.path.insert(0, str(Path(__file__).resolve().parent.parent))
 
-from pydrake.geometry import QueryObject  # noqa: E402
 from pydrake.common.value import AbstractValue  # noqa: E402
+from pydrake.geometry import QueryObject  # noqa: E402
 
 from sewb_drake import baselines  # noqa: E402, F401  (registers the baselines' methods)
 from sewb_drake.diagram.systems import STATUS, SewbController  # noqa: E402

@@ -139,21 +139,11 @@ def test_the_cli_exits_2_with_one_line_and_no_traceback(tmp_path, capsys):
 
 
 def _run_folder(folder: Path) -> Path:
-    """A run folder as tests/test_plots.py makes it: Exp 1's scenario, a made-up log."""
-    import csv as csv_module
+    """A run folder as tests/test_plots.py makes it (Exp 1's scenario, a made-up log), with
+    a metrics.json without threats."""
+    from test_plots import make_run_folder
 
-    from test_plots import EXP1, _synthetic_rows
-
-    from sewb_drake.scene.scenario import dump_scenario
-    from sewb_drake.sim.monitor import RunMonitor
-
-    folder.mkdir(parents=True, exist_ok=True)
-    (folder / "scenario.yaml").write_text(dump_scenario(load_scenario(EXP1)))
-    columns = RunMonitor.columns(2)
-    with open(folder / "log.csv", "w", newline="") as f:
-        w = csv_module.writer(f)
-        w.writerow(columns)
-        w.writerows([f"{x:.6g}" for x in row] for row in _synthetic_rows(columns))
+    make_run_folder(folder)
     (folder / "metrics.json").write_text('{"threats": []}')
     return folder
 

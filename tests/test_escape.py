@@ -351,6 +351,16 @@ def _rigid_model(horizon=1.0) -> EscapeModel:
                        rigid=np.array([True, True]))
 
 
+def _carried_kin() -> Kinematics:
+    """The robot at (-0.1, 0) facing +x, its arm in the ready posture and the EE carried by
+    the base (its point Jacobian the base's alone: the reach row is 0.u)."""
+    q = np.array([-0.1, 0.0, 0.0, 0.0, -0.785, 0.0, -2.356, 0.0, 1.571, 0.785])
+    p_WE = np.array([0.3, 0.0, 0.8])
+    J_u = np.zeros((6, NU))
+    J_u[2, 1], J_u[3, 0], J_u[4, 1] = 1.0, 1.0, p_WE[0] - q[0]
+    return Kinematics.make(q, p_WE, J_u)
+
+
 def _swing(theta_deg: float, hands=(-1.0, -0.9), length=1.3, speed=1.5, height=0.25):
     """A horizontal swing about the hands, counter-clockwise: (p, v) of tip and marker."""
     th = math.radians(theta_deg)
@@ -431,11 +441,7 @@ def test_the_steering_sets_the_base_s_nominal_to_its_arc_and_lets_go_when_clear(
                          ignored=np.ones(2, bool), steer_ignored=np.zeros(2, bool))
     steered = SewbPolicy(config=config, limits=limits, num_obstacles=2, escape=escape)
     plain = SewbPolicy(config=config, limits=limits, num_obstacles=2)
-    q = np.array([-0.1, 0.0, 0.0, 0.0, -0.785, 0.0, -2.356, 0.0, 1.571, 0.785])
-    p_WE = np.array([0.3, 0.0, 0.8])
-    J_u = np.zeros((6, NU))  # the EE carried by the base (heading +x): the reach row is 0.u
-    J_u[2, 1], J_u[3, 0], J_u[4, 1] = 1.0, 1.0, p_WE[0] - q[0]
-    kin = Kinematics.make(q, p_WE, J_u)
+    kin = _carried_kin()
     u_d = np.zeros(NU)
     u_d[2:] = 0.1
     p, v = _swing(math.degrees(math.atan2(0.9, 1.0)) - 50.0)
@@ -563,11 +569,7 @@ def test_a_committed_steering_holds_the_base_to_its_arc_through_the_pole_s_base_
     escape = BrakeEscape(model, config.landing_escape_speed, config.landing_turn_max, 0.25,
                          ignored=np.ones(2, bool), steer_ignored=np.zeros(2, bool))
     policy = SewbPolicy(config=config, limits=limits, num_obstacles=2, escape=escape)
-    q = np.array([-0.1, 0.0, 0.0, 0.0, -0.785, 0.0, -2.356, 0.0, 1.571, 0.785])
-    p_WE = np.array([0.3, 0.0, 0.8])
-    J_u = np.zeros((6, NU))  # the EE carried by the base (heading +x): the reach row is 0.u
-    J_u[2, 1], J_u[3, 0], J_u[4, 1] = 1.0, 1.0, p_WE[0] - q[0]
-    kin = Kinematics.make(q, p_WE, J_u)
+    kin = _carried_kin()
     u_d = np.zeros(NU)
     u_d[2:] = 0.1
     p, v = _swing(math.degrees(math.atan2(0.9, 1.0)) - 50.0)
@@ -630,11 +632,7 @@ def test_a_committed_steering_keeps_the_base_rows_of_what_it_does_not_steer_from
                          ignored=np.ones(3, bool),
                          steer_ignored=np.array([False, False, True]))
     policy = SewbPolicy(config=config, limits=limits, num_obstacles=4, escape=escape)
-    q = np.array([-0.1, 0.0, 0.0, 0.0, -0.785, 0.0, -2.356, 0.0, 1.571, 0.785])
-    p_WE = np.array([0.3, 0.0, 0.8])
-    J_u = np.zeros((6, NU))  # the EE carried by the base (heading +x): the reach row is 0.u
-    J_u[2, 1], J_u[3, 0], J_u[4, 1] = 1.0, 1.0, p_WE[0] - q[0]
-    kin = Kinematics.make(q, p_WE, J_u)
+    kin = _carried_kin()
     p, v = _swing(math.degrees(math.atan2(0.9, 1.0)) - 50.0)
     p = np.vstack([p, [[5.0, 5.0, 0.5]]])  # the ball, far
     v = np.vstack([v, [[0.0, 0.0, 0.0]]])

@@ -47,8 +47,13 @@ def _synthetic_rows(columns: list[str]) -> np.ndarray:
 @pytest.fixture
 def run_dir(tmp_path) -> Path:
     """A run folder: Experiment 1's scenario and a made-up log with the real columns."""
-    folder = tmp_path / "run"
-    folder.mkdir()
+    return make_run_folder(tmp_path / "run")
+
+
+def make_run_folder(folder: Path) -> Path:
+    """Experiment 1's scenario and a made-up log with the real columns, into ``folder``
+    (made here)."""
+    folder.mkdir(parents=True, exist_ok=True)
     (folder / "scenario.yaml").write_text(dump_scenario(load_scenario(EXP1)))
     columns = RunMonitor.columns(2)
     with open(folder / "log.csv", "w", newline="") as f:

@@ -24,7 +24,7 @@ from sewb_drake.control.constraints import ArmCbf, BaseCbf, Memory, Tick
 from sewb_drake.control.scene_barriers import PairBarriers, evaluate_barriers
 from sewb_drake.model.kinematics import KinematicsEvaluator, point_gradients
 from sewb_drake.model.primitive_distances import PrimitiveDistances
-from sewb_drake.model.robot import ARM_Q_LOWER, ARM_Q_UPPER, NQ, NU, RobotLimits
+from sewb_drake.model.robot import ARM_Q_LOWER, ARM_Q_UPPER, NU, RobotLimits
 from sewb_drake.scene.obstacles import shaft_length
 from sewb_drake.scene.scenario import ControllerConfig, RobotConfig, load_scenario, project_root
 
@@ -151,7 +151,7 @@ def test_each_cbf_row_promises_the_rate_of_the_true_distance(scene, backend, arm
                        for dt in (DT, DT / 4)]
         if differences[0] is None or differences[1] is None:
             continue  # a pair crossed the cut-off within the step
-        for key, (h, rate) in promised.items():
+        for key, (_h, rate) in promised.items():
             if key not in differences[0] or key not in differences[1]:
                 continue
             true_rate, finer = differences[0][key], differences[1][key]

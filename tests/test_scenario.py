@@ -380,7 +380,7 @@ def test_the_ablation_stacks_every_addition_from_the_paper_to_sewb():
     configs = [with_controller(s, step) for step in steps]
     sewb = with_controller(s, "sewb")
     assert configs[-1].controller == sewb.controller and configs[-1].nominal == sewb.nominal
-    for before, after in zip(configs, configs[1:]):
+    for before, after in zip(configs[:-1], configs[1:], strict=True):
         assert (before.controller, before.nominal) != (after.controller, after.nominal)
     with pytest.raises(ScenarioError, match="ablation step"):
         with_controller(s, "paper+nothing")

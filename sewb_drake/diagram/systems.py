@@ -36,8 +36,8 @@ from sewb_drake.control.qp import all_finite
 from sewb_drake.control.scene_barriers import PairBarriers, compile_barriers, evaluate_barriers
 from sewb_drake.control.sewb import Fallback, Outcome, SewbPolicy
 from sewb_drake.diagram.profiling import TickProfiler
-from sewb_drake.model.kinematics import KinematicsEvaluator, point_gradients
 from sewb_drake.model.arm_outline import ArmOutline
+from sewb_drake.model.kinematics import KinematicsEvaluator, point_gradients
 from sewb_drake.model.primitive_distances import PrimitiveDistances
 from sewb_drake.model.robot import NQ, NU, RobotLimits
 from sewb_drake.model.world_model import FAR_BELOW, WorldModel
