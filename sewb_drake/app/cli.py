@@ -118,16 +118,9 @@ def _parser() -> argparse.ArgumentParser:
                           "runs in real time, Ctrl-C stops the robot")
     run.add_argument("--verbose", "-v", action="store_true", help="debug logs, tracebacks")
     bench = sub.add_parser("bench", help="every controller over randomized trials (Table 1)")
-    bench.add_argument("scenario", nargs="?", default=DEFAULT_SCENARIO)
     bench.add_argument("--controllers", default="all",
                        help=f"comma-separated, or 'all' = {','.join(CONTROLLER_PRESETS)}")
-    bench.add_argument("--trials", type=int, default=50)
-    bench.add_argument("--seed", type=_seed, default=0, help="trial k uses seed + k")
-    bench.add_argument("--jobs", type=_jobs, default=None,
-                       help="processes (default or 0: one per CPU)")
-    bench.add_argument("--out", type=Path, default=None, help="bench folder (default runs/)")
-    bench.add_argument("--set", default="", metavar="YAML", help="YAML overrides")
-    bench.add_argument("--verbose", "-v", action="store_true", help="debug logs, tracebacks")
+    _trial_arguments(bench, "bench folder")
     sw = sub.add_parser("sweep", help="min distance against d_b or d_m (paper Fig. exp1)")
     sw.add_argument("scenario", nargs="?", default=DEFAULT_SCENARIO)
     sw.add_argument("--param", required=True, choices=("d_b", "d_m", "threat_speed"))
@@ -142,14 +135,7 @@ def _parser() -> argparse.ArgumentParser:
     sw.add_argument("--verbose", "-v", action="store_true", help="debug logs, tracebacks")
     ablate = sub.add_parser("ablate", help="from the paper's formulation to sewb, one "
                             "addition at a time, over randomized trials")
-    ablate.add_argument("scenario", nargs="?", default=DEFAULT_SCENARIO)
-    ablate.add_argument("--trials", type=int, default=50)
-    ablate.add_argument("--seed", type=_seed, default=0, help="trial k uses seed + k")
-    ablate.add_argument("--jobs", type=_jobs, default=None,
-                        help="processes (default or 0: one per CPU)")
-    ablate.add_argument("--out", type=Path, default=None, help="ablation folder (default runs/)")
-    ablate.add_argument("--set", default="", metavar="YAML", help="YAML overrides")
-    ablate.add_argument("--verbose", "-v", action="store_true", help="debug logs, tracebacks")
+    _trial_arguments(ablate, "ablation folder")
     plot = sub.add_parser("plot", help="redraw the PNG plots of a run folder")
     plot.add_argument("dir", type=Path, help="a run folder (with log.csv and scenario.yaml)")
     plot.add_argument("--verbose", "-v", action="store_true", help="debug logs, tracebacks")
@@ -159,6 +145,19 @@ def _parser() -> argparse.ArgumentParser:
                         "log.csv, metrics.json)")
     oracle.add_argument("--verbose", "-v", action="store_true", help="debug logs, tracebacks")
     return parser
+
+
+def _trial_arguments(parser: argparse.ArgumentParser, folder: str) -> None:
+    """The arguments of a command over randomized trials (bench, ablate): the scenario,
+    --trials, --seed, --jobs, --out (``folder``), --set, --verbose."""
+    parser.add_argument("scenario", nargs="?", default=DEFAULT_SCENARIO)
+    parser.add_argument("--trials", type=int, default=50)
+    parser.add_argument("--seed", type=_seed, default=0, help="trial k uses seed + k")
+    parser.add_argument("--jobs", type=_jobs, default=None,
+                        help="processes (default or 0: one per CPU)")
+    parser.add_argument("--out", type=Path, default=None, help=f"{folder} (default runs/)")
+    parser.add_argument("--set", default="", metavar="YAML", help="YAML overrides")
+    parser.add_argument("--verbose", "-v", action="store_true", help="debug logs, tracebacks")
 
 
 def _setup_logging(verbose: bool, folder: Path | None = None) -> None:
@@ -236,29 +235,13 @@ def _run_hardware(args: argparse.Namespace, scenario, out: Path) -> int:
 
 
 def cmd_bench(args: argparse.Namespace) -> int:
-    import os
-
-    from sewb_drake.app.bench import bench
-
     names = (list(CONTROLLER_PRESETS) if args.controllers == "all"
              else [c.strip() for c in args.controllers.split(",") if c.strip()])
     unknown = [c for c in names if c not in CONTROLLER_PRESETS]
     if unknown or not names:
         raise ScenarioError(f"--controllers {args.controllers!r}: expected 'all' or names "
                             f"from {sorted(CONTROLLER_PRESETS)}")
-    if args.trials < 1:
-        raise ScenarioError(f"--trials {args.trials}: expected >= 1")
-    path = resolve_scenario(args.scenario)
-    name = load_scenario(path, overrides=args.set).name
-    out = args.out or (project_root() / "runs" / f"bench-{name}-{time.strftime('%Y%m%d-%H%M%S')}")
-    _setup_logging(args.verbose, None)
-    jobs = args.jobs or os.cpu_count() or 1
-    log.info("bench %s: %s x %d trials, %d processes -> %s", path, ",".join(names), args.trials,
-             jobs, out)
-    wall = time.perf_counter()
-    _, summary = bench(str(path), names, args.trials, args.seed, jobs, out, args.set)
-    print((out / "table.md").read_text())
-    print(f"{len(names) * args.trials} runs in {time.perf_counter() - wall:.0f} s -> {out}")
+    _run_bench(args, names, "bench")
     return 0
 
 
@@ -266,29 +249,36 @@ def cmd_ablate(args: argparse.Namespace) -> int:
     """The bench over the ablation's steps (scene.scenario.ablation_steps) in one run: the
     same scene, seeds and host for every step; table.md has a row per step, ablation.png
     the metrics against the step."""
+    from sewb_drake.app.plots import plot_ablation
+
+    steps = ablation_steps()
+    out, summary = _run_bench(args, steps, "ablate")
+    plot_ablation(summary, steps).savefig(out / "ablation.png", dpi=110)
+    return 0
+
+
+def _run_bench(args: argparse.Namespace, names: list[str], what: str) -> tuple[Path, dict]:
+    """The bench of ``names`` (controllers) over ``args``' trials (_trial_arguments) into
+    its folder (default runs/<what>-<scenario>-<time>); prints its table. (folder, summary)."""
     import os
 
     from sewb_drake.app.bench import bench
-    from sewb_drake.app.plots import plot_ablation
 
     if args.trials < 1:
         raise ScenarioError(f"--trials {args.trials}: expected >= 1")
-    steps = ablation_steps()
     path = resolve_scenario(args.scenario)
     name = load_scenario(path, overrides=args.set).name
     out = args.out or (project_root() / "runs"
-                       / f"ablate-{name}-{time.strftime('%Y%m%d-%H%M%S')}")
+                       / f"{what}-{name}-{time.strftime('%Y%m%d-%H%M%S')}")
     _setup_logging(args.verbose, None)
     jobs = args.jobs or os.cpu_count() or 1
-    log.info("ablate %s: %d steps x %d trials, %d processes -> %s", path, len(steps),
+    log.info("%s %s: %s x %d trials, %d processes -> %s", what, path, ",".join(names),
              args.trials, jobs, out)
     wall = time.perf_counter()
-    _, summary = bench(str(path), steps, args.trials, args.seed, jobs, out, args.set)
-    fig = plot_ablation(summary, steps)
-    fig.savefig(out / "ablation.png", dpi=110)
+    _, summary = bench(str(path), names, args.trials, args.seed, jobs, out, args.set)
     print((out / "table.md").read_text())
-    print(f"{len(steps) * args.trials} runs in {time.perf_counter() - wall:.0f} s -> {out}")
-    return 0
+    print(f"{len(names) * args.trials} runs in {time.perf_counter() - wall:.0f} s -> {out}")
+    return out, summary
 
 
 def cmd_sweep(args: argparse.Namespace) -> int:
