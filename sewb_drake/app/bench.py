@@ -46,6 +46,25 @@ class Trial:
     index: int
     seed: int
     out_dir: str
+    # a row other than the controller's own (sewb faults' rows): its name, and the YAML
+    # applied over the scenario and ``overrides`` (load_scenario's layers)
+    label: str = ""
+    layer: str = ""
+
+    @property
+    def row(self) -> str:
+        """The name of the table's row this run belongs to."""
+        return self.label or self.controller
+
+
+@dc.dataclass(frozen=True)
+class Variant:
+    """A row of a bench: its name, the controller preset it runs and YAML over the
+    scenario (empty: the preset as it is)."""
+
+    name: str
+    controller: str
+    layer: str = ""
 
 
 def flatten(metrics: dict, prefix: str = "") -> dict:
@@ -93,11 +112,13 @@ def run_trial(trial: Trial) -> dict:
     """One run; never raises (an error becomes a failed row)."""
     from sewb_drake.app.run import run_scenario
 
-    row = {"controller": trial.controller, "trial": trial.index, "seed": trial.seed,
-           "error": ""}
+    row = {"controller": trial.row, "trial": trial.index, "seed": trial.seed, "error": ""}
+    if trial.label:
+        row["preset"] = trial.controller
     try:
-        scenario = load_scenario(trial.scenario, overrides=trial.overrides,
-                                 controller=trial.controller)  # --set over the preset
+        scenario = load_scenario(  # --set over the preset, the row's YAML over both
+            trial.scenario, overrides=trial.overrides, controller=trial.controller,
+            layers=[(f"row {trial.label!r}", trial.layer)] if trial.layer else ())
         scenario = dc.replace(scenario, random_seed=trial.seed)
         metrics = run_scenario(scenario, out_dir=Path(trial.out_dir), plots=False)
         row.update(flatten(metrics))
@@ -247,21 +268,28 @@ def _progress(done: int, total: int, started: float, stream=sys.stderr) -> None:
     stream.flush()
 
 
-def bench(scenario: str, controllers: Iterable[str], trials: int, seed: int, jobs: int,
-          out: Path, overrides: str = "", runner: Callable[[Trial], dict] = run_trial,
-          progress: bool = True) -> tuple[list[dict], dict]:
-    """Runs every (controller, trial) pair; writes results.csv, summary.json, table.md.
+def bench(scenario: str, controllers: Iterable[str | Variant], trials: int, seed: int,
+          jobs: int, out: Path, overrides: str = "", runner: Callable[[Trial], dict] = run_trial,
+          progress: bool = True, table: Callable[[dict, list[dict]], str] | None = None
+          ) -> tuple[list[dict], dict]:
+    """Runs every (row, trial) pair, a row being a controller preset or a Variant; writes
+    results.csv, summary.json, table.md (``table(summary, rows)``, default the bench's).
     On Ctrl-C the runs done so far are written (table.md says how many of how many), then
     the interrupt is raised again."""
-    controllers = list(controllers)
-    for c in controllers:
-        if not is_controller(c):
-            raise ValueError(f"controller {c!r}: expected one of {sorted(CONTROLLER_PRESETS)} "
-                             "or an ablation step")
-    load_scenario(scenario, overrides=overrides)  # fail early, before any process starts
+    variants = [c if isinstance(c, Variant) else Variant(c, c) for c in controllers]
+    for v in variants:
+        if not is_controller(v.controller):
+            raise ValueError(f"controller {v.controller!r}: expected one of "
+                             f"{sorted(CONTROLLER_PRESETS)} or an ablation step")
+    for v in variants:  # fail early, before any process starts
+        load_scenario(scenario, overrides=overrides, controller=v.controller,
+                      layers=[(f"row {v.name!r}", v.layer)] if v.layer else ())
     out.mkdir(parents=True, exist_ok=True)
-    work = [Trial(str(scenario), overrides, c, k, seed + k, str(out / "runs" / c / f"trial{k}"))
-            for k in range(trials) for c in controllers]
+    names = [v.name for v in variants]
+    work = [Trial(str(scenario), overrides, v.controller, k, seed + k,
+                  str(out / "runs" / _folder_name(v.name) / f"trial{k}"),
+                  label=v.name if v.name != v.controller else "", layer=v.layer)
+            for k in range(trials) for v in variants]
     rows: list[dict] = []
     started = time.perf_counter()
     interrupted = False
@@ -276,11 +304,12 @@ def bench(scenario: str, controllers: Iterable[str], trials: int, seed: int, job
                     _progress(len(rows), len(work), started)
     except KeyboardInterrupt:
         interrupted = True
-    rows.sort(key=lambda r: (controllers.index(r["controller"]), r["trial"]))
+    rows.sort(key=lambda r: (names.index(r["controller"]), r["trial"]))
     summary = summarize(rows)
     if rows:
         write_results(out, rows, summary,
-                      note=interrupted_note(len(rows), len(work), "runs") if interrupted else "")
+                      note=interrupted_note(len(rows), len(work), "runs") if interrupted else "",
+                      table=table)
     if interrupted:
         log.warning("bench interrupted after %d of %d runs; %s", len(rows), len(work),
                     f"their results are in {out}" if rows else "none to write")
@@ -293,16 +322,24 @@ def interrupted_note(done: int, total: int, what: str) -> str:
     return f"Interrupted (Ctrl-C) after {done} of {total} {what}: the table is theirs.\n\n"
 
 
-def write_results(out: Path, rows: list[dict], summary: dict, note: str = "") -> None:
-    """results.csv (a row per run), summary.json, table.md (``note`` first), the plots
-    and, for runs that crashed, errors.txt."""
+def _folder_name(name: str) -> str:
+    """A row's name as a folder's: each run of spaces and slashes one '_'."""
+    return "_".join("".join(c if c != "/" else " " for c in name).split())
+
+
+def write_results(out: Path, rows: list[dict], summary: dict, note: str = "",
+                  table: Callable[[dict, list[dict]], str] | None = None) -> None:
+    """results.csv (a row per run), summary.json, table.md (``note`` first, then
+    ``table(summary, rows)`` or the bench's), the plots and, for runs that crashed,
+    errors.txt."""
     columns = list(dict.fromkeys(k for r in rows for k in r if k != "traceback"))
     with open(out / "results.csv", "w", newline="") as f:
         w = csv.DictWriter(f, fieldnames=columns, extrasaction="ignore")
         w.writeheader()
         w.writerows(rows)
     (out / "summary.json").write_text(json.dumps(summary, indent=2) + "\n")
-    (out / "table.md").write_text(note + table_markdown(summary))
+    (out / "table.md").write_text(note + (table(summary, rows) if table is not None
+                                          else table_markdown(summary)))
     from sewb_drake.app.plots import write_bench_plots
 
     write_bench_plots(out, rows)

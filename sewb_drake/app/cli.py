@@ -136,6 +136,13 @@ def _parser() -> argparse.ArgumentParser:
     ablate = sub.add_parser("ablate", help="from the paper's formulation to sewb, one "
                             "addition at a time, over randomized trials")
     _trial_arguments(ablate, "ablation folder")
+    faults = sub.add_parser("faults", help="one controller under a matrix of injected "
+                            "faults (noise, dropout, latency, outliers, ...), over randomized "
+                            "trials")
+    _trial_arguments(faults, "faults folder")
+    faults.add_argument("--controller", default="sewb", choices=_CONTROLLER_CHOICES)
+    faults.add_argument("--only", default="", metavar="ROWS",
+                        help="comma-separated fault rows (default: all; docs/faults.md)")
     plot = sub.add_parser("plot", help="redraw the PNG plots of a run folder")
     plot.add_argument("dir", type=Path, help="a run folder (with log.csv and scenario.yaml)")
     plot.add_argument("--verbose", "-v", action="store_true", help="debug logs, tracebacks")
@@ -257,9 +264,19 @@ def cmd_ablate(args: argparse.Namespace) -> int:
     return 0
 
 
-def _run_bench(args: argparse.Namespace, names: list[str], what: str) -> tuple[Path, dict]:
-    """The bench of ``names`` (controllers) over ``args``' trials (_trial_arguments) into
-    its folder (default runs/<what>-<scenario>-<time>); prints its table. (folder, summary)."""
+def cmd_faults(args: argparse.Namespace) -> int:
+    """The bench over the fault matrix (app/faults.py) for one controller."""
+    from sewb_drake.app.faults import fault_table, fault_variants
+
+    _run_bench(args, fault_variants(args.controller, args.only), "faults", table=fault_table)
+    return 0
+
+
+def _run_bench(args: argparse.Namespace, names: list, what: str,
+               table=None) -> tuple[Path, dict]:
+    """The bench of ``names`` (controllers, or bench.Variant rows) over ``args``' trials
+    (_trial_arguments) into its folder (default runs/<what>-<scenario>-<time>), its
+    table.md written by ``table`` (default the bench's); prints it. (folder, summary)."""
     import os
 
     from sewb_drake.app.bench import bench
@@ -272,10 +289,14 @@ def _run_bench(args: argparse.Namespace, names: list[str], what: str) -> tuple[P
                        / f"{what}-{name}-{time.strftime('%Y%m%d-%H%M%S')}")
     _setup_logging(args.verbose, None)
     jobs = args.jobs or os.cpu_count() or 1
-    log.info("%s %s: %s x %d trials, %d processes -> %s", what, path, ",".join(names),
-             args.trials, jobs, out)
+    log.info("%s %s: %s x %d trials, %d processes -> %s", what, path,
+             ",".join(getattr(n, "name", n) for n in names), args.trials, jobs, out)
     wall = time.perf_counter()
-    _, summary = bench(str(path), names, args.trials, args.seed, jobs, out, args.set)
+    try:
+        _, summary = bench(str(path), names, args.trials, args.seed, jobs, out, args.set,
+                           table=table)
+    except ValueError as e:  # a row no scenario can take (bench checks them first)
+        raise ScenarioError(str(e)) from e
     print((out / "table.md").read_text())
     print(f"{len(names) * args.trials} runs in {time.perf_counter() - wall:.0f} s -> {out}")
     return out, summary
@@ -360,6 +381,8 @@ def main(argv: list[str] | None = None) -> int:
             return cmd_sweep(args)
         if args.command == "ablate":
             return cmd_ablate(args)
+        if args.command == "faults":
+            return cmd_faults(args)
         if args.command == "oracle":
             return cmd_oracle(args)
     except SewbError as e:

@@ -170,6 +170,7 @@ def _simulate(scenario: Scenario, assembled: Assembled | None, duration_s: float
     metrics["control_rate_hz"] = scenario.controller.rate_hz
     metrics["predictor"] = dict(zip(("accepted", "rejected_nonfinite", "rejected_jump",
                                      "dropped"), (int(x) for x in pred_status), strict=True))
+    metrics["faults"] = _fault_metrics(a)
     metrics["simulated_s"] = context.get_time()
     metrics["wall_time_s"] = wall
     metrics["realtime_factor"] = context.get_time() / wall if wall > 0 else math.inf
@@ -178,6 +179,21 @@ def _simulate(scenario: Scenario, assembled: Assembled | None, duration_s: float
     # "error: ..." (an exception inside the simulation)
     metrics["stopped_by"] = stopped_by
     return a, metrics, stopped
+
+
+def _fault_metrics(a: Assembled) -> dict:
+    """What the run's faults injected (scene/faults.py): the fields set, the motion
+    capture's outliers and frozen and swapped samples, and the ticks whose QP solves were
+    made to fail."""
+    out = {"injected": a.scenario.faults.names()}
+    station = a.diagram.GetSubsystemByName("station")
+    if station.HasSubsystemNamed("mocap"):
+        out.update(station.GetSubsystemByName("mocap").fault_counts())
+    controller = a.diagram.GetSubsystemByName("controller")
+    policy = (controller.GetSubsystemByName("sewb").policy
+              if controller.HasSubsystemNamed("sewb") else None)
+    out["solver_failures"] = int(getattr(policy, "failures_injected", 0))
+    return out
 
 
 def _add_resolved_throws(a: Assembled, context, metrics: dict) -> None:

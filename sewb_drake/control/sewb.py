@@ -87,8 +87,15 @@ class SewbPolicy:
 
     def __init__(self, *, config: ControllerConfig, limits: RobotLimits, num_obstacles: int,
                  escape=None, predictor_horizon_s: float = PredictorConfig.horizon_s,
-                 plan: DrivePlan | None = None):
+                 plan: DrivePlan | None = None, failure_rate: float = 0.0,
+                 failure_seed: int = 0):
         self.config = config
+        # an injected fault (faults.solver_failure_rate): the QP solves of a tick fail with
+        # this probability, drawn once per tick from a generator seeded by the run's seed
+        self._failure_rate = float(failure_rate)
+        self._failures = np.random.default_rng([failure_seed, 53])
+        self._fail_tick = False
+        self.failures_injected = 0  # ticks whose solves were made to fail
         self.plan = plan  # planning within the drives (control/drive_plan.py), or None
         self.rows_out_of_reach = 0  # rows the drives could not meet, braked along instead
         # the brake's escape and the nominal's steering (escape.BrakeEscape), or None
@@ -239,6 +246,8 @@ class SewbPolicy:
     def _solve_checked(self, p: QpProblem) -> tuple[np.ndarray, np.ndarray, float]:
         """The solution x = (u, s), the margin of the used rows (all rows G x >= h) and the
         slacks' sum."""
+        if self._fail_tick:
+            raise NoSolutionFound(self._solver.name, "failure injected (faults)")
         x = self._solver.solve(p)
         clipped = self._x  # rounding only when the check below passes
         worst, scale, slack = _violation(p.A, p.lower, p.lb, p.ub, x, self._num_used,
@@ -248,6 +257,9 @@ class SewbPolicy:
         return clipped.copy(), self._margin[:self._num_used], slack
 
     def __call__(self, tick: Tick) -> Outcome:
+        if self._failure_rate > 0:
+            self._fail_tick = bool(self._failures.random() < self._failure_rate)
+            self.failures_injected += self._fail_tick
         steer = -1
         if self.escape is not None and self.escape.steer_ignored is not None:
             steer, v_arc, w_arc = self.escape.steer(tick)  # a pole's sweep: an arc

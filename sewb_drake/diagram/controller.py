@@ -75,7 +75,8 @@ def MakeController(scenario: Scenario, profiler: TickProfiler | None = None) -> 
     sewb = builder.AddNamedSystem("sewb", SewbController(
         config=scenario.controller, limits=limits, world=world, kinematics=sewb_kin,
         profiler=profiler, nominal=scenario.nominal,
-        predictor_horizon_s=scenario.predictor.horizon_s, drives=drives))
+        predictor_horizon_s=scenario.predictor.horizon_s, drives=drives,
+        faults=scenario.faults, seed=scenario.random_seed))
 
     state_ports = [positions.GetInputPort("mm.state_measured"),
                    task.GetInputPort("mm.state_measured"),

@@ -41,6 +41,7 @@ from sewb_drake.model.kinematics import KinematicsEvaluator, point_gradients
 from sewb_drake.model.primitive_distances import PrimitiveDistances
 from sewb_drake.model.robot import NQ, NU, RobotLimits
 from sewb_drake.model.world_model import FAR_BELOW, WorldModel
+from sewb_drake.scene.faults import Faults
 from sewb_drake.scene.scenario import (
     ControllerConfig,
     Drives,
@@ -313,7 +314,8 @@ class SewbController(LeafSystem):
                  kinematics: KinematicsEvaluator, profiler: TickProfiler | None = None,
                  nominal: NominalConfig | None = None,
                  predictor_horizon_s: float = PredictorConfig.horizon_s,
-                 drives: Drives | None = None):
+                 drives: Drives | None = None, faults: Faults | None = None,
+                 seed: int = 0):
         super().__init__()
         self._config = config
         # Baselines with the same ports and world model: NEO's single QP or the MPC instead
@@ -367,7 +369,9 @@ class SewbController(LeafSystem):
         self._policy = SewbPolicy(config=config, limits=limits,
                                   num_obstacles=self._num_obstacles,
                                   escape=self._make_escape(config, world, limits),
-                                  predictor_horizon_s=self._horizon, plan=self._plan)
+                                  predictor_horizon_s=self._horizon, plan=self._plan,
+                                  failure_rate=faults.solver_failure_rate if faults else 0.0,
+                                  failure_seed=seed)
         if self._plan is not None:  # where the tick writes the command's bounds
             self._bounds = self._policy.bound_views()
         self._cutoff = cutoff_distance(config)

@@ -18,6 +18,7 @@ import numpy as np
 from pydrake.common.yaml import yaml_dump_typed, yaml_load_typed
 
 from sewb_drake.errors import ScenarioError
+from sewb_drake.scene.faults import Faults, fault_errors
 from sewb_drake.scene.fci_driver import FciDriver, validate_fci_driver
 from sewb_drake.scene.obstacles import (
     SPHERE_KINDS,
@@ -382,6 +383,8 @@ class Scenario:
     nominal: NominalConfig = dc.field(default_factory=NominalConfig)
     predictor: PredictorConfig = dc.field(default_factory=PredictorConfig)
     driver: DriverConfig = dc.field(default_factory=SimDriver)
+    # faults injected on top of the station, unknown to the controller (scene/faults.py)
+    faults: Faults = dc.field(default_factory=Faults)
     log_rate_hz: float = 50.0  # rows per second of log.csv [Hz]
     # How the run's monitor measures the robot-obstacle distances at every tick (the truth
     # in simulation, the measured scene on hardware; monitor.py): "analytic" (the closed
@@ -491,10 +494,12 @@ def project_root() -> Path:
 
 
 def load_scenario(filename: str | Path | None = None, *, overrides: str = "",
-                  controller: str | None = None) -> Scenario:
+                  controller: str | None = None,
+                  layers: typing.Sequence[tuple[str, str]] = ()) -> Scenario:
     """Loads a scenario file, then the named ``controller`` preset (``sewb``, ``cbf``, ...;
     None: the file's own controller fields), then YAML ``overrides`` on top (``--set``
-    text, which so has the last word), validated."""
+    text), then each of ``layers`` (source, YAML text; a fault row of ``sewb faults``, whose
+    errors name its source), validated."""
     scenario = Scenario()
     if filename is not None:
         scenario = _load_typed(_read_text(Path(filename)), str(filename), scenario)
@@ -502,6 +507,9 @@ def load_scenario(filename: str | Path | None = None, *, overrides: str = "",
         scenario = with_controller(scenario, controller)
     if overrides.strip():
         scenario = _load_typed(overrides, "--set", scenario)
+    for source, text in layers:
+        if text.strip():
+            scenario = _load_typed(text, source, scenario)
     validate_scenario(scenario)
     return scenario
 
@@ -845,3 +853,7 @@ def _validate_fields(s: Scenario) -> None:
         validate_ros_driver(d, s.obstacles, "driver")
     elif isinstance(d, FciDriver):
         validate_fci_driver(d, s.obstacles)
+    wrong = fault_errors(s.faults, [o.name for o in s.obstacles], isinstance(d, SimDriver),
+                         s.controller.method)
+    if wrong is not None:
+        raise ScenarioError(wrong)

@@ -54,8 +54,17 @@ from sewb_drake.model.drives import DriveModel, drive_step
 from sewb_drake.model.kinematics import KinematicsEvaluator
 from sewb_drake.model.robot import NQ, NU, RobotLimits
 from sewb_drake.model.world_model import RobotGeometry, WorldModel
+from sewb_drake.scene.faults import swap_indices
 from sewb_drake.scene.obstacles import SphereObstacle, is_absent, realize_motion, shaft_links
-from sewb_drake.scene.scenario import FciDriver, RosDriver, Scenario, SimDriver, draw_start_pose
+from sewb_drake.scene.scenario import (
+    Drives,
+    FciDriver,
+    RosDriver,
+    Scenario,
+    SimDriver,
+    draw_start_pose,
+)
+from sewb_drake.sim.faults import SensorFaults
 
 
 class KinematicRobot(LeafSystem):
@@ -301,6 +310,8 @@ class ObstacleSensor(LeafSystem):
 
     Noise: N(0, noise_m^2) per axis [m]; with probability ``dropout`` a sphere's row is NaN
     (not seen); a sphere out of the scene (``obstacles.ABSENT_POSITION``) is never seen.
+    ``faults`` (sim/faults.py) add outliers and swapped markers to a sample, and skip the
+    samples of a frozen stream (the output holds the last one).
     With ``latency_s`` or ``jitter_s``, the sample taken at t_k is output from
     t_k + latency + U(0, jitter) on (checked every ``time_step`` [s]), the newest sample
     that has arrived. The random numbers of sample k come from (seed, k): a rerun
@@ -309,8 +320,9 @@ class ObstacleSensor(LeafSystem):
 
     def __init__(self, *, num_spheres: int, rate_hz: float, noise_m: float, dropout: float,
                  seed: int, latency_s: float = 0.0, jitter_s: float = 0.0,
-                 time_step: float = 0.002):
+                 time_step: float = 0.002, faults: SensorFaults | None = None):
         super().__init__()
+        self._faults = faults if faults is not None and faults.any else None
         self._n = num_spheres
         self._noise = noise_m
         self._dropout = dropout
@@ -330,6 +342,12 @@ class ObstacleSensor(LeafSystem):
             self.DeclarePeriodicDiscreteUpdateEvent(time_step, 0.0, self._update_late)
         self.DeclareStateOutputPort("obstacles.measured", self._xd)
 
+    def fault_counts(self) -> dict[str, int]:
+        """The faults injected into the samples so far (sim/faults.py), zeros without."""
+        if self._faults is None:
+            return {"outliers": 0, "frozen_samples": 0, "swapped_samples": 0}
+        return self._faults.counts()
+
     def _sample(self, context: Context, k: int) -> np.ndarray:
         rng = np.random.default_rng([self._seed, k])
         p = np.array(self._p_in.Eval(context)).reshape(self._n, 3)
@@ -338,17 +356,22 @@ class ObstacleSensor(LeafSystem):
         p[absent] = np.nan
         if self._dropout > 0:
             p[rng.random(self._n) < self._dropout] = np.nan
+        if self._faults is not None:
+            self._faults.apply(p, k, k * self._period)
         return p.reshape(-1)
 
     def _update(self, context: Context, discrete_state: DiscreteValues) -> None:
         k = int(round(context.get_time() / self._period))
+        if self._faults is not None and self._faults.frozen_at(k * self._period):
+            return  # the stream is frozen: the last sample stays out
         discrete_state.get_mutable_vector(self._xd).set_value(self._sample(context, k))
 
     def _update_late(self, context: Context, discrete_state: DiscreteValues) -> None:
         t = context.get_time()
         ring = discrete_state.get_mutable_value(self._ring).reshape(self._k, 2 + 3 * self._n)
         k = int(round(t / self._period))
-        if abs(t - k * self._period) < 0.5 * self._step and ring[k % self._k, 0] != k:
+        if (abs(t - k * self._period) < 0.5 * self._step and ring[k % self._k, 0] != k
+                and not (self._faults is not None and self._faults.frozen_at(k * self._period))):
             row = ring[k % self._k]  # a new sample, stamped with its index
             jitter = (np.random.default_rng([self._seed, k, 1]).random() * self._jitter
                       if self._jitter > 0 else 0.0)
@@ -459,12 +482,18 @@ def _make_sim_station(scenario: Scenario, driver: SimDriver) -> tuple[Diagram, W
     obstacles = builder.AddNamedSystem("obstacles", ScriptedObstacles(
         spheres=spheres, world=world, time_step=driver.time_step_s))
     realistic = driver.robot != "ideal"
-    d = driver.drives
+    d, f = driver.drives, scenario.faults  # f: unknown to the controller (scene/faults.py)
+    names = [o.name for o in spheres]
+    sensor_faults = SensorFaults(
+        f, swap_indices(f, names) if f.swap_rate_hz > 0 else None,
+        seed=scenario.random_seed + 7919, until_s=scenario.time_limit_s)
     sensor = builder.AddNamedSystem("mocap", ObstacleSensor(
         num_spheres=len(spheres), rate_hz=driver.measurement_rate_hz,
         noise_m=driver.measurement_noise_m, dropout=driver.measurement_dropout,
-        seed=scenario.random_seed + 7919, latency_s=d.mocap_latency_s if realistic else 0.0,
-        jitter_s=d.mocap_jitter_s if realistic else 0.0, time_step=driver.time_step_s))
+        seed=scenario.random_seed + 7919,
+        latency_s=(d.mocap_latency_s if realistic else 0.0) + f.mocap_latency_s,
+        jitter_s=(d.mocap_jitter_s if realistic else 0.0) + f.mocap_jitter_s,
+        time_step=driver.time_step_s, faults=sensor_faults))
     builder.Connect(obstacles.GetOutputPort("truth.obstacle_position"),
                     sensor.GetInputPort("truth.obstacle_position"))
     sg, to_pose = world.add_to_builder(builder, "truth")
@@ -477,12 +506,15 @@ def _make_sim_station(scenario: Scenario, driver: SimDriver) -> tuple[Diagram, W
                     positions.GetInputPort("truth.obstacle_position"))
     builder.Connect(positions.get_output_port(), to_pose.get_input_port())
     builder.ExportInput(robot.GetInputPort("mm.velocity_commanded"), "mm.velocity_commanded")
-    if realistic:  # odometry and the joint encoders, late
+    if realistic or f.state_latency_s > 0:  # odometry and the joint encoders, late
+        known = d if realistic else Drives(base_state_latency_s=0.0, base_state_jitter_s=0.0,
+                                           arm_state_latency_s=0.0, arm_state_jitter_s=0.0)
         state_sensor = builder.AddNamedSystem("odometry", StateSensor(
             x0=np.concatenate([q0, np.zeros(NQ)]), time_step=driver.time_step_s,
-            base_latency_s=d.base_state_latency_s, base_jitter_s=d.base_state_jitter_s,
-            arm_latency_s=d.arm_state_latency_s, arm_jitter_s=d.arm_state_jitter_s,
-            seed=scenario.random_seed + 104729))
+            base_latency_s=known.base_state_latency_s + f.state_latency_s,
+            base_jitter_s=known.base_state_jitter_s,
+            arm_latency_s=known.arm_state_latency_s + f.state_latency_s,
+            arm_jitter_s=known.arm_state_jitter_s, seed=scenario.random_seed + 104729))
         builder.Connect(truth_state, state_sensor.GetInputPort("truth.state"))
         builder.ExportOutput(state_sensor.GetOutputPort("mm.state_measured"),
                              "mm.state_measured")
