@@ -136,7 +136,7 @@ FAULT_MATRIX: dict[str, str] = {
     "mocap +20 ms": "faults: {mocap_latency_s: 0.02, mocap_jitter_s: 0.005}",
     "mocap +50 ms": "faults: {mocap_latency_s: 0.05, mocap_jitter_s: 0.01}",
     # the same latency told to the controller (the drives' own field, which it plans with)
-    "mocap 50 ms, planned": "driver: {drives: {mocap_latency_s: 0.05, mocap_jitter_s: 0.01}}",
+    "mocap 50 ms planned": "driver: {drives: {mocap_latency_s: 0.05, mocap_jitter_s: 0.01}}",
     "outliers 1 %": "faults: {outlier_rate: 0.01, outlier_jump_m: 0.5}",
     "frozen 0.5 s": "faults: {freeze_rate_hz: 0.2, freeze_s: 0.5}",
     "swapped 0.2 s": "faults: {swap_rate_hz: 0.2, swap_s: 0.2}",
