@@ -112,7 +112,7 @@ def controller_alone(scenario, duration_s: float, evict_mb: float = 0.0,
             "period": {"p50": float(np.percentile(period, 50)),
                        "p99": float(np.percentile(period, 99)), "mean": float(period.mean())},
             "simulated_s": recorded[-1][0], "wall_time_s": time.perf_counter() - wall,
-            "ticks": len(profiler.times), "recorded": len(recorded), "evict_mb": evict_mb}
+            "ticks": len(profiler), "recorded": len(recorded), "evict_mb": evict_mb}
 
 
 def _floor_sequence(self, context, discrete_state) -> None:

@@ -79,8 +79,8 @@ def test_profiler_adds_the_other_systems_updates_of_the_same_instant():
     profiler.add_predictor(0.003, 10**9)  # no tick at 0.003
     total = profiler.totals_ns()
     own = sum(profiler.laps[p][1] for p in PARTS if p not in ("task", "predictor"))
-    assert profiler.laps["task"] == [1000, 2000, 3000]
-    assert profiler.laps["predictor"] == [0, 50_000, 0]
+    assert list(profiler.laps["task"]) == [1000, 2000, 3000]
+    assert list(profiler.laps["predictor"]) == [0, 50_000, 0]
     assert total[1] == own + 2000 + 50_000
     assert total.max() < 10**9
     assert set(profiler.summary_us()) == {"tick", *PARTS}
@@ -98,7 +98,7 @@ def test_profiler_laps_split_the_tick_by_part(monkeypatch):
     for part in ("kinematics", "distances", "kinematics"):
         profiler.lap(part)
     profiler.end()
-    laps = {p: v[0] for p, v in profiler.laps.items() if v}
+    laps = {p: int(v[0]) for p, v in profiler.laps.items() if p not in ("task", "predictor")}
     assert laps == {"kinematics": 15, "distances": 15, "glue": 10, "gradients": 0,
                     "nominal": 0, "primary_qp": 0}
 

@@ -54,6 +54,7 @@ from sewb_drake.app import host
 from sewb_drake.app.run import _jsonable
 from sewb_drake.diagram.controller import ControllerParts, MakeController
 from sewb_drake.diagram.profiling import TickProfiler
+from sewb_drake.diagram.spool import Spool
 from sewb_drake.diagram.systems import STATUS, STATUS_FIELDS, ModelPositions
 from sewb_drake.drivers.handles import handle_of
 from sewb_drake.model.kinematics import KinematicsEvaluator
@@ -99,7 +100,8 @@ class HardwareMonitor(LeafSystem):
         self._n = world.num_spheres
         self._kin = KinematicsEvaluator(world.plant, world.robot_instance, world.ee_frame)
         self._log_every = max(1, int(round(rate_hz / log_rate_hz)))
-        self.rows: list[list[float]] = []
+        # the log's rows (columns), in fixed memory however long the run
+        self.rows = Spool(len(self.columns(self._n, self.status_fields)))
         self.min_spheres = math.inf
         self.min_map = math.inf
         self.path_length_m = 0.0
@@ -239,7 +241,8 @@ def run_hardware(scenario: Scenario, out_dir: Path | None = None,
             paced.update(from_wall=time.perf_counter(), from_t=t, resets=paced["resets"] + 1)
         if interrupted:
             return EventStatus.ReachedTermination(a.diagram, "interrupted (Ctrl-C)")
-        if not scenario.task.hold_last and index_port.Eval(controller_context)[0] >= total:
+        endless = scenario.task.hold_last or scenario.task.repeat
+        if not endless and index_port.Eval(controller_context)[0] >= total:
             return EventStatus.ReachedTermination(a.diagram, "all targets reached")
         return EventStatus.DidNothing()
 
@@ -306,6 +309,7 @@ def write_hardware_run(out_dir: Path, scenario: Scenario, a: HardwareAssembled,
     with open(out_dir / "log.csv", "w", newline="") as f:
         w = csv.writer(f)
         w.writerow(HardwareMonitor.columns(len(scenario.obstacles), a.monitor.status_fields))
-        for row in a.monitor.rows:
-            w.writerow([f"{row[0]:.6g}", f"{row[1]:.3f}", *(f"{x:.6g}" for x in row[2:])])
+        for block in a.monitor.rows.blocks():
+            w.writerows([f"{row[0]:.6g}", f"{row[1]:.3f}", *(f"{x:.6g}" for x in row[2:])]
+                        for row in block.tolist())
     (out_dir / "metrics.json").write_text(json.dumps(_jsonable(metrics), indent=2) + "\n")

@@ -15,6 +15,7 @@ import json
 import logging
 import math
 import time
+from collections.abc import Callable
 from pathlib import Path
 
 import numpy as np
@@ -108,10 +109,17 @@ def simulate(scenario: Scenario, assembled: Assembled | None = None,
     return a, metrics
 
 
+# (every [s] of simulated time, called with the time [s]): a run's periodic hook
+Every = tuple[float, Callable[[float], None]]
+
+
 def _simulate(scenario: Scenario, assembled: Assembled | None, duration_s: float | None,
-              viz: VisualizationConfig | None) -> tuple[Assembled, dict, BaseException | None]:
+              viz: VisualizationConfig | None, every: Every | None = None
+              ) -> tuple[Assembled, dict, BaseException | None]:
     """simulate(), but a Ctrl-C or an error inside the simulation is returned, not raised:
-    the metrics are then those of the run up to it, with ``stopped_by`` saying so."""
+    the metrics are then those of the run up to it, with ``stopped_by`` saying so.
+    ``every``: (period [s], hook), the hook called at each multiple of the period of
+    simulated time (between the simulator's advances: outside any tick)."""
     a = assembled or build_diagram(scenario, viz)
     simulator = Simulator(a.diagram)
     viz = a.viewer.config if a.viewer is not None else viz
@@ -123,7 +131,7 @@ def _simulate(scenario: Scenario, assembled: Assembled | None, duration_s: float
     index_port = a.diagram.GetSubsystemByName("controller").GetOutputPort("task.index")
     controller_context = a.diagram.GetSubsystemByName("controller").GetMyContextFromRoot(context)
     total = len(scenario.task.targets)
-    stop_on_done = not scenario.task.hold_last
+    stop_on_done = not (scenario.task.hold_last or scenario.task.repeat)
 
     def done(root_context):
         if stop_on_done and index_port.Eval(controller_context)[0] >= total:
@@ -141,7 +149,7 @@ def _simulate(scenario: Scenario, assembled: Assembled | None, duration_s: float
     wall = time.perf_counter()
     stopped: BaseException | None = None
     try:
-        result = simulator.AdvanceTo(end)
+        result = _advance(simulator, end, every)
         stopped_by = (result.message() if result.reason()
                       == SimulatorStatus.ReturnReason.kReachedTerminationCondition
                       else "time limit" if end >= scenario.time_limit_s else "duration")
@@ -196,6 +204,21 @@ def _fault_metrics(a: Assembled) -> dict:
     return out
 
 
+def _advance(simulator: Simulator, end: float, every: Every | None):
+    """simulator.AdvanceTo(end), with ``every``'s hook at each period on the way."""
+    if every is None:
+        return simulator.AdvanceTo(end)
+    period, hook = every
+    k = 1
+    while True:
+        result = simulator.AdvanceTo(min(k * period, end))
+        if (result.reason() == SimulatorStatus.ReturnReason.kReachedTerminationCondition
+                or k * period >= end):
+            return result
+        hook(k * period)
+        k += 1
+
+
 def _add_resolved_throws(a: Assembled, context, metrics: dict) -> None:
     """The launch point and aim of each throw aimed at the robot during the run (a
     reactive motion is resolved only at its launch) into its threat's report. A throw
@@ -234,8 +257,8 @@ def write_run(out_dir: Path, scenario: Scenario, assembled: Assembled, metrics: 
     with open(out_dir / "log.csv", "w", newline="") as f:
         w = csv.writer(f)
         w.writerow(RunMonitor.columns(len(scenario.obstacles)))
-        for row in assembled.monitor.record.rows:
-            w.writerow([f"{x:.6g}" for x in row])
+        for block in assembled.monitor.record.rows.blocks():  # a block at a time
+            w.writerows([f"{x:.6g}" for x in row] for row in block.tolist())
     (out_dir / "metrics.json").write_text(json.dumps(_jsonable(metrics), indent=2) + "\n")
     if plots:
         write_plots(out_dir)
@@ -274,15 +297,18 @@ def _with_labels(out_dir: Path, metrics: dict) -> dict:
 
 def run_scenario(scenario: Scenario, out_dir: Path | None = None,
                  duration_s: float | None = None, plots: bool = True,
-                 viz: VisualizationConfig | None = None) -> dict:
+                 viz: VisualizationConfig | None = None, every: Every | None = None,
+                 assembled: Assembled | None = None) -> dict:
     """Runs the scenario and writes its folder into ``out_dir``. A run stopped by Ctrl-C
     or an error is saved as far as it went (``metrics.json``: ``stopped_by``), then the
-    interrupt or the error is raised again."""
-    a = build_diagram(scenario, viz)
+    interrupt or the error is raised again. ``every``: (period [s], hook), called at each
+    period of simulated time (the soak samples its memory so); ``assembled``: the diagram
+    build_diagram(scenario, viz) made, when the caller reads its parts afterwards."""
+    a = assembled or build_diagram(scenario, viz)
     if out_dir is not None:  # on disk before the run: whatever happens next
         Path(out_dir).mkdir(parents=True, exist_ok=True)
         (Path(out_dir) / "scenario.yaml").write_text(dump_scenario(a.scenario))
-    a, metrics, stopped = _simulate(scenario, a, duration_s, viz)
+    a, metrics, stopped = _simulate(scenario, a, duration_s, viz, every)
     if out_dir is not None:  # the run folder holds the motions as drawn
         write_run(Path(out_dir), a.scenario, a, metrics, plots=plots and stopped is None)
         if stopped is None and metrics.get("threats"):  # the physical limit of each threat

@@ -129,7 +129,8 @@ class TaskSequencer(LeafSystem):
         - task.index
 
     Notation: ``task.target`` p_WT (3) [m] in W; ``task.index`` the number of targets
-    reached so far (equal to the count of targets when the task is done).
+    reached so far (equal to the count of targets when the task is done). With
+    ``task.repeat`` target k is targets[k mod n] and the index goes on counting.
     """
 
     def __init__(self, *, task: TaskConfig, kinematics: KinematicsEvaluator, rate_hz: float,
@@ -140,6 +141,7 @@ class TaskSequencer(LeafSystem):
         self._target_points = self._targets.tolist()  # as math.dist reads them
         self._tol = task.tolerance_m
         self._settle = task.settle_s
+        self._repeat = task.repeat
         self._kin = kinematics
         self._state_in = self.DeclareVectorInputPort("mm.state_measured", STATE_SIZE)
         # state: the index, the time the EE entered the tolerance (-1: outside), and the
@@ -161,7 +163,8 @@ class TaskSequencer(LeafSystem):
     def _sequence(self, context: Context, discrete_state: DiscreteValues) -> None:
         index = discrete_state.get_mutable_value(self._index)
         k = int(index[0])
-        if k >= len(self._targets):
+        n = len(self._targets)
+        if k >= n and not self._repeat:
             return
         entered = discrete_state.get_mutable_value(self._since)
         since = float(entered[0])
@@ -169,7 +172,7 @@ class TaskSequencer(LeafSystem):
         if not all_finite(q):
             return
         p_WE = self._kin.ee_position(q)
-        if math.dist(p_WE.tolist(), self._target_points[k]) <= self._tol:
+        if math.dist(p_WE.tolist(), self._target_points[k % n]) <= self._tol:
             t = context.get_time()
             since = t if since < 0 else since
             if t - since >= self._settle:
@@ -178,8 +181,8 @@ class TaskSequencer(LeafSystem):
             since = -1.0
         if since == entered[0] and k == index[0]:  # most ticks (the update starts from it)
             return
-        if k != int(index[0]) and k < len(self._targets):  # after the last, it stays on it
-            discrete_state.get_mutable_vector(self._target).SetFromVector(self._targets[k])
+        if k != int(index[0]) and (k < n or self._repeat):  # after the last, it stays on it
+            discrete_state.get_mutable_vector(self._target).SetFromVector(self._targets[k % n])
         index[0], entered[0] = k, since
 
 

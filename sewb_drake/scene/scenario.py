@@ -114,6 +114,9 @@ class TaskConfig:
     # The run goes on after the last target is reached, the EE servoing it, until the time
     # limit (Exp 2 and 3: the threats keep coming); without it the run ends there.
     hold_last: bool = False
+    # After the last target the first is served again, and so on until the time limit (a
+    # soak; ``targets_reached`` counts every target reached, success is the first round).
+    repeat: bool = False
     # The run ends early (not a success, ``stalled`` in metrics.json) once the EE has come
     # no closer than its best distance to the current target, less ``stall_progress_m``, for
     # this long [s]: a controller stuck at a pseudo-equilibrium need not run to the time
@@ -743,6 +746,8 @@ def _validate_fields(s: Scenario) -> None:
     _check(len(s.start.arm_q) == 7 and all(map(math.isfinite, s.start.arm_q)), "start.arm_q",
            s.start.arm_q, "7 finite joint angles [rad]")
     _check(s.task.settle_s >= 0, "task.settle_s", s.task.settle_s, ">= 0 [s]")
+    _check(not (s.task.repeat and s.task.hold_last), "task.repeat", s.task.repeat,
+           "false with task.hold_last: true (the last target is held, or the task repeats)")
     if s.task.stall_timeout_s is not None:
         _check(_finite_pos(s.task.stall_timeout_s), "task.stall_timeout_s",
                s.task.stall_timeout_s, "> 0 [s] or null")

@@ -47,6 +47,7 @@ from pydrake.systems.framework import Context, DiscreteValues, InputPort, LeafSy
 
 from sewb_drake.control.qp import all_finite
 from sewb_drake.control.sewb import Fallback
+from sewb_drake.diagram.spool import Spool
 from sewb_drake.diagram.systems import STATUS, STATUS_FIELDS
 from sewb_drake.model.kinematics import KinematicsEvaluator
 from sewb_drake.model.primitive_distances import PrimitiveDistances
@@ -136,7 +137,8 @@ def threat_totals(reports: list[dict]) -> dict:
 
 @dc.dataclass
 class RunRecord:
-    rows: list[list[float]] = dc.field(default_factory=list)
+    # the log's rows (RunMonitor.columns), in fixed memory however long the run
+    rows: Spool = dc.field(default_factory=lambda: Spool(1))
     min_distance: float = math.inf
     min_base: float = math.inf
     min_arm: float = math.inf
@@ -205,7 +207,8 @@ class RunMonitor(LeafSystem):
         self._dt = 1.0 / rate_hz
         self._log_every = max(1, int(round(rate_hz / log_rate_hz)))
         self._kin = KinematicsEvaluator(world.plant, world.robot_instance, world.ee_frame)
-        self.record = RunRecord(threats=[ThreatRecord(k, name, th) for k, name, th in threats])
+        self.record = RunRecord(rows=Spool(len(self.columns(self._n))),
+                                threats=[ThreatRecord(k, name, th) for k, name, th in threats])
         self._last_ee: np.ndarray | None = None
         self._in_collision = False
         self._query = self.DeclareAbstractInputPort("truth.query",
