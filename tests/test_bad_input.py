@@ -138,6 +138,22 @@ def test_the_cli_exits_2_with_one_line_and_no_traceback(tmp_path, capsys):
         assert "Traceback" not in err
 
 
+@pytest.mark.parametrize("argv, named", [
+    (["run", "--seed", "-3"], "sewb run: argument --seed: '-3'"),
+    (["bogus"], "invalid choice: 'bogus'"),
+    (["faults", "--jobs", "x"], "sewb faults: argument --jobs: 'x'"),
+    (["bench", "--trials"], "argument --trials: expected one argument"),
+    (["sweep", "--param", "d_b"], "the following arguments are required: --values"),
+])
+def test_a_bad_argument_is_one_line_not_the_usage(argv, named, capsys):
+    with pytest.raises(SystemExit) as e:
+        main(argv)
+    assert e.value.code == 2
+    err = capsys.readouterr().err
+    assert err.startswith("sewb: error: ") and err.count("\n") == 1, err
+    assert named in err and "usage:" not in err and "--help" in err
+
+
 def _run_folder(folder: Path) -> Path:
     """A run folder as tests/test_plots.py makes it (Exp 1's scenario, a made-up log), with
     a metrics.json without threats."""

@@ -28,6 +28,7 @@ import logging
 import math
 import sys
 import time
+import typing
 from pathlib import Path
 
 from sewb_drake.errors import ScenarioError, SewbError
@@ -84,8 +85,16 @@ def resolve_scenario(name: str) -> Path:
     return candidate if candidate.exists() else path
 
 
+class _Parser(argparse.ArgumentParser):
+    """argparse's parser, whose errors are one line like the others (``sewb: error:
+    WHERE: WHAT``, exit status 2) with where the help is, not the usage text first."""
+
+    def error(self, message: str) -> typing.NoReturn:
+        self.exit(2, f"sewb: error: {self.prog}: {message} (see {self.prog} --help)\n")
+
+
 def _parser() -> argparse.ArgumentParser:
-    parser = argparse.ArgumentParser(prog="sewb", description="SEWB whole-body controller on Drake")
+    parser = _Parser(prog="sewb", description="SEWB whole-body controller on Drake")
     parser.add_argument("--verbose", "-v", action="store_true", help="debug logs, tracebacks")
     sub = parser.add_subparsers(dest="command", required=True)
     run = sub.add_parser("run", help="run one scenario and save the run folder")
