@@ -384,3 +384,30 @@ def test_the_ablation_stacks_every_addition_from_the_paper_to_sewb():
         assert (before.controller, before.nominal) != (after.controller, after.nominal)
     with pytest.raises(ScenarioError, match="ablation step"):
         with_controller(s, "paper+nothing")
+
+
+def test_a_hardware_driver_s_timing_is_what_the_controller_plans_with():
+    """The ROS and FCI drivers' ``timing`` reaches drives_of (and so the drive plan); its
+    defaults are the sim robot's; a bad value is refused naming it; the FCI driver's
+    nested ros section has no timing of its own."""
+    from sewb_drake.scene.scenario import Drives, drives_of
+    from sewb_drake.scene.timing import StationTiming
+
+    exp1 = Path(__file__).resolve().parent.parent / "diagrams" / "exp1_dynamic.yaml"
+    ros = load_scenario(exp1, overrides="driver: !RosDriver {timing: {mocap_latency_s: 0.03, "
+                        "base_lag_s: 0.1}}")
+    drives = drives_of(ros)
+    assert drives.mocap_latency_s == 0.03 and drives.base_lag_s == 0.1
+    assert drives.base_acceleration == [ros.driver.base_acceleration_max,
+                                        ros.driver.base_angular_acceleration_max]
+    fci = load_scenario(exp1, overrides="driver: !FciDriver {timing: {arm_lag_s: 0.02}}")
+    assert drives_of(fci).arm_lag_s == 0.02
+    assert drives_of(fci).arm_jerk == list(fci.driver.joint_jerk_limits)
+    assert Drives().timing() == StationTiming()  # the same defaults everywhere
+    with pytest.raises(ScenarioError, match=r"driver\.timing\.mocap_latency_s = -1"):
+        load_scenario(exp1, overrides="driver: !RosDriver {timing: {mocap_latency_s: -1}}")
+    with pytest.raises(ScenarioError, match=r"driver\.timing\.base_state_latency_s \+ "
+                       "base_state_jitter_s = 0.31 s: expected at most the predictor's"):
+        load_scenario(exp1, overrides="driver: !FciDriver {timing: {base_state_latency_s: 0.3}}")
+    with pytest.raises(ScenarioError, match=r"driver\.ros\.timing = \{'arm_lag_s': 0\.1\}"):
+        load_scenario(exp1, overrides="driver: !FciDriver {ros: {timing: {arm_lag_s: 0.1}}}")

@@ -21,6 +21,7 @@ import typing
 
 from sewb_drake.errors import ScenarioError
 from sewb_drake.scene.ros_driver import RosDriver, validate_ros_driver
+from sewb_drake.scene.timing import StationTiming
 
 ARM_JOINTS = 7
 BASE_SOURCES = ("fixed", "ros")
@@ -104,8 +105,10 @@ class FciDriver:
     # base_v_max, base_omega_max, base_acceleration_max, base_angular_acceleration_max.
     # The arm's topics and limits and command_rate_hz are not used (the arm is on FCI,
     # the Twist goes out at the controller's rate); the base's watchdog is
-    # watchdog_missed_ticks above.
+    # watchdog_missed_ticks above; its timing is not read (this driver's is).
     ros: RosDriver = dc.field(default_factory=RosDriver)
+    # the station's lags and latencies, the base's too, which the controller plans with
+    timing: StationTiming = dc.field(default_factory=StationTiming)
 
 
 def _check(cond: bool, field: str, value: typing.Any, expected: str) -> None:

@@ -28,6 +28,7 @@ import math
 import typing
 
 from sewb_drake.errors import ScenarioError
+from sewb_drake.scene.timing import StationTiming
 
 PANDA_JOINTS = [f"panda_joint{i}" for i in range(1, 8)]
 # The Panda's limits (Franka's datasheet): joint velocity [rad/s], joint acceleration [rad/s^2].
@@ -94,6 +95,8 @@ class RosDriver:
     # |d qdot_i / dt| [rad/s^2]
     arm_acceleration_max: list[float] = dc.field(
         default_factory=lambda: list(PANDA_ACCELERATION_LIMITS))
+    # -- the station's lags and latencies, which the controller plans with ------------
+    timing: StationTiming = dc.field(default_factory=StationTiming)
 
     @property
     def command_period_s(self) -> float:

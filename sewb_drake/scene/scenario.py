@@ -29,6 +29,7 @@ from sewb_drake.scene.obstacles import (
     shaft_links,
 )
 from sewb_drake.scene.ros_driver import RosDriver, validate_ros_driver
+from sewb_drake.scene.timing import StationTiming, validate_timing
 from sewb_drake.scene.yaml_fields import misfit, not_a_document
 
 HOME_ARM_Q = [0.0, -0.785, 0.0, -2.356, 0.0, 1.571, 0.785]  # Franka "ready"
@@ -290,7 +291,7 @@ SIM_ROBOTS = ("realistic", "ideal")
 
 
 @dc.dataclass
-class Drives:
+class Drives(StationTiming):
     """How the realistic sim robot's drives answer a velocity command (``!SimDriver``'s
     ``drives``), each input u_i = (v, omega, qdot_1..7): the command waits
     ``*_command_latency_s``, is shaped by the drives' limiter (|u_i| <= the robot's
@@ -298,8 +299,9 @@ class Drives:
     FCI drivers run, model/drives.py), then followed through a first-order lag of time
     constant ``*_lag_s``. The measurements come late: the robot's state by
     ``*_state_latency_s`` plus up to ``*_state_jitter_s`` (uniform), the obstacles by
-    ``mocap_latency_s`` plus up to ``mocap_jitter_s``. The controller plans with the same
-    numbers (ControllerConfig.plan_drives). Sources in docs/scenarios.md, "The sim robot".
+    ``mocap_latency_s`` plus up to ``mocap_jitter_s`` (the lags and latencies are
+    StationTiming's, scene/timing.py). The controller plans with the same numbers
+    (ControllerConfig.plan_drives). Sources in docs/scenarios.md, "The sim robot".
     """
 
     # the base's (v [m/s^2], omega [rad/s^2]); the ROS driver's defaults
@@ -310,16 +312,6 @@ class Drives:
     arm_acceleration: list[float] = dc.field(
         default_factory=lambda: list(PANDA_ACCELERATION_LIMITS))  # [rad/s^2]
     arm_jerk: list[float] = dc.field(default_factory=lambda: list(PANDA_JERK_LIMITS))  # [rad/s^3]
-    base_lag_s: float = 0.05  # the wheels' velocity loop, first order [s]
-    arm_lag_s: float = 0.005  # the joints' velocity loop under Franka's controller [s]
-    base_command_latency_s: float = 0.01  # cmd_vel to the wheels (ROS 1 over a network) [s]
-    arm_command_latency_s: float = 0.002  # the FCI: a command is sent at the next 1 kHz cycle [s]
-    base_state_latency_s: float = 0.01  # odometry's age when it reaches the controller [s]
-    base_state_jitter_s: float = 0.01  # ... plus up to this (a 100 Hz odometry's sampling) [s]
-    arm_state_latency_s: float = 0.001  # the FCI's joint state: one cycle [s]
-    arm_state_jitter_s: float = 0.0  # [s]
-    mocap_latency_s: float = 0.006  # camera exposure to the controller (Qualisys: 6-7 ms) [s]
-    mocap_jitter_s: float = 0.002  # [s]
 
     def acceleration_limits(self) -> list[float]:
         """The 9 inputs' acceleration limits [SI]."""
@@ -348,21 +340,22 @@ class SimDriver:
 
 def drives_of(scenario: "Scenario") -> Drives | None:
     """The drives the station's robot has, as the controller plans with them: the
-    realistic sim robot's; a hardware driver's limits (its acceleration and jerk limits,
-    the defaults' latencies and lags); None for the ideal sim robot."""
+    realistic sim robot's; a hardware driver's (its acceleration and jerk limits, its
+    ``timing``'s lags and latencies); None for the ideal sim robot."""
     d = scenario.driver
     if isinstance(d, SimDriver):
         return None if d.robot == "ideal" else d.drives
     if isinstance(d, RosDriver):
         return Drives(base_acceleration=[d.base_acceleration_max,
                                          d.base_angular_acceleration_max],
-                      arm_acceleration=list(d.arm_acceleration_max))
+                      arm_acceleration=list(d.arm_acceleration_max),
+                      **dc.asdict(d.timing))
     if isinstance(d, FciDriver):
         base = (Drives().base_acceleration if d.base_source != "ros" else
                 [d.ros.base_acceleration_max, d.ros.base_angular_acceleration_max])
         return Drives(base_acceleration=list(base),
                       arm_acceleration=list(d.joint_acceleration_limits),
-                      arm_jerk=list(d.joint_jerk_limits))
+                      arm_jerk=list(d.joint_jerk_limits), **dc.asdict(d.timing))
     return None
 
 
@@ -623,8 +616,7 @@ def _real(x: typing.Any) -> bool:
 
 
 def validate_drives(d: Drives, where: str, predictor_horizon_s: float) -> None:
-    """Every limit > 0, every lag and latency >= 0, all finite; no latency, with its
-    jitter, longer than the predictor's horizon (the controller predicts over both)."""
+    """Every limit > 0 and finite; the lags and latencies as validate_timing checks them."""
     for key, n in (("base_acceleration", 2), ("arm_acceleration", 7), ("arm_jerk", 7),
                    ("base_jerk", 2)):
         values = getattr(d, key)
@@ -633,20 +625,7 @@ def validate_drives(d: Drives, where: str, predictor_horizon_s: float) -> None:
         _check(len(values) == n and all(_real(x) and x > 0 for x in values), f"{where}.{key}",
                values, f"{n} finite numbers > 0" + (" (or [] for none)" if key == "base_jerk"
                                                     else ""))
-    for key in ("base_lag_s", "arm_lag_s", "base_command_latency_s", "arm_command_latency_s",
-                "base_state_latency_s", "base_state_jitter_s", "arm_state_latency_s",
-                "arm_state_jitter_s", "mocap_latency_s", "mocap_jitter_s"):
-        value = getattr(d, key)
-        _check(_real(value) and value >= 0, f"{where}.{key}", value, "a finite number >= 0 [s]")
-    for latency, jitter in (("base_command_latency_s", None), ("arm_command_latency_s", None),
-                            ("base_state_latency_s", "base_state_jitter_s"),
-                            ("arm_state_latency_s", "arm_state_jitter_s"),
-                            ("mocap_latency_s", "mocap_jitter_s")):
-        total = getattr(d, latency) + (getattr(d, jitter) if jitter else 0.0)
-        if total > predictor_horizon_s:
-            named = f"{where}.{latency}" + (f" + {jitter}" if jitter else "")
-            raise ScenarioError(f"{named} = {total!r} s: expected at most the predictor's "
-                                f"horizon, predictor.horizon_s = {predictor_horizon_s!r} s")
+    validate_timing(d, where, predictor_horizon_s)
 
 
 def _first_null(obj: typing.Any, path: str) -> str | None:
@@ -856,8 +835,14 @@ def _validate_fields(s: Scenario) -> None:
         validate_drives(d.drives, "driver.drives", s.predictor.horizon_s)
     elif isinstance(d, RosDriver):
         validate_ros_driver(d, s.obstacles, "driver")
+        validate_timing(d.timing, "driver.timing", s.predictor.horizon_s)
     elif isinstance(d, FciDriver):
         validate_fci_driver(d, s.obstacles)
+        validate_timing(d.timing, "driver.timing", s.predictor.horizon_s)
+        set_here = {k: v for k, v in dc.asdict(d.ros.timing).items()
+                    if v != getattr(StationTiming(), k)}
+        _check(not set_here, "driver.ros.timing", set_here, "nothing: the FCI driver plans "
+               "with driver.timing (its base's lag and latencies too)")
     wrong = fault_errors(s.faults, [o.name for o in s.obstacles], isinstance(d, SimDriver),
                          s.controller.method)
     if wrong is not None:
