@@ -137,6 +137,9 @@ FAULT_MATRIX: dict[str, str] = {
     "mocap +50 ms": "faults: {mocap_latency_s: 0.05, mocap_jitter_s: 0.01}",
     # the same latency told to the controller (the drives' own field, which it plans with)
     "mocap 50 ms planned": "driver: {drives: {mocap_latency_s: 0.05, mocap_jitter_s: 0.01}}",
+    # 1 cm of noise told to the filter (predictor.measurement_noise_m), as a user sets it
+    "noise 0.01 m told": ("driver: {measurement_noise_m: 0.01}\n"
+                          "predictor: {measurement_noise_m: 0.01}"),
     "outliers 1 %": "faults: {outlier_rate: 0.01, outlier_jump_m: 0.5}",
     "frozen 0.5 s": "faults: {freeze_rate_hz: 0.2, freeze_s: 0.5}",
     "swapped 0.2 s": "faults: {swap_rate_hz: 0.2, swap_s: 0.2}",
@@ -147,6 +150,11 @@ FAULT_MATRIX: dict[str, str] = {
     # the issue's target row: 1 cm noise, 20 % dropout, 50 ms of motion capture latency
     "noise+dropout+latency": ("driver: {measurement_noise_m: 0.01, measurement_dropout: 0.2}\n"
                               "faults: {mocap_latency_s: 0.05, mocap_jitter_s: 0.01}"),
+    # the same station described to the controller: the filter's noise, the planned latency
+    "noise+dropout+latency told": (
+        "driver: {measurement_noise_m: 0.01, measurement_dropout: 0.2, "
+        "drives: {mocap_latency_s: 0.05, mocap_jitter_s: 0.01}}\n"
+        "predictor: {measurement_noise_m: 0.01}"),
     "all": ("driver: {measurement_noise_m: 0.01, measurement_dropout: 0.2}\n"
             "faults: {mocap_latency_s: 0.02, mocap_jitter_s: 0.005, outlier_rate: 0.01, "
             "freeze_rate_hz: 0.2, swap_rate_hz: 0.2, state_latency_s: 0.02, "
