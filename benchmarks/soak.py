@@ -109,7 +109,7 @@ def main(argv: list[str] | None = None) -> int:
     gc_before = [s["collections"] for s in gc.get_stats()]
     metrics = run_scenario(scenario, out_dir=out, plots=False, every=(args.sample_s, sample),
                            assembled=assembled)
-    samples.append((metrics["simulated_s"], resident_mb()))
+    after_run = resident_mb()  # the records read back to write the run folder, too
     profiler = assembled.profiler
     report = {
         "scenario": str(path), "overrides": args.set, "simulated_s": metrics["simulated_s"],
@@ -117,7 +117,7 @@ def main(argv: list[str] | None = None) -> int:
         "realtime_factor": metrics["realtime_factor"],
         "targets_reached": metrics["targets_reached"], "collisions": metrics["collisions"],
         "min_obstacle_distance_m": metrics["min_obstacle_distance_m"],
-        "memory": memory_report(samples, warmup),
+        "memory": memory_report(samples, warmup) | {"after_writing_mb": after_run},
         "tick": tick_report(profiler.times, profiler.totals_ns(), warmup),
         "gc_collections": [after - before for before, after in
                            zip(gc_before, (s["collections"] for s in gc.get_stats()),

@@ -29,7 +29,7 @@ def test_a_repeating_task_goes_round_until_the_time_limit(tmp_path):
                            every=(1.0, calls.append))
     assert metrics["stopped_by"] == "time limit" and metrics["success"]
     assert metrics["targets_reached"] > 2 * len(scenario.task.targets)
-    assert calls == [1.0, 2.0, 3.0]  # the hook at each period, not at the end
+    assert calls == [1.0, 2.0, 3.0, 4.0]  # the hook at each period, up to the end
     index = np.genfromtxt(tmp_path / "log.csv", delimiter=",", names=True)["target_index"]
     assert np.all(np.diff(index) >= 0) and index[-1] > 2
 
@@ -55,7 +55,7 @@ def test_the_soak_writes_its_report(tmp_path, capsys):
                       "--sample-s", "1", "--out", str(tmp_path)]) == 0
     report = json.loads((tmp_path / "soak.json").read_text())
     assert report["simulated_s"] == pytest.approx(6.0)
-    assert len(report["memory"]["samples"]) == 7  # at 0, each second, and at the end
+    assert len(report["memory"]["samples"]) == 7  # at 0 and each second up to the end
     assert report["tick"]["ticks"] > 1000 and report["tick"]["max_us"] > 0
     assert (tmp_path / "log.csv").exists() and (tmp_path / "metrics.json").exists()
     assert "ticks over 1 ms" in capsys.readouterr().out

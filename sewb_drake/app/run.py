@@ -119,7 +119,7 @@ def _simulate(scenario: Scenario, assembled: Assembled | None, duration_s: float
     """simulate(), but a Ctrl-C or an error inside the simulation is returned, not raised:
     the metrics are then those of the run up to it, with ``stopped_by`` saying so.
     ``every``: (period [s], hook), the hook called at each multiple of the period of
-    simulated time (between the simulator's advances: outside any tick)."""
+    simulated time up to the end (between the simulator's advances: outside any tick)."""
     a = assembled or build_diagram(scenario, viz)
     simulator = Simulator(a.diagram)
     viz = a.viewer.config if a.viewer is not None else viz
@@ -212,10 +212,12 @@ def _advance(simulator: Simulator, end: float, every: Every | None):
     k = 1
     while True:
         result = simulator.AdvanceTo(min(k * period, end))
-        if (result.reason() == SimulatorStatus.ReturnReason.kReachedTerminationCondition
-                or k * period >= end):
+        if result.reason() == SimulatorStatus.ReturnReason.kReachedTerminationCondition:
             return result
-        hook(k * period)
+        if k * period <= end:
+            hook(k * period)
+        if k * period >= end:
+            return result
         k += 1
 
 
