@@ -2,8 +2,9 @@
 
 Rows go into a block of fixed size; a full block is written to an unnamed temporary file
 (deleted when the spool is) and the block starts again. However long the run, memory holds
-one block: a 500 Hz tick profile kept as Python lists grows by about 0.3 GB per hour, and
-the log's rows by another 0.3 GB (benchmarks/soak.py measures it).
+one block. Kept as Python lists, the tick profile and the log's rows grew Exp 1's process
+from 375 MB after 1 simulated minute to 577 MB after 10, about 1.3 GB an hour; in blocks it
+stays flat after the warm-up (benchmarks/soak.py measures it, docs/results.md).
 """
 
 from __future__ import annotations
