@@ -6,6 +6,7 @@ SceneGraph."""
 import dataclasses as dc
 import math
 from collections import defaultdict
+from pathlib import Path
 
 import numpy as np
 import pytest
@@ -16,6 +17,7 @@ from sewb_drake.diagram.controller import MakeController
 from sewb_drake.errors import ScenarioError
 from sewb_drake.model.primitive_distances import PrimitiveDistances
 from sewb_drake.model.robot import project_root
+from sewb_drake.model.world_model import ARM
 from sewb_drake.scene.obstacles import Box, Cylinder, ShaftEnd, SphereObstacle
 from sewb_drake.scene.scenario import load_scenario
 from sewb_drake.sim.monitor import RunMonitor
@@ -305,3 +307,51 @@ def test_pair_barriers_in_one_call_are_the_step_by_step_ones(scene, seed):
     pairs, grad, v_pairs, bars = fused(kin, q, 1e-3, far, v, far)
     assert grad.shape == (len(pairs), 9) and v_pairs.shape == (len(pairs), 3)
     assert not np.isin(pairs.obstacle, np.arange(world.num_spheres)).any()
+
+
+# Exp 1 (fault row "noise 0.02 m", seed 5) at t = 13.26 s: the hand's capsule 0.1895 m from
+# the crate. SceneGraph's query gave 0.2408 m here (Drake 1.51.1), 5 cm long: its convex
+# solver's answer for a capsule against a box at one pose, gone when q is rounded to six
+# digits. The run's monitor warned (truth_check_below_m 0.036).
+GJK_POSE = [-2.8859802323683206, 3.941537367239654, 0.5877263478082088, -0.09093790486706205,
+            -0.7842504464475274, -0.06234008491599283, -2.4631998533212487,
+            -0.021159487892366567, 1.465577246260942, 0.8004432967170281]
+
+
+def test_the_closed_form_is_exact_where_scenegraph_was_5_cm_long():
+    """At GJK_POSE each arm capsule's distance to Exp 1's crate is the dense-sampled one
+    (the capsule's axis at 2e5 points against the box's exact point distance), to 1e-6 m;
+    SceneGraph is never shorter than the closed form."""
+    from pydrake.geometry import Capsule
+    from test_world_model import Scene
+
+    exp1 = load_scenario(Path(__file__).resolve().parent.parent / "diagrams" /
+                         "exp1_dynamic.yaml")
+    s = Scene(spheres=list(exp1.obstacles), statics=list(exp1.static_obstacles))
+    crate = next(k for k, o in enumerate(exp1.static_obstacles) if o.name == "crate")
+    obstacle = len(exp1.obstacles) + crate
+    box = exp1.static_obstacles[crate]
+    q, p = np.array(GJK_POSE), np.full((len(exp1.obstacles), 3), [0.0, 0.0, -1000.0])
+    closed = PrimitiveDistances(s.world).pairs(q, 0.5, p)
+    query = s.query(q, p)
+    graph = s.world.read_pairs(query, 0.5, p)
+    inspector = query.inspector()
+    dense = []
+    t = np.linspace(0.0, 1.0, 200_001)[:, None]
+    center, half = np.array(box.center), 0.5 * np.array(box.size)
+    for gid in inspector.GetAllGeometryIds():
+        shape = inspector.GetShape(gid)
+        if not isinstance(shape, Capsule):
+            continue
+        X = query.GetPoseInWorld(gid)
+        axis = X.rotation().matrix()[:, 2] * 0.5 * shape.length()
+        points = X.translation() - axis + t * 2 * axis
+        d = np.abs(points - center) - half  # the crate is not turned (yaw 0)
+        outside = np.linalg.norm(np.maximum(d, 0.0), axis=1) + np.minimum(d.max(axis=1), 0.0)
+        if outside.min() - shape.radius() < 0.5:
+            dense.append(outside.min() - shape.radius())
+    mine = np.sort(closed.distance[(closed.obstacle == obstacle) & (closed.part == ARM)])
+    np.testing.assert_allclose(mine, np.sort(dense), atol=1e-6)
+    theirs = np.sort(graph.distance[(graph.obstacle == obstacle) & (graph.part == ARM)])
+    assert len(theirs) == len(mine) and np.all(theirs >= mine - 1e-9)
+    assert mine.min() == pytest.approx(0.18951, abs=1e-5)
