@@ -74,10 +74,14 @@ def test_a_swap_needs_two_obstacles():
 @pytest.mark.parametrize("scenario", sorted(DIAGRAMS.glob("*.yaml")), ids=lambda p: p.stem)
 def test_every_row_of_the_matrix_loads_on_every_shipped_scenario(scenario):
     """A row whose YAML had a typo, or a fault a shipped scene cannot take, fails here and
-    not 40 minutes into a bench."""
-    if len(load_scenario(scenario).obstacles) < 2:
-        pytest.skip("the swap needs two obstacles")
+    not 40 minutes into a bench; a scene with one obstacle refuses the rows that swap two,
+    naming the row."""
+    two = len(load_scenario(scenario).obstacles) >= 2
     for name, layer in FAULT_MATRIX.items():
+        if not two and "swap_rate_hz" in layer:
+            with pytest.raises(ScenarioError, match=f"row {name!r}|faults.swap_pair"):
+                load_scenario(scenario, layers=[(name, layer)])
+            continue
         s = load_scenario(scenario, layers=[(name, layer)])
         assert bool(layer) == (s != load_scenario(scenario)), name
 
