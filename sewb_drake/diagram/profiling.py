@@ -85,15 +85,12 @@ class TickProfiler:
 
     def totals_ns(self) -> np.ndarray:
         """Per tick: SEWB's parts plus the other systems' updates of the same instant [ns]."""
-        laps = self.laps
-        if not len(self._ticks):
-            return np.zeros(0)
-        return np.sum([laps[p] for p in PARTS], axis=0)
+        return _totals(self.laps)
 
     def summary_us(self) -> dict[str, dict[str, float]]:
         """p50/p99/mean per part and for the whole tick [us]."""
-        laps = self.laps
-        total = self.totals_ns()
+        laps = self.laps  # the records read back once, for the parts and their totals
+        total = _totals(laps)
         out = {}
         for name, values in [("tick", total)] + [(p, laps[p]) for p in PARTS]:
             v = np.asarray(values, float) / 1e3
@@ -102,6 +99,11 @@ class TickProfiler:
             out[name] = {"p50": float(np.percentile(v, 50)), "p99": float(np.percentile(v, 99)),
                          "mean": float(v.mean()), "max": float(v.max())}
         return out
+
+
+def _totals(laps: dict[str, np.ndarray]) -> np.ndarray:
+    """Per tick, the sum of every part's laps [ns] (empty without ticks)."""
+    return np.sum([laps[p] for p in PARTS], axis=0) if len(laps[PARTS[0]]) else np.zeros(0)
 
 
 def _at_ticks(tick_times: np.ndarray, updates: np.ndarray) -> np.ndarray:

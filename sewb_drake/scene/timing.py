@@ -8,6 +8,7 @@ robot") gives each one's source.
 """
 
 import dataclasses as dc
+import math
 
 from sewb_drake.errors import ScenarioError
 
@@ -48,7 +49,7 @@ def validate_timing(t: StationTiming, where: str, predictor_horizon_s: float) ->
     for f in dc.fields(StationTiming):
         value = getattr(t, f.name)
         real = isinstance(value, (int, float)) and not isinstance(value, bool)
-        if not (real and value == value and abs(value) != float("inf") and value >= 0):
+        if not (real and math.isfinite(value) and value >= 0):
             raise ScenarioError(f"{where}.{f.name} = {value!r}: expected a finite number "
                                 ">= 0 [s]")
     for latency, jitter in DELAYS:
