@@ -157,9 +157,27 @@ def summarize(rows: Sequence[dict]) -> dict:
             "length_m": mean("ee_path_length_m", ok),
             "min_distance_mean_m": float(np.mean(min_d)) if min_d else None,
             "min_distance_worst_m": float(np.min(min_d)) if min_d else None,
+            # stopped at once: a target no base position within the arm's reach of could
+            # be driven to (controller.route); reported apart from the others
+            "no_route": sum(1 for r in ran if str(r.get("stopped_by", "")).startswith(
+                "no route")),
+            **_route_summary(ran),
             **_threat_summary(ran),
         }
     return out
+
+
+def _route_summary(ran: Sequence[dict]) -> dict:
+    """The route's planning times (the median of the runs' medians, the worst) [ms] and
+    replans; empty with the route off."""
+    p50 = [float(r["route_plan_ms_p50"]) for r in ran if finite_number(r.get("route_plan_ms_p50"))]
+    if not p50:
+        return {}
+    worst = [float(r["route_plan_ms_max"]) for r in ran
+             if finite_number(r.get("route_plan_ms_max"))]
+    replans = [int(r.get("route_replans", 0) or 0) for r in ran]
+    return {"route_plan_ms_p50": float(np.median(p50)), "route_plan_ms_max": max(worst),
+            "route_replans": sum(replans), "route_replanned_runs": sum(1 for n in replans if n)}
 
 
 def _threat_summary(ran: Sequence[dict]) -> dict:
@@ -203,9 +221,23 @@ def table_markdown(summary: dict) -> str:
             f"| {name} | {f(s['control_frequency_hz'], '.0f', ' Hz')} "
             f"| {f(s['time_s'], '.2f', ' s')} | {f(s['length_m'], '.2f', ' m')} "
             f"| {f(s['min_distance_mean_m'], '.3f', ' m')} "
-            f"| {f(s['min_distance_worst_m'], '.3f', ' m')} | {s['successes']}/{s['trials']} "
+            f"| {f(s['min_distance_worst_m'], '.3f', ' m')} "
+            f"| {s['successes']}/{s['trials'] - s.get('no_route', 0)} "
             f"| {s['runs_with_collision']} |")
     lines.append("")
+    if any(s.get("no_route") for s in summary.values()):
+        lines.append("Runs stopped at once with no route (`stopped_by: no route`), left out "
+                     "of the success column's count: " + ", ".join(
+                         f"{name} {s['no_route']}" for name, s in summary.items()
+                         if s.get("no_route")) + ".")
+        lines.append("")
+    routed = {k: s for k, s in summary.items() if s.get("route_plan_ms_p50") is not None}
+    if routed:
+        lines.append("The route's plans (one per target, and one per replan): " + "; ".join(
+            f"{name} p50 {s['route_plan_ms_p50']:.2f} ms, max {s['route_plan_ms_max']:.2f} ms,"
+            f" {s['route_replans']} replans in {s['route_replanned_runs']} runs"
+            for name, s in routed.items()) + ".")
+        lines.append("")
     if any(s.get("stalled") for s in summary.values()):
         lines.append("Stalled runs (no progress for `task.stall_timeout_s`) ended early: "
                      + ", ".join(f"{name} {s['stalled']}" for name, s in summary.items()

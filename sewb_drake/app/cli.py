@@ -34,6 +34,7 @@ from pathlib import Path
 from sewb_drake.errors import ScenarioError, SewbError
 from sewb_drake.scene.scenario import (
     CONTROLLER_PRESETS,
+    ControllerConfig,
     SimDriver,
     ablation_steps,
     load_scenario,
@@ -129,6 +130,9 @@ def _parser() -> argparse.ArgumentParser:
     bench = sub.add_parser("bench", help="every controller over randomized trials (Table 1)")
     bench.add_argument("--controllers", default="all",
                        help=f"comma-separated, or 'all' = {','.join(CONTROLLER_PRESETS)}")
+    bench.add_argument("--route", default="preset", choices=("preset", "on", "off", "both"),
+                       help="each controller's route over the static map: its preset's "
+                            "(sewb's on, the baselines' off), on, off, or both rows")
     _trial_arguments(bench, "bench folder")
     sw = sub.add_parser("sweep", help="min distance against d_b or d_m (paper Fig. exp1)")
     sw.add_argument("scenario", nargs="?", default=DEFAULT_SCENARIO)
@@ -257,8 +261,25 @@ def cmd_bench(args: argparse.Namespace) -> int:
     if unknown or not names:
         raise ScenarioError(f"--controllers {args.controllers!r}: expected 'all' or names "
                             f"from {sorted(CONTROLLER_PRESETS)}")
-    _run_bench(args, names, "bench")
+    _run_bench(args, route_variants(names, args.route), "bench")
     return 0
+
+
+def route_variants(names: list[str], route: str) -> list:
+    """The bench's rows for ``--route``: the presets as they are ("preset"), each with the
+    route on or off (a row named "<preset> route on/off" where that is not the preset's
+    own), or "both": each preset's row, then the other setting's."""
+    from sewb_drake.app.bench import Variant
+
+    rows: list = []
+    for name in names:
+        own = CONTROLLER_PRESETS[name].get("route", ControllerConfig.route)
+        settings = {"preset": [own], "on": [True], "off": [False], "both": [own, not own]}
+        for on in settings[route]:
+            rows.append(name if on == own else Variant(
+                f"{name} route {'on' if on else 'off'}", name,
+                f"controller: {{route: {str(on).lower()}}}"))
+    return rows
 
 
 def cmd_ablate(args: argparse.Namespace) -> int:

@@ -60,7 +60,7 @@ from sewb_drake.drivers.handles import handle_of
 from sewb_drake.model.kinematics import KinematicsEvaluator
 from sewb_drake.model.robot import NQ, NU
 from sewb_drake.model.world_model import WorldModel
-from sewb_drake.scene.scenario import Scenario, dump_scenario
+from sewb_drake.scene.scenario import Scenario, draw_statics, dump_scenario
 from sewb_drake.sim.monitor import LOGGED_STATUS, MonitorDistances
 from sewb_drake.sim.station import MakeStation
 
@@ -163,6 +163,7 @@ def build_hardware_diagram(scenario: Scenario, *, hardware: bool) -> HardwareAss
 
     The station is made first: it refuses at once without ``hardware``, then connects to
     the robot and waits for its topics (it sends nothing before the run starts)."""
+    scenario = draw_statics(scenario)
     station_diagram, _ = MakeStation(scenario, hardware=hardware)
     handle = handle_of(station_diagram, scenario)
     try:
@@ -212,6 +213,7 @@ def run_hardware(scenario: Scenario, out_dir: Path | None = None,
                  duration_s: float | None = None, *, hardware: bool) -> dict:
     """Runs in real time until the targets are reached, the time limit, ``duration_s`` or
     Ctrl-C; always ends by sending zero velocity. Writes the run folder; returns metrics."""
+    scenario = draw_statics(scenario)  # a !Clutter map as drawn, in the run folder too
     a = build_hardware_diagram(scenario, hardware=hardware)
     link = a.handle
     simulator = Simulator(a.diagram)
@@ -230,6 +232,7 @@ def run_hardware(scenario: Scenario, out_dir: Path | None = None,
         link.latch_stop()
 
     paced = {"from_wall": time.perf_counter(), "from_t": 0.0, "resets": 0}
+    route, no_route = a.controller.route, []
 
     def done(root_context):
         # After a stall (the watchdog's case) Drake would catch up at full speed: a burst of
@@ -241,6 +244,9 @@ def run_hardware(scenario: Scenario, out_dir: Path | None = None,
             paced.update(from_wall=time.perf_counter(), from_t=t, resets=paced["resets"] + 1)
         if interrupted:
             return EventStatus.ReachedTermination(a.diagram, "interrupted (Ctrl-C)")
+        if route is not None and route.reason:  # the robot holds; the run ends here
+            no_route.append(f"no route ({route.reason})")
+            return EventStatus.ReachedTermination(a.diagram, no_route[-1])
         endless = scenario.task.hold_last or scenario.task.repeat
         if not endless and index_port.Eval(controller_context)[0] >= total:
             return EventStatus.ReachedTermination(a.diagram, "all targets reached")
@@ -268,6 +274,8 @@ def run_hardware(scenario: Scenario, out_dir: Path | None = None,
     metrics = hardware_metrics(scenario, a, status, context.get_time(), wall,
                                int(index_port.Eval(controller_context)[0]), bool(interrupted))
     metrics["realtime_resets"] = paced["resets"]  # stalls after which pacing restarted
+    if no_route and not interrupted:
+        metrics["stopped_by"] = no_route[-1]
     if out_dir is not None:
         write_hardware_run(Path(out_dir), scenario, a, metrics)
     return metrics

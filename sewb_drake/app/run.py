@@ -33,6 +33,7 @@ from sewb_drake.app.visualization import (
 )
 from sewb_drake.diagram.controller import ControllerParts, MakeController
 from sewb_drake.diagram.profiling import TickProfiler
+from sewb_drake.diagram.route import ROUTE_STATUS
 from sewb_drake.scene.obstacles import Ballistic, NoThrow, threats_of
 from sewb_drake.scene.scenario import Scenario, dump_scenario, realize_scenario
 from sewb_drake.sim.monitor import RunMonitor, threat_totals
@@ -133,9 +134,13 @@ def _simulate(scenario: Scenario, assembled: Assembled | None, duration_s: float
     total = len(scenario.task.targets)
     stop_on_done = not (scenario.task.hold_last or scenario.task.repeat)
 
+    route = a.controller.route
+
     def done(root_context):
         if stop_on_done and index_port.Eval(controller_context)[0] >= total:
             return EventStatus.ReachedTermination(a.diagram, "all targets reached")
+        if route is not None and route.reason:
+            return EventStatus.ReachedTermination(a.diagram, f"no route ({route.reason})")
         if a.monitor.stalled:
             return EventStatus.ReachedTermination(a.diagram, "stalled")
         return EventStatus.DidNothing()
@@ -179,14 +184,30 @@ def _simulate(scenario: Scenario, assembled: Assembled | None, duration_s: float
     metrics["predictor"] = dict(zip(("accepted", "rejected_nonfinite", "rejected_jump",
                                      "dropped"), (int(x) for x in pred_status), strict=True))
     metrics["faults"] = _fault_metrics(a)
+    metrics["route"] = _route_metrics(a, controller_context)
     metrics["simulated_s"] = context.get_time()
     metrics["wall_time_s"] = wall
     metrics["realtime_factor"] = context.get_time() / wall if wall > 0 else math.inf
     metrics["host"] = host.describe()  # what the wall times above were measured on
-    # "all targets reached", "stalled", "time limit", "duration", "interrupt" (Ctrl-C) or
-    # "error: ..." (an exception inside the simulation)
+    # "all targets reached", "stalled", "no route (...)", "time limit", "duration",
+    # "interrupt" (Ctrl-C) or "error: ..." (an exception inside the simulation)
     metrics["stopped_by"] = stopped_by
     return a, metrics, stopped
+
+
+def _route_metrics(a: Assembled, controller_context) -> dict | None:
+    """The route's plans (diagram/route.py): how many, how many after no progress or a new
+    map, their wall times [ms]; None with the route off."""
+    route = a.controller.route
+    if route is None:
+        return None
+    status = np.asarray(a.diagram.GetSubsystemByName("controller").GetOutputPort(
+        "route.status").Eval(controller_context))
+    times = np.asarray(route.plan_times_ms)
+    return {"plans": int(status[ROUTE_STATUS["plans"]]),
+            "replans": int(status[ROUTE_STATUS["replans"]]),
+            "plan_ms_p50": float(np.median(times)) if len(times) else None,
+            "plan_ms_max": float(times.max()) if len(times) else None}
 
 
 def _fault_metrics(a: Assembled) -> dict:

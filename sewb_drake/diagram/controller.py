@@ -16,10 +16,13 @@
     - obstacles.position_predicted
     - obstacles.valid
     - predictor.status
+    - route.status (with controller.route)
 
 It reads only what a real robot gives: the measured state and the measured obstacles. The
 static obstacles come from the scenario's map (``static_obstacles``), as a known map
-would on hardware.
+would on hardware. With ``controller.route`` the route planner (diagram/route.py) stands
+between the task sequencer and the nominal: the nominal (and a baseline's own nominal) is
+led along the base's route round the static obstacles.
 """
 
 from __future__ import annotations
@@ -29,6 +32,7 @@ import dataclasses as dc
 from pydrake.systems.framework import Diagram, DiagramBuilder
 
 from sewb_drake.diagram.profiling import TickProfiler
+from sewb_drake.diagram.route import RoutePlanner
 from sewb_drake.diagram.systems import (
     ModelPositions,
     NominalController,
@@ -48,6 +52,7 @@ class ControllerParts:
     world: WorldModel
     sewb: SewbController
     predictor: ObstaclePredictor
+    route: RoutePlanner | None = None
 
 
 def MakeController(scenario: Scenario, profiler: TickProfiler | None = None) -> ControllerParts:
@@ -78,10 +83,16 @@ def MakeController(scenario: Scenario, profiler: TickProfiler | None = None) -> 
         predictor_horizon_s=scenario.predictor.horizon_s, drives=drives,
         faults=scenario.faults, seed=scenario.random_seed))
 
+    route = (builder.AddNamedSystem("route", RoutePlanner(
+        config=scenario.controller, world=world, targets=scenario.task.targets,
+        kinematics=kin, profiler=profiler)) if scenario.controller.route else None)
+
     state_ports = [positions.GetInputPort("mm.state_measured"),
                    task.GetInputPort("mm.state_measured"),
                    nominal.GetInputPort("mm.state_measured"),
                    sewb.GetInputPort("mm.state_measured")]
+    if route is not None:
+        state_ports.append(route.GetInputPort("mm.state_measured"))
     builder.ExportInput(state_ports[0], "mm.state_measured")
     for port in state_ports[1:]:
         builder.ConnectInput("mm.state_measured", port)
@@ -92,8 +103,13 @@ def MakeController(scenario: Scenario, profiler: TickProfiler | None = None) -> 
                     sewb.GetInputPort("obstacles.estimate"))
     builder.Connect(positions.get_output_port(), to_pose.get_input_port())
     builder.Connect(sg.get_query_output_port(), sewb.GetInputPort("model.query"))
-    builder.Connect(task.GetOutputPort("task.target"), nominal.GetInputPort("task.target"))
-    builder.Connect(task.GetOutputPort("task.target"), sewb.GetInputPort("task.target"))
+    led = task.GetOutputPort("task.target")  # the nominal's target: the task's, or the route's
+    if route is not None:
+        builder.Connect(led, route.GetInputPort("task.target"))
+        led = route.GetOutputPort("route.target")
+        builder.ExportOutput(route.GetOutputPort("route.status"), "route.status")
+    builder.Connect(led, nominal.GetInputPort("task.target"))
+    builder.Connect(led, sewb.GetInputPort("task.target"))
     builder.Connect(nominal.GetOutputPort("nominal.command"),
                     sewb.GetInputPort("nominal.command"))
     builder.ExportOutput(sewb.GetOutputPort("mm.velocity_commanded"), "mm.velocity_commanded")
@@ -106,4 +122,4 @@ def MakeController(scenario: Scenario, profiler: TickProfiler | None = None) -> 
         builder.ExportOutput(predictor.GetOutputPort(name), name)
     diagram = builder.Build()
     diagram.set_name("controller")
-    return ControllerParts(diagram, world, sewb, predictor)
+    return ControllerParts(diagram, world, sewb, predictor, route)

@@ -10,7 +10,8 @@ from sewb_drake.diagram.spool import Spool
 
 # SEWB's own laps, then the systems that run their own update at the same instant
 OWN_PARTS = ("kinematics", "distances", "gradients", "nominal", "primary_qp", "glue")
-OTHER_PARTS = ("task", "predictor")  # the task sequencer's and the predictor's updates
+# the task sequencer's, the predictor's and the route's updates
+OTHER_PARTS = ("task", "predictor", "route")
 PARTS = OWN_PARTS + OTHER_PARTS
 _now = time.perf_counter_ns  # the clock of the laps [ns]
 
@@ -20,8 +21,9 @@ class TickProfiler:
     hour keeps one block of records in memory, the rest in a temporary file).
 
     The SEWB system calls ``begin(t)``, ``lap(part)`` after each part and ``end()``; the
-    task sequencer and the predictor, which have their own update events, report them with
-    ``add(part, t, ns)`` (``add_predictor``/``add_task``), and a tick's total includes the
+    task sequencer, the predictor and the route, which have their own update events, report
+    them with ``add(part, t, ns)`` (``add_predictor``/``add_task``), and a tick's total
+    includes the
     updates that ran at the same instant. (The sequencer runs first and evaluates the
     kinematics, which the SEWB tick then reads from the evaluator's cache: its lap is the
     first evaluation's cost.)

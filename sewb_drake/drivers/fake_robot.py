@@ -39,7 +39,7 @@ from sewb_drake.model.robot import NQ, NU, RobotLimits
 from sewb_drake.model.world_model import WorldModel
 from sewb_drake.scene.fci_driver import FciDriver
 from sewb_drake.scene.ros_driver import RosDriver
-from sewb_drake.scene.scenario import Scenario, draw_start_pose, load_scenario
+from sewb_drake.scene.scenario import Scenario, draw_start_pose, draw_statics, load_scenario
 
 
 @dc.dataclass
@@ -250,6 +250,7 @@ def main(argv: list[str] | None = None) -> int:
     scenario = load_scenario(args.scenario, overrides=args.set)
     if args.seed is not None:
         scenario = dc.replace(scenario, random_seed=args.seed)
+    scenario = draw_statics(scenario)
     stop = threading.Event()
     for sig in (signal.SIGINT, signal.SIGTERM):
         signal.signal(sig, lambda *_: stop.set())

@@ -27,6 +27,10 @@ ARM_Q_LOWER = np.array([-2.8973, -1.7628, -2.8973, -3.0718, -2.8973, -0.0175, -2
 ARM_Q_UPPER = np.array([2.8973, 1.7628, 2.8973, -0.0698, 2.8973, 3.7525, 2.8973])
 ARM_V_LIMIT = np.array([2.175, 2.175, 2.175, 2.175, 2.61, 2.61, 2.61])
 EE_FRAME = "panda_tcp"
+# The arm's reach from its shoulder (the frame of the second joint's axis): Franka's
+# datasheet gives the Panda's maximum reach as 855 mm.
+SHOULDER_FRAME = "panda_link2"
+ARM_REACH_M = 0.855
 BASE_BODY = "base_link"
 
 

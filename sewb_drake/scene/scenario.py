@@ -18,12 +18,14 @@ import numpy as np
 from pydrake.common.yaml import yaml_dump_typed, yaml_load_typed
 
 from sewb_drake.errors import ScenarioError
+from sewb_drake.scene.clutter import Clutter, draw_clutter
 from sewb_drake.scene.faults import Faults, fault_errors
 from sewb_drake.scene.fci_driver import FciDriver, validate_fci_driver
 from sewb_drake.scene.obstacles import (
     SPHERE_KINDS,
+    Box,
+    Cylinder,
     SphereObstacle,
-    StaticObstacle,
     realize_motion,
     shaft_length,
     shaft_links,
@@ -258,6 +260,22 @@ class ControllerConfig:
     # arm's ACI row, then every ACI row, then the least-violation soft brake) or "stop"
     # (zero velocity at once, counted: the paper gives no fallback; preset "paper")
     fallback: str = "cascade"
+    # The base's route over the static map (control/route.py, diagram/route.py; not in the
+    # paper, whose rows are local): the nominal is led along the shortest way round the
+    # static obstacles, each grown by the deck's radius, safety_margin_m and
+    # route_clearance_m; SEWB's rows still keep the robot off everything. A target no base
+    # position within the arm's reach of can be driven to stops the run ("no route").
+    # false: the nominal servos the task's target straight (the paper). Presets other than
+    # sewb and sewb_paper switch it off: the paper's baselines have no route.
+    route: bool = True
+    route_clearance_m: float = 0.1  # kept beyond the margins, from the grown outlines [m]
+    route_lookahead_m: float = 1.2  # the nominal's point this far along the route [m]
+    route_rate_hz: float = 20.0  # the route's updates [Hz]
+    # No progress along the route (its length left down by route_progress_m) for
+    # route_stuck_s: the corner it leads to is taken off the graph and the route planned
+    # again (a gap the rows do not let the robot through, a pocket).
+    route_stuck_s: float = 3.0  # [s]
+    route_progress_m: float = 0.1  # [m]
 
 
 @dc.dataclass
@@ -359,6 +377,9 @@ def drives_of(scenario: "Scenario") -> Drives | None:
     return None
 
 
+# A static_obstacles entry: YAML tags !Cylinder, !Box, !Clutter
+StaticEntry = typing.Union[Cylinder, Box, Clutter]
+
 # YAML tags !SimDriver, !RosDriver, !FciDriver; an untagged driver: is the first, SimDriver.
 DriverConfig = typing.Union[SimDriver, RosDriver, FciDriver]
 
@@ -374,7 +395,9 @@ class Scenario:
     start: StartConfig = dc.field(default_factory=StartConfig)
     task: TaskConfig = dc.field(default_factory=TaskConfig)
     obstacles: list[SphereObstacle] = dc.field(default_factory=list)
-    static_obstacles: list[StaticObstacle] = dc.field(default_factory=list)
+    # the map: boxes and cylinders, and !Clutter entries drawn from the seed when the
+    # scenario is realized (scene/clutter.py)
+    static_obstacles: list[StaticEntry] = dc.field(default_factory=list)
     controller: ControllerConfig = dc.field(default_factory=ControllerConfig)
     nominal: NominalConfig = dc.field(default_factory=NominalConfig)
     predictor: PredictorConfig = dc.field(default_factory=PredictorConfig)
@@ -406,25 +429,26 @@ CONTROLLER_PRESETS: dict[str, dict[str, typing.Any]] = {
     # T = d - h and l* at the witness point of the base's own distance, no margin on h_b,
     # nothing this project added (side lock, the arm's continuity term, the landing
     # barrier, the escape and the steering, the urgency weights, planning within the
-    # drives), and a stop where the QP has no solution; the nominal without its posture
-    # term (NOMINAL_PRESETS)
+    # drives, the route), and a stop where the QP has no solution; the nominal without
+    # its posture term (NOMINAL_PRESETS)
     "paper": dict(aci_base=True, aci_arm=True, base_aci_point="witness",
                   base_aci_distance="base", aci_gain_base=1.0, aci_gain_arm=1.0,
                   aci_soft_weight=0.0, side_lock=False, continuity_kappa=0.0,
                   arm_cbf_inputs="arm_only", arm_aci_inputs="arm_only", time_varying=False,
                   safety_margin_m=0.0, base_landing=False, brake_escape=False,
                   escape_steer_kinds=[], brake_urgency=False, plan_drives=False,
-                  fallback="stop"),
-    "cbf": dict(aci_base=False, aci_arm=False),  # CBF rows only
-    "cbf_aci_b": dict(aci_base=True, aci_arm=False),  # ACI on the base only
+                  fallback="stop", route=False),
+    "cbf": dict(aci_base=False, aci_arm=False, route=False),  # CBF rows only
+    "cbf_aci_b": dict(aci_base=True, aci_arm=False, route=False),  # ACI on the base only
     # Gonçalves et al.: a fixed-direction circulation row beside each CBF row
-    "circulation_cbf": dict(aci_base=False, aci_arm=False, circulation=True),
+    "circulation_cbf": dict(aci_base=False, aci_arm=False, circulation=True,
+                            route=False),
     # Reis, Aguiar & Tabuada: the nominal shaped near obstacles, the CBF rows kept
-    "double_cbf": dict(aci_base=False, aci_arm=False, double_cbf=True),
+    "double_cbf": dict(aci_base=False, aci_arm=False, double_cbf=True, route=False),
     # Haviland & Corke: velocity dampers inside the holistic QP, extended to the base
-    "neo": dict(method="neo", aci_base=False, aci_arm=False),
+    "neo": dict(method="neo", aci_base=False, aci_arm=False, route=False),
     # receding horizon over the linearized kinematics, distance rows along the horizon
-    "mpc": dict(method="mpc", aci_base=False, aci_arm=False),
+    "mpc": dict(method="mpc", aci_base=False, aci_arm=False, route=False),
 }
 
 
@@ -455,6 +479,7 @@ ADDITIONS: dict[str, tuple[tuple[str, ...], tuple[str, ...]]] = {
     "steering": (("escape_steer_kinds",), ()),
     "posture": ((), ("posture_gain", "posture_arm_weight")),
     "plan_drives": (("plan_drives",), ()),
+    "route": (("route",), ()),
 }
 ABLATION_PREFIX = "paper+"  # an ablation step's name: paper+<the last addition it has>
 
@@ -599,7 +624,27 @@ def realize_scenario(scenario: Scenario) -> Scenario:
         scenario.threat_speed_m_s)) for k, o in enumerate(scenario.obstacles)]
     for k, o in enumerate(spheres):
         o.validate(f"obstacles[{k}] (drawn with seed {scenario.random_seed})")
-    return dc.replace(scenario, obstacles=spheres)
+    return draw_statics(dc.replace(scenario, obstacles=spheres))
+
+
+def draw_statics(scenario: Scenario) -> Scenario:
+    """The scenario with each ``!Clutter`` entry of ``static_obstacles`` replaced by the
+    obstacles it draws (idempotent). Entry k draws from ``default_rng([random_seed, 1000 +
+    k])``; the obstacles keep clear of the start area's centre and the targets."""
+    if not any(isinstance(o, Clutter) for o in scenario.static_obstacles):
+        return scenario
+    s = scenario.start
+    keep = np.array([[0.5 * (s.x_range[0] + s.x_range[1]), 0.5 * (s.y_range[0] + s.y_range[1])]]
+                    + [t[:2] for t in scenario.task.targets], float)
+    statics: list = []
+    for k, o in enumerate(scenario.static_obstacles):
+        if isinstance(o, Clutter):
+            statics += draw_clutter(o, np.random.default_rng([scenario.random_seed, 1000 + k]),
+                                    keep, f"static_obstacles[{k}] (drawn with seed "
+                                          f"{scenario.random_seed})")
+        else:
+            statics.append(o)
+    return dc.replace(scenario, static_obstacles=statics)
 
 
 def _check(cond: bool, field: str, value: typing.Any, expected: str) -> None:
@@ -795,6 +840,14 @@ def _validate_fields(s: Scenario) -> None:
     _check(c.double_cbf_gain >= 0, "controller.double_cbf_gain", c.double_cbf_gain, ">= 0")
     _check(isinstance(c.plan_drives, bool), "controller.plan_drives", c.plan_drives,
            "true or false")
+    _check(isinstance(c.route, bool), "controller.route", c.route, "true or false")
+    for key in ("route_clearance_m", "route_progress_m"):
+        _check(_real(getattr(c, key)) and getattr(c, key) >= 0, f"controller.{key}",
+               getattr(c, key), ">= 0 [m]")
+    for key, unit in (("route_lookahead_m", "m"), ("route_rate_hz", "Hz"),
+                      ("route_stuck_s", "s")):
+        _check(_real(getattr(c, key)) and getattr(c, key) > 0, f"controller.{key}",
+               getattr(c, key), f"> 0 [{unit}]")
     _check(_real(c.brake_fraction) and 0 < c.brake_fraction <= 1, "controller.brake_fraction",
            c.brake_fraction, "in (0, 1]")
     _check(_finite_pos(c.circulation_gain), "controller.circulation_gain", c.circulation_gain,
