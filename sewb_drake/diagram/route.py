@@ -138,15 +138,16 @@ class RoutePlanner(LeafSystem):
             self._map = RouteMap.of(statics, self._grow, self._footprint.top_m)
             self._plans, self._route, self._blocked = {}, None, set()
             status[ROUTE_STATUS["replans"]] += 1
-        if len(self._map.polygons) == 0:
-            out[:] = target
-            status[ROUTE_STATUS["state"]] = NO_MAP
-            self.reason = None
-            return
         key = tuple(target)
         if key != self._target_key:
             self._target_key, self._route, self._blocked = key, None, set()
             progress[:] = math.inf, t
+        if len(self._map.polygons) == 0:  # nothing in the way; the arm's reach still counts
+            self._route = self._route or self._plan(target)
+            self.reason = self._route.reason or None
+            out[:] = target if self.reason is None else self._kin.ee_position(q)
+            status[ROUTE_STATUS["state"]] = NO_MAP if self.reason is None else NO_ROUTE
+            return
         c = q[:2] + self._footprint.offset_m * np.array([math.cos(q[2]), math.sin(q[2])])
         step = self._follow(target, c, status)
         if step is None and self._blocked:  # every way left was blocked: try them again
