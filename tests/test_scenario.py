@@ -166,7 +166,7 @@ def test_unknown_motion_tag_is_an_error():
     ("static_obstacles: [!Cylinder {name: a, center_xy: [0, q], radius: 1, height: 1}]",
      "--set: static_obstacles[0].center_xy[1] = 'q': expected a number"),
     ("static_obstacles: [!Cone {name: a}]",
-     "--set: static_obstacles[0] = '!Cone': expected one of !Cylinder, !Box"),
+     "--set: static_obstacles[0] = '!Cone': expected one of !Cylinder, !Box, !Clutter"),
     ("{obstacles: [{name: b, radius: 0.1, motion: !BackAndForth {a: [0, 0, 1], b: [1, 1, 1], "
      "speed: fast}}]}", "--set: obstacles[0].motion.speed = 'fast': expected a number"),
     ("driver: !RosDriver {command_rate_hz: fast}",

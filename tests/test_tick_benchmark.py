@@ -67,7 +67,7 @@ def test_tick_benchmark_replays_with_memory_written_between_ticks(capsys):
 def test_profiler_adds_the_other_systems_updates_of_the_same_instant():
     """A tick's total is SEWB's laps plus the task sequencer's and the predictor's updates
     at the same time; an update at an instant without a tick is not counted."""
-    from sewb_drake.diagram.profiling import PARTS, TickProfiler
+    from sewb_drake.diagram.profiling import OTHER_PARTS, PARTS, TickProfiler
 
     profiler = TickProfiler()
     for k, t in enumerate((0.0, 0.002, 0.004)):
@@ -78,7 +78,7 @@ def test_profiler_adds_the_other_systems_updates_of_the_same_instant():
     profiler.add_predictor(0.002, 50_000)
     profiler.add_predictor(0.003, 10**9)  # no tick at 0.003
     total = profiler.totals_ns()
-    own = sum(profiler.laps[p][1] for p in PARTS if p not in ("task", "predictor"))
+    own = sum(profiler.laps[p][1] for p in PARTS if p not in OTHER_PARTS)
     assert list(profiler.laps["task"]) == [1000, 2000, 3000]
     assert list(profiler.laps["predictor"]) == [0, 50_000, 0]
     assert total[1] == own + 2000 + 50_000
@@ -98,7 +98,7 @@ def test_profiler_laps_split_the_tick_by_part(monkeypatch):
     for part in ("kinematics", "distances", "kinematics"):
         profiler.lap(part)
     profiler.end()
-    laps = {p: int(v[0]) for p, v in profiler.laps.items() if p not in ("task", "predictor")}
+    laps = {p: int(v[0]) for p, v in profiler.laps.items() if p not in profiling.OTHER_PARTS}
     assert laps == {"kinematics": 15, "distances": 15, "glue": 10, "gradients": 0,
                     "nominal": 0, "primary_qp": 0}
 

@@ -593,10 +593,18 @@ def with_controller(scenario: Scenario, name: str) -> Scenario:
 
 def preset_of(controller: ControllerConfig) -> str | None:
     """The name of the controller preset that ``controller`` is (the one with the most
-    fields, all of them as in ``controller``), None when it is none of them."""
+    fields, all of them as in ``controller``; the route aside), None when it is none of
+    them. With the route switched from the preset's own, ``<preset>_route_on`` or
+    ``<preset>_route_off``."""
     matching = [(len(fields), name) for name, fields in CONTROLLER_PRESETS.items()
-                if all(getattr(controller, k) == v for k, v in fields.items())]
-    return max(matching)[1] if matching else None
+                if all(getattr(controller, k) == v for k, v in fields.items()
+                       if k != "route")]
+    if not matching:
+        return None
+    name = max(matching)[1]
+    own = CONTROLLER_PRESETS[name].get("route", ControllerConfig.route)
+    return name if controller.route == own else (
+        f"{name}_route_{'on' if controller.route else 'off'}")
 
 
 def dump_scenario(scenario: Scenario) -> str:
