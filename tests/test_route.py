@@ -195,7 +195,7 @@ def planner_alone(statics, target):
                        with_predicted=False)
     kin = KinematicsEvaluator(world.plant, world.robot_instance, world.ee_frame)
     planner = RoutePlanner(config=scenario.controller, world=world, targets=[target],
-                           kinematics=kin)
+                           kinematics=kin, lead_m=2.0)
     context = planner.CreateDefaultContext()
     state = np.zeros(20)
     state[3:10] = scenario.start.arm_q
@@ -308,3 +308,13 @@ def test_bad_clutter_and_route_fields_are_refused_with_the_field_named():
     with pytest.raises(ScenarioError, match=r"controller\.route_lookahead_m = 0\.0"):
         load_scenario("diagrams/exp1_dynamic.yaml",
                       overrides="controller: {route_lookahead_m: 0.0}")
+
+
+@pytest.mark.parametrize("gap, clearance", [(1.6, 0.3), (1.2, 0.1)])
+def test_the_tight_way_is_taken_only_where_the_preferred_one_is_closed(gap, clearance):
+    """The deck keeps route_clearance_m (0.3 m) where a gap allows it; a gap that only
+    the least clearance (0.1 m) opens is taken rather than the 12 m wall's end."""
+    planner, context = planner_alone(wall_with_gap(gap), [5.0, 0.0, 0.7])
+    _, status = update(Simulator(planner, context))
+    assert status[ROUTE_STATUS["clearance_m"]] == pytest.approx(clearance)
+    assert status[ROUTE_STATUS["remaining_m"]] < 6.0  # through the gap

@@ -82,6 +82,9 @@ def build_diagram(scenario: Scenario, viz: VisualizationConfig | None = None,
         settle_s=scenario.task.settle_s))
     for name in ("truth.query", "truth.state", "truth.obstacle_position"):
         builder.Connect(station.GetOutputPort(name), monitor.GetInputPort(name))
+    if parts.route is not None:  # the stall detector reads the route's progress
+        builder.Connect(controller.GetOutputPort("route.status"),
+                        monitor.GetInputPort("route.status"))
     for name in ("mm.velocity_commanded", "sewb.status", "task.index", "task.target",
                  "obstacles.position_predicted"):
         builder.Connect(controller.GetOutputPort(name), monitor.GetInputPort(name))

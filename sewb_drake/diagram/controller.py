@@ -32,7 +32,7 @@ import dataclasses as dc
 from pydrake.systems.framework import Diagram, DiagramBuilder
 
 from sewb_drake.diagram.profiling import TickProfiler
-from sewb_drake.diagram.route import RoutePlanner
+from sewb_drake.diagram.route import ROUTE_LEAD_BEYOND_M, RoutePlanner
 from sewb_drake.diagram.systems import (
     ModelPositions,
     NominalController,
@@ -85,7 +85,8 @@ def MakeController(scenario: Scenario, profiler: TickProfiler | None = None) -> 
 
     route = (builder.AddNamedSystem("route", RoutePlanner(
         config=scenario.controller, world=world, targets=scenario.task.targets,
-        kinematics=kin, profiler=profiler)) if scenario.controller.route else None)
+        kinematics=kin, lead_m=scenario.nominal.posture_far_m + ROUTE_LEAD_BEYOND_M,
+        profiler=profiler)) if scenario.controller.route else None)
 
     state_ports = [positions.GetInputPort("mm.state_measured"),
                    task.GetInputPort("mm.state_measured"),

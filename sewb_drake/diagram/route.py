@@ -12,8 +12,10 @@
     - route.status
 
 ``route.target`` (3) [m, W] is the nominal's target: the task's target p_WT while a goal is
-in sight of the deck (the last leg: the nominal reaches as it always does), otherwise the
-point ``route_lookahead_m`` along the route at the target's height. ``route.status``
+in sight of the deck (the last leg: the nominal reaches as it always does), otherwise a
+point towards the route's point ``route_lookahead_m`` ahead (the carrot), at the target's
+height, put ``lead_m`` from the deck (beyond the nominal's posture_far_m: the arm keeps its
+carrying posture while the base travels). ``route.status``
 (ROUTE_STATUS_FIELDS). ``map.static_obstacles`` (optional; a list of static obstacles,
 scene/obstacles.py) replaces the scenario's map when connected, as a map topic would on
 hardware: a new map is planned over at the next update.
@@ -49,19 +51,30 @@ ROUTE_STATUS_FIELDS = (
     "replans",  # of them, after no progress or a new map
     "plan_ms",  # the last plan's wall time [ms]
     "remaining_m",  # the route's length left [m] (0 with no map)
-    "carrot_x",  # the point led to [m, W]
+    "carrot_x",  # the route's point led towards [m, W]
     "carrot_y",
+    "clearance_m",  # the clearance of the way followed [m]
 )
 ROUTE_STATUS = {name: i for i, name in enumerate(ROUTE_STATUS_FIELDS)}
 NO_ROUTE, NO_MAP, FOLLOWING, IN_SIGHT = -1.0, 0.0, 1.0, 2.0
+# While following, the nominal's target is this much beyond the nominal's posture_far_m
+# from the deck (the EE is some 0.3 m ahead of the deck centre in its carrying posture).
+ROUTE_LEAD_BEYOND_M = 0.5  # [m]
 
 
 class RoutePlanner(LeafSystem):
     """Plans the deck centre's route to each task target over the static map, and leads
-    the nominal along it (see the module's docstring)."""
+    the nominal along it (see the module's docstring).
+
+    Two maps: the obstacles grown by the deck's radius, the safety margin and
+    ``route_clearance_m`` (the preferred way, off the ACI's reach), and by
+    ``route_clearance_min_m`` instead (gaps the first closes). A target's way is the
+    first map's unless it has none or it is longer than the second's by more than
+    ``route_detour_m``; it is chosen when the target is taken and again after a replan."""
 
     def __init__(self, *, config: ControllerConfig, world: WorldModel, targets: list,
-                 kinematics: KinematicsEvaluator, profiler: TickProfiler | None = None):
+                 kinematics: KinematicsEvaluator, lead_m: float,
+                 profiler: TickProfiler | None = None):
         super().__init__()
         footprint = world.base_footprint()
         if footprint is None:
@@ -69,7 +82,10 @@ class RoutePlanner(LeafSystem):
                              "to be one upright cylinder (the deck); set route: false for "
                              "this robot model")
         self._footprint = footprint
-        self._grow = footprint.radius_m + config.safety_margin_m + config.route_clearance_m
+        base = footprint.radius_m + config.safety_margin_m
+        self._clearances = sorted({config.route_clearance_m, config.route_clearance_min_m},
+                                  reverse=True)  # [m], the preferred first
+        self._grows = [base + c for c in self._clearances]
         plant = world.plant
         context = plant.CreateDefaultContext()
         X = plant.CalcRelativeTransform(context, plant.GetBodyByName("base_link").body_frame(),
@@ -77,28 +93,28 @@ class RoutePlanner(LeafSystem):
         self._reach = ArmReach((float(X[0]), float(X[2])), ARM_REACH_M, config.reach_max_m,
                                footprint.offset_m)
         self._config = config
+        self._lead_m = max(lead_m, config.route_lookahead_m)
         self._targets = np.asarray(targets, float).reshape(-1, 3)
         self._kin = kinematics
         self._profiler = profiler
-        self._route: TargetRoute | None = None
         self._target_key: tuple | None = None
-        self._blocked: set[int] = set()
+        self._level: int | None = None  # the map the current target's way is on
+        self._blocked: list[set[int]] = [set() for _ in self._grows]
         self.reason: str | None = None  # why there is no route, while there is none
         self.plan_times_ms: list[float] = []  # every plan's wall time [ms]
         # The scenario's map and its targets' plans, made here (and the compiled loops
         # loaded), not in a tick; a target without a route is told of now, and stops the
         # run when it is the current one.
         self._statics = list(world.statics)
-        self._map_source = self._statics
-        self._map = RouteMap.of(self._statics, self._grow, footprint.top_m)
-        self._plans: dict[tuple, TargetRoute] = {}
+        self._set_map(self._statics)
         for target in self._targets:
-            route = self._plan(target)
+            route = self._plan(len(self._grows) - 1, target)
             if route.plan is None:
                 log.warning("route: no route (%s)", route.reason)
             else:  # the compiled loops loaded
                 step = route.plan.follow(route.plan.goals[0])
                 route.plan.carrot(step, config.route_lookahead_m)
+            self._plan(0, target)
         self._state_in = self.DeclareVectorInputPort("mm.state_measured", STATE_SIZE)
         self._target_in = self.DeclareVectorInputPort("task.target", 3)
         self._map_in = self.DeclareAbstractInputPort("map.static_obstacles",
@@ -115,6 +131,13 @@ class RoutePlanner(LeafSystem):
         self.DeclarePeriodicDiscreteUpdateEvent(1.0 / config.route_rate_hz, 0.0, self._update)
         self.DeclareStateOutputPort("route.target", self._target)
         self.DeclareStateOutputPort("route.status", self._status)
+
+    def _set_map(self, statics: list) -> None:
+        self._map_source = list(statics)
+        self._maps = [RouteMap.of(statics, grow, self._footprint.top_m) for grow in self._grows]
+        self._plans: dict[tuple, TargetRoute] = {}
+        self._level = None
+        self._blocked = [set() for _ in self._grows]
 
     def _update(self, context: Context, discrete_state: DiscreteValues) -> None:
         start = time.perf_counter_ns()
@@ -134,75 +157,100 @@ class RoutePlanner(LeafSystem):
                    else self._statics)
         t = context.get_time()
         if statics is not self._map_source and statics != self._map_source:  # a new map
-            self._map_source = list(statics)
-            self._map = RouteMap.of(statics, self._grow, self._footprint.top_m)
-            self._plans, self._route, self._blocked = {}, None, set()
+            self._set_map(statics)
             status[ROUTE_STATUS["replans"]] += 1
+            progress[:] = math.inf, t
         key = tuple(target)
         if key != self._target_key:
-            self._target_key, self._route, self._blocked = key, None, set()
+            self._target_key, self._level = key, None
+            self._blocked = [set() for _ in self._grows]
             progress[:] = math.inf, t
-        if len(self._map.polygons) == 0:  # nothing in the way; the arm's reach still counts
-            self._route = self._route or self._plan(target)
-            self.reason = self._route.reason or None
+        planned = len(self.plan_times_ms)
+        if len(self._maps[0].polygons) == 0:  # nothing in the way; the arm's reach counts
+            self.reason = self._plan(0, target).reason or None
             out[:] = target if self.reason is None else self._kin.ee_position(q)
             status[ROUTE_STATUS["state"]] = NO_MAP if self.reason is None else NO_ROUTE
+            self._count_plans(status, planned)
             return
         c = q[:2] + self._footprint.offset_m * np.array([math.cos(q[2]), math.sin(q[2])])
-        step = self._follow(target, c, status)
-        if step is None and self._blocked:  # every way left was blocked: try them again
-            self._route, self._blocked = None, set()
-            step = self._follow(target, c, status)
+        step = self._step(target, c)
+        if step is None and any(self._blocked):  # every way left was blocked: try again
+            self._blocked = [set() for _ in self._grows]
+            self._level = None
+            step = self._step(target, c)
+        self._count_plans(status, planned)
         if step is None:
-            self.reason = self._route.reason or (
+            tight = self._plan(len(self._grows) - 1, target)
+            self.reason = tight.reason or (
                 f"{self._label(target)}: the static obstacles close every way to it for the "
                 f"base (the deck's outline {2 * self._footprint.radius_m:.2f} m across, each "
-                f"obstacle grown by {self._grow:.2f} m)")
+                f"obstacle grown by {self._grows[-1]:.2f} m)")
             out[:] = self._kin.ee_position(q)  # hold
             status[ROUTE_STATUS["state"]] = NO_ROUTE
             return
         self.reason = None
+        status[ROUTE_STATUS["clearance_m"]] = self._clearances[self._level]
         if step.direct:
             out[:] = target
             status[ROUTE_STATUS["state"]] = IN_SIGHT
             progress[:] = math.inf, t
         else:
-            carrot = self._route.plan.carrot(step, self._config.route_lookahead_m)
-            out[:2], out[2] = carrot, target[2]
+            plan = self._plan(self._level, target).plan
+            carrot = plan.carrot(step, self._config.route_lookahead_m)
+            way = carrot - c  # led beyond the carrot along the way to it: the arm is carried
+            reach = float(np.hypot(way[0], way[1]))
+            out[:2] = c + way * (self._lead_m / reach) if reach > 1e-9 else carrot
+            out[2] = target[2]
             status[ROUTE_STATUS["state"]] = FOLLOWING
             if step.length < progress[0] - self._config.route_progress_m:
                 progress[:] = step.length, t
             elif t - progress[1] > self._config.route_stuck_s and step.node < len(
-                    self._map.corners):
-                self._blocked.add(step.node)  # the corner it leads to: off the graph
-                self._route = None
+                    self._maps[self._level].corners):
+                self._blocked[self._level].add(step.node)  # its corner: off the graph
+                self._level = None
                 progress[:] = math.inf, t
                 status[ROUTE_STATUS["replans"]] += 1
+            status[ROUTE_STATUS["carrot_x"]:ROUTE_STATUS["carrot_y"] + 1] = carrot
         status[ROUTE_STATUS["remaining_m"]] = step.length
-        status[ROUTE_STATUS["carrot_x"]:ROUTE_STATUS["carrot_y"] + 1] = out[:2]
 
-    def _plan(self, target: np.ndarray) -> TargetRoute:
-        """The target's plan over the map without the blocked corners (kept: a target served
-        again, with ``task.repeat``, is not planned again), timed."""
-        key = (tuple(target), frozenset(self._blocked))
+    def _step(self, target: np.ndarray, c: np.ndarray):
+        """The step from c along the target's way: on the chosen map, else on the map
+        chosen now (see the class's docstring); None when neither has a way."""
+        if self._level is not None:
+            route = self._plan(self._level, target)
+            step = route.plan.follow(c) if route.plan is not None else None
+            if step is not None:
+                return step
+        steps = []
+        for level in range(len(self._grows)):
+            route = self._plan(level, target)
+            steps.append(route.plan.follow(c) if route.plan is not None else None)
+        first, last = steps[0], steps[-1]
+        if first is not None and (last is None
+                                  or first.length <= last.length + self._config.route_detour_m):
+            self._level = 0
+        elif last is not None:
+            self._level = len(self._grows) - 1
+        else:
+            self._level = None
+            return None
+        return steps[self._level]
+
+    def _plan(self, level: int, target: np.ndarray) -> TargetRoute:
+        """The target's plan over map ``level`` without its blocked corners (kept: a target
+        served again, with ``task.repeat``, is not planned again), timed."""
+        key = (level, tuple(target), frozenset(self._blocked[level]))
         if key not in self._plans:
             start = time.perf_counter()
-            self._plans[key] = route_to(self._map, target, self._reach, self._label(target),
-                                        self._blocked)
+            self._plans[key] = route_to(self._maps[level], target, self._reach,
+                                        self._label(target), self._blocked[level])
             self.plan_times_ms.append(1e3 * (time.perf_counter() - start))
         return self._plans[key]
 
-    def _follow(self, target: np.ndarray, c: np.ndarray, status: np.ndarray):
-        """The step from c along the target's route, planned first if it is not."""
-        if self._route is None:
-            planned = len(self.plan_times_ms)
-            self._route = self._plan(target)
-            if len(self.plan_times_ms) > planned:
-                status[ROUTE_STATUS["plans"]] += 1
-                status[ROUTE_STATUS["plan_ms"]] = self.plan_times_ms[-1]
-        if self._route.plan is None:
-            return None
-        return self._route.plan.follow(c)
+    def _count_plans(self, status: np.ndarray, before: int) -> None:
+        if len(self.plan_times_ms) > before:
+            status[ROUTE_STATUS["plans"]] += len(self.plan_times_ms) - before
+            status[ROUTE_STATUS["plan_ms"]] = self.plan_times_ms[-1]
 
     def _label(self, target: np.ndarray) -> str:
         """'target k of n at [x, y, z]' (k counted from 1, the first of the task's targets

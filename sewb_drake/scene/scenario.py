@@ -268,8 +268,14 @@ class ControllerConfig:
     # false: the nominal servos the task's target straight (the paper). Presets other than
     # sewb and sewb_paper switch it off: the paper's baselines have no route.
     route: bool = True
-    route_clearance_m: float = 0.1  # kept beyond the margins, from the grown outlines [m]
-    route_lookahead_m: float = 1.2  # the nominal's point this far along the route [m]
+    # kept beyond the deck's radius and the margin from each obstacle's outline [m]: the
+    # preferred way keeps route_clearance_m (h_b above d_b: off the ACI's reach), the
+    # tight one route_clearance_min_m; the tight way is taken where the preferred one is
+    # closed or longer by more than route_detour_m
+    route_clearance_m: float = 0.3
+    route_clearance_min_m: float = 0.1
+    route_detour_m: float = 3.0  # [m]
+    route_lookahead_m: float = 1.2  # the route's point led towards, this far along it [m]
     route_rate_hz: float = 20.0  # the route's updates [Hz]
     # No progress along the route (its length left down by route_progress_m) for
     # route_stuck_s: the corner it leads to is taken off the graph and the route planned
@@ -849,9 +855,12 @@ def _validate_fields(s: Scenario) -> None:
     _check(isinstance(c.plan_drives, bool), "controller.plan_drives", c.plan_drives,
            "true or false")
     _check(isinstance(c.route, bool), "controller.route", c.route, "true or false")
-    for key in ("route_clearance_m", "route_progress_m"):
+    for key in ("route_clearance_m", "route_clearance_min_m", "route_progress_m",
+                "route_detour_m"):
         _check(_real(getattr(c, key)) and getattr(c, key) >= 0, f"controller.{key}",
                getattr(c, key), ">= 0 [m]")
+    _check(c.route_clearance_min_m <= c.route_clearance_m, "controller.route_clearance_min_m",
+           c.route_clearance_min_m, f"<= route_clearance_m = {c.route_clearance_m} [m]")
     for key, unit in (("route_lookahead_m", "m"), ("route_rate_hz", "Hz"),
                       ("route_stuck_s", "s")):
         _check(_real(getattr(c, key)) and getattr(c, key) > 0, f"controller.{key}",

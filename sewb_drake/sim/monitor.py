@@ -47,6 +47,7 @@ from pydrake.systems.framework import Context, DiscreteValues, InputPort, LeafSy
 
 from sewb_drake.control.qp import all_finite
 from sewb_drake.control.sewb import Fallback
+from sewb_drake.diagram.route import FOLLOWING, ROUTE_STATUS, ROUTE_STATUS_FIELDS
 from sewb_drake.diagram.spool import Spool
 from sewb_drake.diagram.systems import STATUS, STATUS_FIELDS
 from sewb_drake.model.kinematics import KinematicsEvaluator
@@ -156,7 +157,7 @@ class RunRecord:
     # and when it was last bettered by the progress step.
     best_error_m: float = math.inf
     best_error_time_s: float = 0.0
-    best_error_index: int = -1
+    best_error_leg: tuple = ()  # the leg it is on (the target's index, the route's way)
     stalled_at_s: float | None = None
     # The closed forms against SceneGraph at the log rows (monitor_distances: analytic)
     truth_checks: int = 0
@@ -220,6 +221,9 @@ class RunMonitor(LeafSystem):
         self._index = self.DeclareVectorInputPort("task.index", 1)
         self._target = self.DeclareVectorInputPort("task.target", 3)
         self._pred = self.DeclareVectorInputPort("obstacles.position_predicted", 3 * self._n)
+        # optional: the controller's route (diagram/route.py); while it leads the base
+        # round the map, progress is its length left, not the EE's error
+        self._route = self.DeclareVectorInputPort("route.status", len(ROUTE_STATUS_FIELDS))
         self.DeclarePeriodicDiscreteUpdateEvent(self._dt, 0.0, self._update)
 
     @staticmethod
@@ -281,7 +285,15 @@ class RunMonitor(LeafSystem):
         self._last_ee = p_WE
         r.last_time_s = t
         if log_row and self._stall[0] is not None and index < self._num_targets:
-            self._check_stall(t, index, float(np.linalg.norm(err)))
+            to_go, leg = float(np.linalg.norm(err)), (index,)
+            if self._route.HasValue(context):
+                route = self._route.Eval(context)
+                following = route[ROUTE_STATUS["state"]] == FOLLOWING
+                if following:
+                    to_go = float(route[ROUTE_STATUS["remaining_m"]])
+                # a new way (a replan) or the switch to the EE's error starts afresh
+                leg = (index, float(route[ROUTE_STATUS["replans"]]), bool(following))
+            self._check_stall(t, leg, to_go)
         if log_row:
             status = self._status.Eval(context)
             pred = np.array(self._pred.Eval(context)).reshape(self._n, 3)
@@ -331,11 +343,13 @@ class RunMonitor(LeafSystem):
         r.truth_above_m = max(r.truth_above_m, above)
         r.truth_below_m = max(r.truth_below_m, below)
 
-    def _check_stall(self, t: float, index: int, error_m: float) -> None:
+    def _check_stall(self, t: float, leg: tuple, error_m: float) -> None:
+        """Stalled once ``error_m`` (what is left to go [m]) has not fallen by the progress
+        step for the timeout, on one leg (the target, and the route's way to it)."""
         r = self.record
         timeout, progress = self._stall
-        if index != r.best_error_index or error_m < r.best_error_m - progress:
-            r.best_error_m, r.best_error_time_s, r.best_error_index = error_m, t, index
+        if leg != r.best_error_leg or error_m < r.best_error_m - progress:
+            r.best_error_m, r.best_error_time_s, r.best_error_leg = error_m, t, leg
         elif t - r.best_error_time_s >= timeout and r.stalled_at_s is None:
             r.stalled_at_s = t
 
