@@ -318,3 +318,15 @@ def test_the_tight_way_is_taken_only_where_the_preferred_one_is_closed(gap, clea
     _, status = update(Simulator(planner, context))
     assert status[ROUTE_STATUS["clearance_m"]] == pytest.approx(clearance)
     assert status[ROUTE_STATUS["remaining_m"]] < 6.0  # through the gap
+
+
+def test_a_long_detour_is_progress_for_the_stall_detector(tmp_path):
+    """Round the end of a 6 m wall the EE first goes away from the target for longer than
+    the stall timeout; the route's length left falls all the while, and the run is no
+    stall."""
+    wall = [Box(name="wall", center=[2.0, 0.0, 0.5], size=[0.3, 6.0, 1.0])]
+    scenario = dc.replace(small_scenario([[4.0, 0.0, 0.7]], wall), time_limit_s=30.0)
+    scenario.task.stall_timeout_s = 3.0
+    metrics = run_folder_metrics(scenario, tmp_path)
+    assert metrics["success"] and not metrics["stalled"], metrics["stopped_by"]
+    assert metrics["collisions"] == 0
