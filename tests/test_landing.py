@@ -446,5 +446,9 @@ def test_a_base_that_is_no_upright_cylinder_is_refused_with_the_switch_named(tmp
     no_brake = dc.replace(off, controller=dc.replace(off.controller, brake_escape=False))
     with pytest.raises(ValueError, match="escape_steer_kinds"):  # and the steering
         MakeController(no_brake)
-    MakeController(dc.replace(no_brake, controller=dc.replace(no_brake.controller,
-                                                              escape_steer_kinds=[])))
+    no_steering = dc.replace(no_brake, controller=dc.replace(no_brake.controller,
+                                                             escape_steer_kinds=[]))
+    with pytest.raises(ValueError, match="route"):  # and the route plans for the deck
+        MakeController(no_steering)
+    MakeController(dc.replace(no_steering, controller=dc.replace(no_steering.controller,
+                                                                 route=False)))
