@@ -17,7 +17,11 @@ ARGS ?=
 # models/fr3_sim.xml (FR3_MJCF), so nothing is downloaded at run time.
 SIM_VENV := .venv-franka-sim
 
-.PHONY: run test bench lint
+# ROS 2 (the !Ros2Driver station) in a venv of its own: the ros2 extra's wheels name their
+# modules as Debian's ROS 1 packages do (geometry_msgs, ...), which .venv has on its path.
+ROS2_VENV := .venv-ros2
+
+.PHONY: run test bench lint ros2
 
 # Debian's ROS 1 Python packages (python3-rospy & co., .ci/run installs them) live in
 # $(DEBIAN_DIST); a .pth appends that folder to the venv's path, after the venv's own
@@ -37,10 +41,18 @@ $(SIM_VENV)/.installed:
 	$(SIM_VENV)/bin/python -m pip install -q franka-sim==1.1.7
 	touch $@
 
+$(ROS2_VENV)/.installed: pyproject.toml
+	$(PYTHON) -m venv $(ROS2_VENV)
+	$(ROS2_VENV)/bin/python -m pip install -q --upgrade pip
+	$(ROS2_VENV)/bin/python -m pip install -q -e '.[ros2]' pytest==9.2.0
+	touch $@
+
+ros2: $(ROS2_VENV)/.installed  ## .venv-ros2: the package with ROS 2 Jazzy (rclpy, Fast DDS)
+
 run: $(VENV)/.installed  ## the default scenario (Experiment 1); more with ARGS="..."
 	$(VENV)/bin/sewb run $(ARGS)
 
-test: $(VENV)/.installed $(SIM_VENV)/.installed  ## the test suite
+test: $(VENV)/.installed $(SIM_VENV)/.installed $(ROS2_VENV)/.installed  ## the test suite
 	$(PY) -m pytest
 
 bench: $(VENV)/.installed  ## the tick benchmark

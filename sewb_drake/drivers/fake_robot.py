@@ -1,9 +1,11 @@
 """A fake robot and motion capture: a ROS node that stands in for the robot, not for ROS.
 
-    python -m sewb_drake.drivers.fake_robot SCENARIO [--set YAML] [--seed N] [--rate HZ]
+    sewb-fake-robot SCENARIO [--ros2] [--set YAML] [--seed N] [--rate HZ]
         [--mocap-rate HZ] [--record FILE.npz] [--duration S]
 
-It subscribes to the RosDriver's command topics (Twist, Float64MultiArray), integrates
+It subscribes to the RosDriver's command topics (Twist, Float64MultiArray; with ``--ros2``
+the Ros2Driver's, over rclpy, TwistStamped or Twist, with the QoS of ROS2_ROBOT_QOS: what
+the real ros2_control and motion-capture nodes use), integrates
 q' = N(phi) u at ``--rate`` with the robot's velocity limits (as the sim station does),
 and publishes the JointState, the base Odometry (in the odom frame of ``odom_in_world``)
 and the base's motion-capture PoseStamped; at ``--mocap-rate`` it publishes each scenario
@@ -32,12 +34,13 @@ from pathlib import Path
 import numpy as np
 from pydrake.systems.framework import DiagramBuilder
 
-from sewb_drake.drivers.ros_link import ensure_node, import_rospy
+from sewb_drake.drivers.ros_link import RospyTransport
 from sewb_drake.drivers.ros_messages import compose_planar, invert_planar, quaternion_from_yaw
 from sewb_drake.model import robot as robot_model
 from sewb_drake.model.robot import NQ, NU, RobotLimits
 from sewb_drake.model.world_model import WorldModel
 from sewb_drake.scene.fci_driver import FciDriver
+from sewb_drake.scene.ros2_driver import Ros2Driver, Ros2Qos
 from sewb_drake.scene.ros_driver import RosDriver
 from sewb_drake.scene.scenario import Scenario, draw_start_pose, draw_statics, load_scenario
 
@@ -55,6 +58,8 @@ class Record:
     arm_t: list[float] = dc.field(default_factory=list)  # each arm command received
     arm: list[np.ndarray] = dc.field(default_factory=list)  # (7) [rad/s]
     rejected_arm_commands: int = 0  # arm commands without exactly 7 finite values
+    # a stamped base command's age when it came (its header's stamp to the receipt) [s]
+    command_latency_s: list[float] = dc.field(default_factory=list)
 
     def save(self, path: Path, extra: dict) -> None:
         n = len(self.obstacles[0]) if self.obstacles else 0
@@ -62,7 +67,8 @@ class Record:
                  obstacles=np.array(self.obstacles).reshape(-1, n, 3),
                  twist_t=np.array(self.twist_t), twist=np.array(self.twist).reshape(-1, 2),
                  arm_t=np.array(self.arm_t), arm=np.array(self.arm).reshape(-1, 7),
-                 rejected_arm_commands=self.rejected_arm_commands, **extra)
+                 rejected_arm_commands=self.rejected_arm_commands,
+                 command_latency_s=np.array(self.command_latency_s), **extra)
 
 
 class TruthDistance:
@@ -90,17 +96,16 @@ class TruthDistance:
 class FakeRobot:
     """The node: command subscribers, state and mocap publishers, the integration loop."""
 
-    def __init__(self, scenario: Scenario, *, rate_hz: float, mocap_rate_hz: float):
-        rospy = import_rospy()
-        from geometry_msgs.msg import PoseStamped, Twist
-        from nav_msgs.msg import Odometry
-        from sensor_msgs.msg import JointState
-        from std_msgs.msg import Float64MultiArray
+    def __init__(self, scenario: Scenario, *, rate_hz: float, mocap_rate_hz: float,
+                 ros2: bool = False):
+        d = _ros_topics(scenario, ros2)
+        if ros2:
+            from sewb_drake.drivers.ros2_transport import RclpyTransport
 
-        d = _ros_topics(scenario)
-        ensure_node("fake_robot")
-        self._rospy, self._driver, self._scenario = rospy, d, scenario
-        self._msg = dict(pose=PoseStamped, odom=Odometry, joints=JointState)
+            t = RclpyTransport(d, groups=ROS2_ROBOT_QOS, node_name="fake_robot")
+        else:
+            t = RospyTransport("fake_robot")
+        self._t, self._driver, self._scenario = t, d, scenario
         self._limits = RobotLimits.from_config(scenario.robot)
         self._period, self._mocap_period = 1.0 / rate_hz, 1.0 / mocap_rate_hz
         self.q = draw_start_pose(scenario)
@@ -109,15 +114,14 @@ class FakeRobot:
         self._lock = threading.Lock()
         self._scene_start: float | None = None
         self._tracked = d.tracked_obstacles(scenario.obstacles)
-        self._subs = [rospy.Subscriber(d.base_command_topic, Twist, self._on_twist,
-                                       queue_size=10, tcp_nodelay=True),
-                      rospy.Subscriber(d.arm_command_topic, Float64MultiArray, self._on_arm,
-                                       queue_size=10, tcp_nodelay=True)]
-        pub = rospy.Publisher
-        self._joints_pub = pub(d.joint_state_topic, JointState, queue_size=1, tcp_nodelay=True)
-        self._odom_pub = pub(d.odometry_topic, Odometry, queue_size=1, tcp_nodelay=True)
-        self._base_pub = pub(d.base_pose_topic, PoseStamped, queue_size=1, tcp_nodelay=True)
-        self._obstacle_pubs = [pub(o.topic, PoseStamped, queue_size=1, tcp_nodelay=True)
+        self._stamped = getattr(d, "base_command_type", "Twist") == "TwistStamped"
+        t.subscribe(d.base_command_topic, "TwistStamped" if self._stamped else "Twist",
+                    self._on_twist, "command")
+        t.subscribe(d.arm_command_topic, "Float64MultiArray", self._on_arm, "command")
+        self._joints_pub = t.publisher(d.joint_state_topic, "JointState", "state")
+        self._odom_pub = t.publisher(d.odometry_topic, "Odometry", "state")
+        self._base_pub = t.publisher(d.base_pose_topic, "PoseStamped", "mocap")
+        self._obstacle_pubs = [t.publisher(o.topic, "PoseStamped", "mocap")
                                for o in self._tracked]
 
     def _start_scene(self) -> None:
@@ -125,9 +129,17 @@ class FakeRobot:
             self._scene_start = time.monotonic()
 
     def _on_twist(self, msg) -> None:
+        now = time.time()
+        age = None
+        if self._stamped:
+            stamp = msg.header.stamp
+            age = now - (stamp.sec + 1e-9 * stamp.nanosec)
+            msg = msg.twist
         with self._lock:
+            if age is not None:
+                self.record.command_latency_s.append(age)
             self._u[:2] = msg.linear.x, msg.angular.z
-            self.record.twist_t.append(time.time())
+            self.record.twist_t.append(now)
             self.record.twist.append((msg.linear.x, msg.angular.z))
             self._start_scene()
 
@@ -150,28 +162,23 @@ class FakeRobot:
         t = self.scene_time()
         return np.array([s.motion.position_at(t) for s in self._scenario.obstacles]).reshape(-1, 3)
 
-    def _stamped(self, msg, frame_id: str):
-        msg.header.stamp = self._rospy.Time.now()
-        msg.header.frame_id = frame_id
-        return msg
-
     def _pose_msg(self, x: float, y: float, z: float, yaw: float, frame_id: str):
-        msg = self._stamped(self._msg["pose"](), frame_id)
+        msg = self._t.stamp(self._t.message("PoseStamped"), frame_id)
         _set_pose(msg.pose, x, y, z, yaw)
         return msg
 
     def publish_state(self, u: np.ndarray) -> None:
         d, q = self._driver, self.q
-        joints = self._stamped(self._msg["joints"](), "")
+        joints = self._t.stamp(self._t.message("JointState"), "")
         joints.name = list(d.arm_joint_names)
-        joints.position, joints.velocity = list(q[3:]), list(u[2:])
+        joints.position, joints.velocity = [float(x) for x in q[3:]], [float(x) for x in u[2:]]
         joints.effort = []
         self._joints_pub.publish(joints)
-        odom = self._stamped(self._msg["odom"](), "odom")
+        odom = self._t.stamp(self._t.message("Odometry"), "odom")
         odom.child_frame_id = "base_link"
         x, y, yaw = compose_planar(invert_planar(d.odom_in_world), q[:3])
         _set_pose(odom.pose.pose, x, y, 0.0, yaw)
-        odom.twist.twist.linear.x, odom.twist.twist.angular.z = u[0], u[1]
+        odom.twist.twist.linear.x, odom.twist.twist.angular.z = float(u[0]), float(u[1])
         self._odom_pub.publish(odom)
         self._base_pub.publish(self._pose_msg(q[0], q[1], 0.0, q[2], d.mocap_frame_id or "world"))
 
@@ -208,19 +215,26 @@ class FakeRobot:
             return copy.deepcopy(self.record)
 
     def close(self) -> None:
-        for s in self._subs:
-            s.unregister()
+        self._t.close()
 
 
-def _ros_topics(scenario: Scenario) -> RosDriver:
+# The fake robot's QoS over ROS 2, as the real nodes publish: the joint state broadcaster's
+# and the diff drive controller's odometry at ROS 2's default (reliable, depth 10), the
+# motion capture's at the sensor-data profile (best effort), commands heard reliable.
+ROS2_ROBOT_QOS = {"state": Ros2Qos("reliable", depth=10), "mocap": Ros2Qos("best_effort"),
+                  "command": Ros2Qos("reliable", depth=10)}
+
+
+def _ros_topics(scenario: Scenario, ros2: bool = False) -> RosDriver:
     """The RosDriver whose topics the node serves: the scenario's, an FciDriver's ``ros``
-    (the base and obstacles on ROS, the arm on FCI), else the defaults."""
+    (the base and obstacles on ROS, the arm on FCI), else the defaults (a Ros2Driver's
+    with ``ros2``)."""
     d = scenario.driver
-    if isinstance(d, RosDriver):
+    if isinstance(d, RosDriver) and isinstance(d, Ros2Driver) == ros2:
         return d
-    if isinstance(d, FciDriver):
+    if isinstance(d, FciDriver) and not ros2:
         return d.ros
-    return RosDriver()
+    return Ros2Driver() if ros2 else RosDriver()
 
 
 def _set_pose(pose, x: float, y: float, z: float, yaw: float) -> None:
@@ -246,6 +260,8 @@ def main(argv: list[str] | None = None) -> int:
     parser.add_argument("--mocap-rate", type=float, default=100.0, help="mocap rate [Hz]")
     parser.add_argument("--record", type=Path, default=None, help="write the record (.npz)")
     parser.add_argument("--duration", type=float, default=None, help="stop after S [s]")
+    parser.add_argument("--ros2", action="store_true",
+                        help="over ROS 2 (rclpy; the scenario's !Ros2Driver topics and QoS)")
     args = parser.parse_args(argv)
     scenario = load_scenario(args.scenario, overrides=args.set)
     if args.seed is not None:
@@ -254,7 +270,7 @@ def main(argv: list[str] | None = None) -> int:
     stop = threading.Event()
     for sig in (signal.SIGINT, signal.SIGTERM):
         signal.signal(sig, lambda *_: stop.set())
-    node = FakeRobot(scenario, rate_hz=args.rate, mocap_rate_hz=args.mocap_rate)
+    node = FakeRobot(scenario, rate_hz=args.rate, mocap_rate_hz=args.mocap_rate, ros2=args.ros2)
     print("fake_robot: ready", flush=True)
     try:
         node.run(stop, args.duration)

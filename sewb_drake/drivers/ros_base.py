@@ -26,9 +26,8 @@ import numpy as np
 from sewb_drake.drivers.base_source import BaseReading
 from sewb_drake.drivers.measurements import MeasurementCache
 from sewb_drake.drivers.ros_link import (
+    RospyTransport,
     base_topic,
-    ensure_node,
-    import_rospy,
     subscribe_base_and_obstacles,
     wait_until_ready,
 )
@@ -53,18 +52,13 @@ class RosBaseSource:
 
     def __init__(self, *, driver: RosDriver, obstacles: typing.Sequence[TrackedObstacle],
                  watchdog_timeout_s: float, period_s: float):
-        rospy = import_rospy()
-        from geometry_msgs.msg import Twist
-
-        ensure_node(driver.node_name)
+        self._transport = RospyTransport(driver.node_name)
         self._driver = driver
         self._period = period_s
-        self._twist = Twist
         self.obstacles = list(obstacles)
         self.cache = MeasurementCache(num_obstacles=len(self.obstacles))
-        self._subs = subscribe_base_and_obstacles(driver, self.obstacles, self.cache)
-        self._pub = rospy.Publisher(driver.base_command_topic, Twist, queue_size=1,
-                                    tcp_nodelay=True)
+        subscribe_base_and_obstacles(self._transport, driver, self.obstacles, self.cache)
+        self._pub = self._transport.publisher(driver.base_command_topic, "Twist")
         self.sender = CommandSender(publish=self._publish, velocity_max=driver.velocity_limits(),
                                     acceleration_max=driver.acceleration_limits(), armed=True)
         self.watchdog = Watchdog(sender=self.sender, timeout_s=watchdog_timeout_s,
@@ -72,7 +66,7 @@ class RosBaseSource:
         self._closed = False
 
     def _publish(self, u: np.ndarray) -> None:
-        self._pub.publish(fill_twist(self._twist(), u))
+        self._pub.publish(fill_twist(self._transport.message("Twist"), u))
 
     def read(self) -> BaseReading:
         """The latest base pose and velocity in W, the obstacles (NaN rows: stale) and the
@@ -123,9 +117,7 @@ class RosBaseSource:
             self.sender.stop(self._driver.stop_duration_s, self._period)
         finally:
             self.watchdog.close()
-            for s in self._subs:
-                s.unregister()
-            self._pub.unregister()
+            self._transport.close()
 
     def metrics(self) -> dict:
         """The sender's counters and the messages received, for metrics.json."""

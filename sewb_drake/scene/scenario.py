@@ -30,6 +30,7 @@ from sewb_drake.scene.obstacles import (
     shaft_length,
     shaft_links,
 )
+from sewb_drake.scene.ros2_driver import Ros2Driver, validate_ros2_driver
 from sewb_drake.scene.ros_driver import RosDriver, validate_ros_driver
 from sewb_drake.scene.timing import StationTiming, validate_timing
 from sewb_drake.scene.yaml_fields import misfit, not_a_document
@@ -386,8 +387,9 @@ def drives_of(scenario: "Scenario") -> Drives | None:
 # A static_obstacles entry: YAML tags !Cylinder, !Box, !Clutter
 StaticEntry = typing.Union[Cylinder, Box, Clutter]
 
-# YAML tags !SimDriver, !RosDriver, !FciDriver; an untagged driver: is the first, SimDriver.
-DriverConfig = typing.Union[SimDriver, RosDriver, FciDriver]
+# YAML tags !SimDriver, !RosDriver, !Ros2Driver, !FciDriver; an untagged driver: is the
+# first, SimDriver. A Ros2Driver is a RosDriver (its fields and station, over ROS 2).
+DriverConfig = typing.Union[SimDriver, Ros2Driver, RosDriver, FciDriver]  # subclass first
 
 
 @dc.dataclass
@@ -904,7 +906,8 @@ def _validate_fields(s: Scenario) -> None:
         _check(d.robot in SIM_ROBOTS, "driver.robot", d.robot, f"one of {SIM_ROBOTS}")
         validate_drives(d.drives, "driver.drives", s.predictor.horizon_s)
     elif isinstance(d, RosDriver):
-        validate_ros_driver(d, s.obstacles, "driver")
+        (validate_ros2_driver if isinstance(d, Ros2Driver) else validate_ros_driver)(
+            d, s.obstacles, "driver")
         validate_timing(d.timing, "driver.timing", s.predictor.horizon_s)
     elif isinstance(d, FciDriver):
         validate_fci_driver(d, s.obstacles)
