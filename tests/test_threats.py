@@ -551,7 +551,10 @@ def test_the_monitor_s_narrow_cutoff_between_log_rows_changes_no_metric(monkeypa
     timing = ("tick_time_us", "tick_breakdown_us", "control_frequency_hz", "wall_time_s",
               "realtime_factor")
     for key in full:
-        if key not in timing:
+        if key == "route":  # its plans' wall times aside
+            for k in ("plans", "replans"):
+                assert narrow[key][k] == full[key][k], k
+        elif key not in timing:
             assert narrow[key] == full[key], key
     assert full["threats"] and full["min_arm_distance_m"] < TRUTH_CUTOFF_M
 

@@ -16,11 +16,12 @@
     - obstacles.position_predicted
     - obstacles.valid
     - predictor.status
-    - route.status (with controller.route)
+    - route.status
 
 It reads only what a real robot gives: the measured state and the measured obstacles. The
 static obstacles come from the scenario's map (``static_obstacles``), as a known map
-would on hardware. With ``controller.route`` the route planner (diagram/route.py) stands
+would on hardware. ``route.status`` is there with ``controller.route`` (the default): the
+route planner (diagram/route.py) stands
 between the task sequencer and the nominal: the nominal (and a baseline's own nominal) is
 led along the base's route round the static obstacles.
 """
@@ -43,7 +44,7 @@ from sewb_drake.model.kinematics import KinematicsEvaluator
 from sewb_drake.model.predictor import ObstaclePredictor
 from sewb_drake.model.robot import RobotLimits
 from sewb_drake.model.world_model import WorldModel
-from sewb_drake.scene.scenario import Scenario, drives_of
+from sewb_drake.scene.scenario import Scenario, draw_statics, drives_of
 
 
 @dc.dataclass
@@ -56,6 +57,7 @@ class ControllerParts:
 
 
 def MakeController(scenario: Scenario, profiler: TickProfiler | None = None) -> ControllerParts:
+    scenario = draw_statics(scenario)  # a !Clutter map as drawn (idempotent)
     builder = DiagramBuilder()
     n = len(scenario.obstacles)
     on_update = profiler.add_predictor if profiler is not None else None

@@ -22,7 +22,7 @@ import os
 import threading
 import typing
 
-from sewb_drake.drivers.ros_link import RosConnectionError, message_class
+from sewb_drake.drivers.topics import RosConnectionError, message_class
 from sewb_drake.scene.ros2_driver import Ros2Driver, Ros2Qos
 
 log = logging.getLogger(__name__)

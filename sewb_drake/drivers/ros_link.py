@@ -36,15 +36,13 @@ from sewb_drake.drivers.ros_messages import (
     point_from_pose,
 )
 from sewb_drake.drivers.safety import CommandSender, Watchdog
-from sewb_drake.errors import SewbError
+from sewb_drake.drivers.topics import RosConnectionError, message_class
 from sewb_drake.scene.ros_driver import RosDriver, TrackedObstacle
 
 ROS_PACKAGES = ("python3-rospy python3-rosmaster python3-sensor-msgs python3-geometry-msgs "
                 "python3-std-msgs python3-nav-msgs")
 
 
-class RosConnectionError(SewbError):
-    """No ROS master, rospy missing, or the robot's topics are silent."""
 
 
 def import_rospy():
@@ -86,18 +84,6 @@ def ensure_node(name: str) -> None:
     for lg in enabled:
         lg.disabled = False
     logging.getLogger("rospy").setLevel(logging.WARNING)  # not every connection at INFO
-
-
-# The message types the links use, by name: (module, class), the same in ROS 1 and ROS 2.
-MESSAGES = {"JointState": "sensor_msgs.msg", "Odometry": "nav_msgs.msg",
-            "PoseStamped": "geometry_msgs.msg", "Twist": "geometry_msgs.msg",
-            "TwistStamped": "geometry_msgs.msg", "Float64MultiArray": "std_msgs.msg"}
-
-
-def message_class(kind: str):
-    import importlib
-
-    return getattr(importlib.import_module(MESSAGES[kind]), kind)
 
 
 class RospyTransport:

@@ -63,6 +63,7 @@ from sewb_drake.scene.scenario import (
     Scenario,
     SimDriver,
     draw_start_pose,
+    draw_statics,
 )
 from sewb_drake.sim.faults import SensorFaults
 
@@ -538,6 +539,7 @@ def MakeStation(scenario: Scenario, *, hardware: bool = False
     """The plant side for ``scenario.driver``; returns the station and its truth world
     (None on hardware). A hardware driver needs ``hardware=True`` (the ``--hardware`` flag)
     and refuses with HardwareNotEnabled otherwise."""
+    scenario = draw_statics(scenario)  # a !Clutter map as drawn (idempotent)
     driver = scenario.driver
     if isinstance(driver, SimDriver):
         return _make_sim_station(scenario, driver)
