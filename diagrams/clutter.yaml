@@ -1,6 +1,7 @@
 # Clutter (not in the paper): twelve boxes and cylinders, 0.3-0.7 m across, drawn from the
 # seed between the start and two EE targets; some gaps between them are narrower than the
-# base. A ground ball crosses in front of the targets at 1.5 m/s. The route over the map
+# base. A ground ball sweeps a line across the way to the targets at 1.5 m/s, 1.4 m short
+# of them: the base crosses its sweep, and reaches them from beyond it. The route over the map
 # (controller.route) leads SEWB round them; the run folder's scenario.yaml holds the
 # scene as drawn.
 # Run:   sewb run diagrams/clutter.yaml --seed 3
@@ -14,8 +15,8 @@ start:
   yaw_range: [-0.5, 0.5]
 task:
   targets:
-  - [5.6, 1.0, 0.75]
-  - [5.6, -1.2, 0.9]
+  - [6.4, 1.0, 0.75]
+  - [6.4, -1.2, 0.9]
   tolerance_m: 0.05
   stall_timeout_s: 15.0
 obstacles:

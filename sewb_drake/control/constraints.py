@@ -247,6 +247,10 @@ class BaseAci:
     # "lookahead" point: the obstacle's point this far ahead, p_WO + horizon_s v_obstacle (the
     # predictor's Δt, make_families) [s]
     horizon_s: float = PredictorConfig.horizon_s
+    # obstacles from this index on (the map's static ones) get no row: with the route on,
+    # the route leads the base round them (diagram/route.py) and the rows would fight it;
+    # None: every obstacle gets one (the paper)
+    first_skipped: int | None = None
     _out: RowBuffer = _buffer()
 
     def compute_qp_inequalities(self, tick: Tick) -> Rows:
@@ -262,9 +266,11 @@ class BaseAci:
                      float(kin.p_axle[1] + lookahead * kin.heading[1]))
         u_v, u_omega = float(tick.u_d[0]), float(tick.u_d[1])
         out = self._out.reserve(len(source))
+        skipped = self.first_skipped
         for b in source:
             T = c.aci_gain_base * (c.d_b - b.h)
-            if b.h > c.d_b + RELEASE_MARGIN_M:
+            if b.h > c.d_b + RELEASE_MARGIN_M or (skipped is not None
+                                                  and b.obstacle >= skipped):
                 continue
             engaged.append(b.obstacle)
             frame = self._direction_space(kin, b, p_control)
@@ -462,15 +468,18 @@ def _reach_row(p_WE, J_u, p_axle, phi, p_max, gamma, G, h):
 
 def make_families(config: ControllerConfig, limits: RobotLimits,
                   predictor_horizon_s: float = PredictorConfig.horizon_s,
-                  plan: DrivePlan | None = None) -> list:
+                  plan: DrivePlan | None = None, num_spheres: int | None = None) -> list:
     """The families of a controller configuration, in row order; the base ACI's predicted
     point is the obstacle's ``predictor_horizon_s`` (the predictor's Δt [s]) ahead; with a
-    drive ``plan`` the CBF rows carry its braking bound."""
+    drive ``plan`` the CBF rows carry its braking bound. With ``config.route`` and the
+    scene's ``num_spheres`` given, the base ACI leaves the static obstacles (those after
+    the spheres) to the route."""
     families: list = [BaseCbf(config, plan)]
     if config.base_landing:
         families.append(BaseLanding(config))
     if config.aci_base:
-        families.append(BaseAci(config, horizon_s=predictor_horizon_s))
+        families.append(BaseAci(config, horizon_s=predictor_horizon_s,
+                                first_skipped=num_spheres if config.route else None))
     families.append(ArmCbf(config, plan))
     if config.aci_arm:
         directions = (aci.sample_directions(NU, config.l_star_samples)

@@ -112,10 +112,11 @@ class Polygons:
     def __len__(self) -> int:
         return len(self.outlines)
 
-    def inside(self, points: np.ndarray) -> np.ndarray:
-        """(S, M): point s strictly inside polygon m (on an edge is not inside)."""
+    def inside(self, points: np.ndarray, slack_m: float = 0.0) -> np.ndarray:
+        """(S, M): point s strictly inside polygon m (on an edge is not inside), grown by
+        ``slack_m`` [m] along its edges' normals."""
         points = np.ascontiguousarray(np.asarray(points, float).reshape(-1, 2))
-        return _inside(points, self.normals, self.offsets, self.counts)
+        return _inside(points, self.normals, self.offsets + slack_m, self.counts)
 
     def clear(self, a: np.ndarray, b: np.ndarray, skip: np.ndarray | None = None) -> np.ndarray:
         """(S,): segment a_s -> b_s crosses the interior of no polygon (but those of the
@@ -186,14 +187,12 @@ def _clear(a, b, vertices, normals, offsets, counts, bounds, skip):
 
 
 @numba.njit(cache=True)
-def _step(cx, cy, nodes, cost, pred, sink, vertices, normals, offsets, counts, bounds,
+def _step(cx, cy, nodes, cost, pred, sink, vertices, normals, offsets, counts, bounds, skip,
           path):
-    """RoutePlan.follow's loop: the node in sight from c with the least length to go, and
-    the hops from it to the goals into ``path`` (c first); returns (hops + 1, the first
-    node, the length) or (0, -1, inf) when none is in sight."""
-    point = np.empty((1, 2))
-    point[0, 0], point[0, 1] = cx, cy
-    skip = _inside(point, normals, offsets, counts)[0]  # c's own polygons: the way out
+    """RoutePlan.follow's loop: the node in sight from c (but through the ``skip``
+    polygons) with the least length to go, and the hops from it to the goals into
+    ``path`` (c first); returns (hops + 1, the first node, the length) or (0, -1, inf)
+    when none is in sight."""
     best, first = math.inf, -1
     for i in range(nodes.shape[0]):
         if not math.isfinite(cost[i]):
@@ -334,13 +333,16 @@ class RoutePlan:
         self.nodes = np.concatenate([self.map.corners, self.goals])  # (V + G, 2) [m]
         self._path = np.empty((len(self.nodes) + 1, 2))  # follow's, reused
 
-    def follow(self, c: np.ndarray) -> Step | None:
+    def follow(self, c: np.ndarray, slack_m: float = 0.0) -> Step | None:
         """The route from the point c (2,) [m]: through the node in sight that is nearest
-        to go; None when no node in sight has a way to the goals."""
+        to go; None when no node in sight has a way to the goals. The polygons c is in
+        (grown by ``slack_m`` [m]) are left out of the sight lines from c: the way out of
+        them is open."""
         P = self.map.polygons
+        skip = P.inside(c, slack_m)[0]
         n, first, total = _step(float(c[0]), float(c[1]), self.nodes, self.cost, self.pred,
                                 self.sink, P.vertices, P.normals, P.offsets, P.counts,
-                                P.bounds, self._path)
+                                P.bounds, skip, self._path)
         if first < 0:
             return None
         return Step(self._path[:n].copy(), total - SINK_EDGE, first,

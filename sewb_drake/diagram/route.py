@@ -60,6 +60,10 @@ NO_ROUTE, NO_MAP, FOLLOWING, IN_SIGHT = -1.0, 0.0, 1.0, 2.0
 # While following, the nominal's target is this much beyond the nominal's posture_far_m
 # from the deck (the EE is some 0.3 m ahead of the deck centre in its carrying posture).
 ROUTE_LEAD_BEYOND_M = 0.5  # [m]
+# A deck with no way in sight on its target's map after it had one: the sight lines from
+# it leave out the outlines within this of it [m] (the tight map's growth beyond the
+# deck's radius and margin, and some)
+ESCAPE_SLACK_M = 0.3
 
 
 class RoutePlanner(LeafSystem):
@@ -98,6 +102,8 @@ class RoutePlanner(LeafSystem):
         self._kin = kinematics
         self._profiler = profiler
         self._target_key: tuple | None = None
+        self._found = False
+        self._replans = 0
         self._level: int | None = None  # the map the current target's way is on
         self._blocked: list[set[int]] = [set() for _ in self._grows]
         self.reason: str | None = None  # why there is no route, while there is none
@@ -164,6 +170,8 @@ class RoutePlanner(LeafSystem):
         if key != self._target_key:
             self._target_key, self._level = key, None
             self._blocked = [set() for _ in self._grows]
+            self._found = False  # a way from the deck found for this target yet
+            self._replans = 0
             progress[:] = math.inf, t
         planned = len(self.plan_times_ms)
         if len(self._maps[0].polygons) == 0:  # nothing in the way; the arm's reach counts
@@ -178,7 +186,13 @@ class RoutePlanner(LeafSystem):
             self._blocked = [set() for _ in self._grows]
             self._level = None
             step = self._step(target, c)
+        if step is None and self._found:
+            # The deck is where no corner it sees leads on (squeezed in among grown
+            # outlines, by a ball or the rows): the sight lines leave out what is near it.
+            step = self._step(target, c, ESCAPE_SLACK_M)
         self._count_plans(status, planned)
+        if step is None and self._found:  # hold the last way while the deck finds one
+            return
         if step is None:
             tight = self._plan(len(self._grows) - 1, target)
             self.reason = tight.reason or (
@@ -189,6 +203,7 @@ class RoutePlanner(LeafSystem):
             status[ROUTE_STATUS["state"]] = NO_ROUTE
             return
         self.reason = None
+        self._found = True
         status[ROUTE_STATUS["clearance_m"]] = self._clearances[self._level]
         if step.direct:
             out[:] = target
@@ -204,27 +219,30 @@ class RoutePlanner(LeafSystem):
             status[ROUTE_STATUS["state"]] = FOLLOWING
             if step.length < progress[0] - self._config.route_progress_m:
                 progress[:] = step.length, t
-            elif t - progress[1] > self._config.route_stuck_s and step.node < len(
-                    self._maps[self._level].corners):
+            elif (t - progress[1] > self._config.route_stuck_s
+                  and self._replans < self._config.route_max_replans
+                  and step.node < len(self._maps[self._level].corners)):
                 self._blocked[self._level].add(step.node)  # its corner: off the graph
                 self._level = None
+                self._replans += 1
                 progress[:] = math.inf, t
                 status[ROUTE_STATUS["replans"]] += 1
             status[ROUTE_STATUS["carrot_x"]:ROUTE_STATUS["carrot_y"] + 1] = carrot
         status[ROUTE_STATUS["remaining_m"]] = step.length
 
-    def _step(self, target: np.ndarray, c: np.ndarray):
+    def _step(self, target: np.ndarray, c: np.ndarray, slack_m: float = 0.0):
         """The step from c along the target's way: on the chosen map, else on the map
-        chosen now (see the class's docstring); None when neither has a way."""
+        chosen now (see the class's docstring); None when neither has a way. ``slack_m``:
+        see RoutePlan.follow."""
         if self._level is not None:
             route = self._plan(self._level, target)
-            step = route.plan.follow(c) if route.plan is not None else None
+            step = route.plan.follow(c, slack_m) if route.plan is not None else None
             if step is not None:
                 return step
         steps = []
         for level in range(len(self._grows)):
             route = self._plan(level, target)
-            steps.append(route.plan.follow(c) if route.plan is not None else None)
+            steps.append(route.plan.follow(c, slack_m) if route.plan is not None else None)
         first, last = steps[0], steps[-1]
         if first is not None and (last is None
                                   or first.length <= last.length + self._config.route_detour_m):

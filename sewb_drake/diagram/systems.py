@@ -374,7 +374,7 @@ class SewbController(LeafSystem):
                                   escape=self._make_escape(config, world, limits),
                                   predictor_horizon_s=self._horizon, plan=self._plan,
                                   failure_rate=faults.solver_failure_rate if faults else 0.0,
-                                  failure_seed=seed)
+                                  failure_seed=seed, num_spheres=world.num_spheres)
         if self._plan is not None:  # where the tick writes the command's bounds
             self._bounds = self._policy.bound_views()
         self._cutoff = cutoff_distance(config)

@@ -283,6 +283,7 @@ class ControllerConfig:
     # again (a gap the rows do not let the robot through, a pocket).
     route_stuck_s: float = 3.0  # [s]
     route_progress_m: float = 0.1  # [m]
+    route_max_replans: int = 5  # per target; then the way stays (the stall detector ends it)
 
 
 @dc.dataclass
@@ -861,6 +862,9 @@ def _validate_fields(s: Scenario) -> None:
                 "route_detour_m"):
         _check(_real(getattr(c, key)) and getattr(c, key) >= 0, f"controller.{key}",
                getattr(c, key), ">= 0 [m]")
+    _check(isinstance(c.route_max_replans, int) and not isinstance(c.route_max_replans, bool)
+           and c.route_max_replans >= 0, "controller.route_max_replans",
+           c.route_max_replans, "an integer >= 0")
     _check(c.route_clearance_min_m <= c.route_clearance_m, "controller.route_clearance_min_m",
            c.route_clearance_min_m, f"<= route_clearance_m = {c.route_clearance_m} [m]")
     for key, unit in (("route_lookahead_m", "m"), ("route_rate_hz", "Hz"),
