@@ -576,3 +576,23 @@ def test_witness_aci_has_no_direction_beside_an_obstacle():
     assert G.shape == (0, 2)
     G, _ = _base_aci_row("witness", (0.8, 0.0), (1.0, 0.0))
     assert abs(G[0, 0]) < 1e-9 and abs(G[0, 1]) == pytest.approx(1.0)
+
+
+def test_with_the_route_the_base_aci_leaves_the_maps_obstacles_to_it():
+    """make_families with the route on and the scene's sphere count: an obstacle after the
+    spheres (the map's) in the ACI's reach gets no base ACI row, a sphere still does; with
+    the route off (the paper) both do."""
+    from sewb_drake.control.constraints import BaseAci, make_families
+    from sewb_drake.model.robot import RobotLimits
+    from sewb_drake.scene.scenario import ControllerConfig, RobotConfig
+
+    limits = RobotLimits.from_config(RobotConfig())
+    for route, obstacle, rows in ((True, 0, 1), (True, 1, 0), (False, 1, 1)):
+        config = ControllerConfig(route=route)
+        (family,) = [f for f in make_families(config, limits, num_spheres=1)
+                     if isinstance(f, BaseAci)]
+        tick = _base_tick((0.8, 0.0), (-1.0, 0.0), config.d_b - 0.1, (1.0, 0.0))
+        b = tick.barriers.base[0]._replace(obstacle=obstacle)
+        tick.barriers.base[0] = tick.barriers.closest[0] = b
+        tick.memory.base_side.resize(2, refcheck=False)
+        assert len(family.compute_qp_inequalities(tick).h) == rows, (route, obstacle)
