@@ -388,3 +388,26 @@ def test_cli_refuses_a_ros_scenario_without_hardware(tmp_path, capsys):
 def test_cli_hardware_flag_needs_a_hardware_driver(tmp_path, capsys):
     code = main(["run", str(EXP1), "--hardware", "--out", str(tmp_path / "r")])
     assert code == 2 and "SimDriver" in capsys.readouterr().err
+
+
+def test_the_fake_robot_moves_through_the_sim_robots_drives():
+    """sewb-fake-robot's default robot: a step command reaches the robot through the
+    realistic sim robot's limiter and lag (its acceleration bound at each step), not at
+    once; the scenario's SimDriver drives are the ones used."""
+    import numpy as np
+
+    from sewb_drake.drivers.fake_robot import fake_drives
+    from sewb_drake.model.robot import NU, RobotLimits
+    from sewb_drake.scene.scenario import Drives, load_scenario
+
+    scenario = load_scenario("diagrams/exp1_dynamic.yaml")
+    limits = RobotLimits.from_config(scenario.robot)
+    drives = fake_drives(scenario, limits, 0.005)
+    u = np.zeros(NU)
+    u[0] = 1.0
+    v = [float(drives.step(u)[0]) for _ in range(400)]  # 2 s
+    a_max = Drives().acceleration_limits()[0]
+    assert 0 < v[0] <= a_max * 0.005 + 1e-12
+    assert max(np.diff(v)) <= a_max * 0.005 + 1e-12
+    assert v[-1] == pytest.approx(1.0, abs=1e-3)
+    assert v[20] < 0.5  # not there after 0.1 s

@@ -1,11 +1,13 @@
 """A fake robot and motion capture: a ROS node that stands in for the robot, not for ROS.
 
-    sewb-fake-robot SCENARIO [--ros2] [--set YAML] [--seed N] [--rate HZ]
+    sewb-fake-robot SCENARIO [--ros2] [--robot realistic|ideal] [--set YAML] [--seed N] [--rate HZ]
         [--mocap-rate HZ] [--record FILE.npz] [--duration S]
 
 It subscribes to the RosDriver's command topics (Twist, Float64MultiArray; with ``--ros2``
 the Ros2Driver's, over rclpy, TwistStamped or Twist, with the QoS of ROS2_ROBOT_QOS: what
-the real ros2_control and motion-capture nodes use), integrates
+the real ros2_control and motion-capture nodes use), passes them through the realistic
+sim robot's drives (``--robot realistic``, the default: the drivers' limiter and lag,
+model/drives.py; ``--robot ideal``: as they come), integrates
 q' = N(phi) u at ``--rate`` with the robot's velocity limits (as the sim station does),
 and publishes the JointState, the base Odometry (in the odom frame of ``odom_in_world``)
 and the base's motion-capture PoseStamped; at ``--mocap-rate`` it publishes each scenario
@@ -37,12 +39,20 @@ from pydrake.systems.framework import DiagramBuilder
 from sewb_drake.drivers.ros_link import RospyTransport
 from sewb_drake.drivers.ros_messages import compose_planar, invert_planar, quaternion_from_yaw
 from sewb_drake.model import robot as robot_model
+from sewb_drake.model.drives import DriveModel
 from sewb_drake.model.robot import NQ, NU, RobotLimits
 from sewb_drake.model.world_model import WorldModel
 from sewb_drake.scene.fci_driver import FciDriver
 from sewb_drake.scene.ros2_driver import Ros2Driver, Ros2Qos
 from sewb_drake.scene.ros_driver import RosDriver
-from sewb_drake.scene.scenario import Scenario, draw_start_pose, draw_statics, load_scenario
+from sewb_drake.scene.scenario import (
+    Drives,
+    Scenario,
+    SimDriver,
+    draw_start_pose,
+    draw_statics,
+    load_scenario,
+)
 
 
 @dc.dataclass
@@ -97,7 +107,7 @@ class FakeRobot:
     """The node: command subscribers, state and mocap publishers, the integration loop."""
 
     def __init__(self, scenario: Scenario, *, rate_hz: float, mocap_rate_hz: float,
-                 ros2: bool = False):
+                 ros2: bool = False, robot: str = "realistic"):
         d = _ros_topics(scenario, ros2)
         if ros2:
             from sewb_drake.drivers.ros2_transport import RclpyTransport
@@ -108,6 +118,8 @@ class FakeRobot:
         self._t, self._driver, self._scenario = t, d, scenario
         self._limits = RobotLimits.from_config(scenario.robot)
         self._period, self._mocap_period = 1.0 / rate_hz, 1.0 / mocap_rate_hz
+        self._drives = fake_drives(scenario, self._limits, self._period) \
+            if robot == "realistic" else None
         self.q = draw_start_pose(scenario)
         self.record = Record()
         self._u = np.zeros(NU)
@@ -196,6 +208,8 @@ class FakeRobot:
                 return
             with self._lock:
                 u = np.clip(self._u, -self._limits.u_max, self._limits.u_max)
+            if self._drives is not None:  # the sim's drives: the limiter and the lag
+                u = self._drives.step(u).copy()
             self.q = robot_model.integrate(self.q, u, min(now - last, 0.1), self._limits)
             last = now
             self.publish_state(u)
@@ -223,6 +237,16 @@ class FakeRobot:
 # motion capture's at the sensor-data profile (best effort), commands heard reliable.
 ROS2_ROBOT_QOS = {"state": Ros2Qos("reliable", depth=10), "mocap": Ros2Qos("best_effort"),
                   "command": Ros2Qos("reliable", depth=10)}
+
+
+def fake_drives(scenario: Scenario, limits: RobotLimits, period_s: float) -> DriveModel:
+    """The realistic sim robot's drives (model/drives.py: the drivers' limiter and the
+    lag; the scenario's SimDriver drives, else their defaults) at the node's step. No
+    command latency: the transport has its own, the real one."""
+    d = scenario.driver.drives if isinstance(scenario.driver, SimDriver) else Drives()
+    return DriveModel(v_max=limits.u_max, a_max=d.acceleration_limits(), j_max=d.jerk_limits(),
+                      lag_s=[d.base_lag_s] * 2 + [d.arm_lag_s] * 7, latency_s=np.zeros(NU),
+                      dt=period_s)
 
 
 def _ros_topics(scenario: Scenario, ros2: bool = False) -> RosDriver:
@@ -260,6 +284,9 @@ def main(argv: list[str] | None = None) -> int:
     parser.add_argument("--mocap-rate", type=float, default=100.0, help="mocap rate [Hz]")
     parser.add_argument("--record", type=Path, default=None, help="write the record (.npz)")
     parser.add_argument("--duration", type=float, default=None, help="stop after S [s]")
+    parser.add_argument("--robot", choices=("realistic", "ideal"), default="realistic",
+                        help="the sim robot's drives (limiter and lag; the default) or the "
+                             "ideal robot (the command at once)")
     parser.add_argument("--ros2", action="store_true",
                         help="over ROS 2 (rclpy; the scenario's !Ros2Driver topics and QoS)")
     args = parser.parse_args(argv)
@@ -270,7 +297,8 @@ def main(argv: list[str] | None = None) -> int:
     stop = threading.Event()
     for sig in (signal.SIGINT, signal.SIGTERM):
         signal.signal(sig, lambda *_: stop.set())
-    node = FakeRobot(scenario, rate_hz=args.rate, mocap_rate_hz=args.mocap_rate, ros2=args.ros2)
+    node = FakeRobot(scenario, rate_hz=args.rate, mocap_rate_hz=args.mocap_rate, ros2=args.ros2,
+                     robot=args.robot)
     print("fake_robot: ready", flush=True)
     try:
         node.run(stop, args.duration)
