@@ -123,7 +123,8 @@ class Polygons:
         (M,) mask ``skip``). a, b (S, 2); a (2,) for segments from one point."""
         b = np.ascontiguousarray(np.asarray(b, float).reshape(-1, 2))
         a = np.ascontiguousarray(np.broadcast_to(np.asarray(a, float), b.shape))
-        skip = np.zeros(len(self), bool) if skip is None else skip
+        skip = np.zeros(len(self), np.int8) if skip is None else \
+            np.where(np.asarray(skip, bool), 2, 0).astype(np.int8)
         return _clear(a, b, self.vertices, self.normals, self.offsets, self.counts,
                       self.bounds, skip)
 
@@ -144,36 +145,47 @@ def _inside(points, normals, offsets, counts):
 
 
 @numba.njit(cache=True)
-def _segment_clear(ax, ay, bx, by, vertices, normals, offsets, counts, bounds, skip):
-    """The separating-axis test of the segment a -> b against each convex polygon (but the
-    ``skip`` ones): separated by an edge's normal (both ends on the outer side of its
-    line, or on it) or by the segment's own normal (every vertex on one side of the
-    segment's line, or on it)."""
-    x0, x1, y0, y1 = min(ax, bx), max(ax, bx), min(ay, by), max(ay, by)
+def _blocks(ax, ay, bx, by, vertices, normals, offsets, counts, bounds, m):
+    """The segment a -> b crosses polygon m's interior: it is separated by none of the
+    polygon's edge normals (both ends on the outer side of the edge's line, or on it) nor
+    by its own normal (every vertex on one side of its line, or on it)."""
+    if max(ax, bx) <= bounds[m, 0] or min(ax, bx) >= bounds[m, 2] \
+            or max(ay, by) <= bounds[m, 1] or min(ay, by) >= bounds[m, 3]:
+        return False
+    for k in range(counts[m]):
+        da = normals[m, k, 0] * ax + normals[m, k, 1] * ay
+        db = normals[m, k, 0] * bx + normals[m, k, 1] * by
+        if min(da, db) >= offsets[m, k] - EPS:
+            return False
     nx, ny = ay - by, bx - ax
     length = math.sqrt(nx * nx + ny * ny)
+    if length == 0.0:
+        return True  # a point strictly inside
     tol = EPS * length
+    base = nx * ax + ny * ay
+    above = below = True
+    for k in range(counts[m]):
+        side = nx * vertices[m, k, 0] + ny * vertices[m, k, 1] - base
+        above &= side >= -tol
+        below &= side <= tol
+    return not (above or below)
+
+
+@numba.njit(cache=True)
+def _segment_clear(ax, ay, bx, by, vertices, normals, offsets, counts, bounds, skip,
+                   core_vertices, core_normals, core_offsets, core_counts, core_bounds):
+    """The segment a -> b crosses no polygon's interior. ``skip`` per polygon: 0 tests
+    it, 1 tests its core instead (the obstacle grown by the deck and the margin only: a
+    deck inside the clearance may leave it any way but through the obstacle), 2 neither
+    (a deck inside the core too)."""
     for m in range(counts.shape[0]):
-        if skip[m] or x1 <= bounds[m, 0] or x0 >= bounds[m, 2] \
-                or y1 <= bounds[m, 1] or y0 >= bounds[m, 3]:
-            continue
-        separated = False
-        for k in range(counts[m]):
-            da = normals[m, k, 0] * ax + normals[m, k, 1] * ay
-            db = normals[m, k, 0] * bx + normals[m, k, 1] * by
-            if min(da, db) >= offsets[m, k] - EPS:
-                separated = True
-                break
-        if not separated and length > 0.0:
-            base = nx * ax + ny * ay
-            above = below = True
-            for k in range(counts[m]):
-                side = nx * vertices[m, k, 0] + ny * vertices[m, k, 1] - base
-                above &= side >= -tol
-                below &= side <= tol
-            separated = above or below
-        if not separated:
-            return False
+        if skip[m] == 0:
+            if _blocks(ax, ay, bx, by, vertices, normals, offsets, counts, bounds, m):
+                return False
+        elif skip[m] == 1:
+            if _blocks(ax, ay, bx, by, core_vertices, core_normals, core_offsets, core_counts,
+                       core_bounds, m):
+                return False
     return True
 
 
@@ -182,13 +194,14 @@ def _clear(a, b, vertices, normals, offsets, counts, bounds, skip):
     out = np.ones(a.shape[0], np.bool_)
     for s in range(a.shape[0]):
         out[s] = _segment_clear(a[s, 0], a[s, 1], b[s, 0], b[s, 1], vertices, normals,
-                                offsets, counts, bounds, skip)
+                                offsets, counts, bounds, skip, vertices, normals, offsets,
+                                counts, bounds)
     return out
 
 
 @numba.njit(cache=True)
 def _step(cx, cy, nodes, cost, pred, sink, vertices, normals, offsets, counts, bounds, skip,
-          path):
+          core_vertices, core_normals, core_offsets, core_counts, core_bounds, path):
     """RoutePlan.follow's loop: the node in sight from c (but through the ``skip``
     polygons) with the least length to go, and the hops from it to the goals into
     ``path`` (c first); returns (hops + 1, the first node, the length) or (0, -1, inf)
@@ -199,7 +212,9 @@ def _step(cx, cy, nodes, cost, pred, sink, vertices, normals, offsets, counts, b
             continue
         total = math.hypot(nodes[i, 0] - cx, nodes[i, 1] - cy) + cost[i]
         if total < best and _segment_clear(cx, cy, nodes[i, 0], nodes[i, 1], vertices,
-                                           normals, offsets, counts, bounds, skip):
+                                           normals, offsets, counts, bounds, skip,
+                                           core_vertices, core_normals, core_offsets,
+                                           core_counts, core_bounds):
             best, first = total, i
     if first < 0:
         return 0, -1, math.inf
@@ -215,13 +230,11 @@ def _step(cx, cy, nodes, cost, pred, sink, vertices, normals, offsets, counts, b
 
 
 @numba.njit(cache=True)
-def _carrot(path, n, lookahead, spacing, vertices, normals, offsets, counts, bounds):
+def _carrot(path, n, lookahead, spacing, vertices, normals, offsets, counts, bounds, skip,
+            core_vertices, core_normals, core_offsets, core_counts, core_bounds):
     """RoutePlan.carrot's loop: walks the path from its start in steps of ``spacing`` up to
     ``lookahead`` of length; the last point in sight of the start (the first segment is in
     sight throughout)."""
-    point = np.empty((1, 2))
-    point[0, 0], point[0, 1] = path[0, 0], path[0, 1]
-    skip = _inside(point, normals, offsets, counts)[0]
     cx, cy = path[0, 0], path[0, 1]
     best_x, best_y = path[1, 0], path[1, 1]
     walked, s = 0.0, spacing
@@ -234,7 +247,8 @@ def _carrot(path, n, lookahead, spacing, vertices, normals, offsets, counts, bou
             f = (s - walked) / length
             x, y = path[j, 0] + f * ex, path[j, 1] + f * ey
             if j > 0 and not _segment_clear(cx, cy, x, y, vertices, normals, offsets, counts,
-                                            bounds, skip):
+                                            bounds, skip, core_vertices, core_normals,
+                                            core_offsets, core_counts, core_bounds):
                 return best_x, best_y
             best_x, best_y = x, y
             s += spacing
@@ -243,7 +257,8 @@ def _carrot(path, n, lookahead, spacing, vertices, normals, offsets, counts, bou
             break
     if walked <= lookahead:  # the whole path is shorter: its end, if in sight
         if n == 2 or _segment_clear(cx, cy, path[n - 1, 0], path[n - 1, 1], vertices,
-                                    normals, offsets, counts, bounds, skip):
+                                    normals, offsets, counts, bounds, skip, core_vertices,
+                                    core_normals, core_offsets, core_counts, core_bounds):
             return path[n - 1, 0], path[n - 1, 1]
     return best_x, best_y
 
@@ -253,8 +268,11 @@ class RouteMap:
     other polygon): ``corners`` (V, 2) [m], ``graph`` (V, V) the lengths of the clear
     segments between them (0: none)."""
 
-    def __init__(self, polygons: Polygons):
+    def __init__(self, polygons: Polygons, cores: Polygons | None = None):
+        """``cores``: the same obstacles, grown less (by the deck and the margin only), in
+        the same order: what a deck inside a polygon's clearance must still keep off."""
         self.polygons = polygons
+        self.cores = cores if cores is not None else polygons
         corners = (np.concatenate(polygons.outlines) if len(polygons)
                    else np.zeros((0, 2)))
         free = ~np.any(polygons.inside(corners), axis=1) if len(corners) else np.zeros(0, bool)
@@ -268,10 +286,23 @@ class RouteMap:
         self._edges = (i, j, w)
 
     @staticmethod
-    def of(statics: typing.Sequence, grow_m: float, deck_top_m: float) -> RouteMap:
-        """The map of the static obstacles the deck meets, grown by ``grow_m`` [m]."""
-        return RouteMap(Polygons.of([grown_outline(o, grow_m)
-                                     for o in blocking(statics, deck_top_m)]))
+    def of(statics: typing.Sequence, grow_m: float, deck_top_m: float,
+           core_m: float | None = None) -> RouteMap:
+        """The map of the static obstacles the deck meets, grown by ``grow_m`` [m] (their
+        cores by ``core_m``, default ``grow_m``)."""
+        met = blocking(statics, deck_top_m)
+        polygons = Polygons.of([grown_outline(o, grow_m) for o in met])
+        cores = polygons if core_m is None else Polygons.of([grown_outline(o, core_m)
+                                                             for o in met])
+        return RouteMap(polygons, cores)
+
+    def skip(self, c: np.ndarray, slack_m: float = 0.0) -> np.ndarray:
+        """Per polygon, how the sight lines from c test it (_segment_clear's ``skip``):
+        1 where c is inside it (grown by ``slack_m``): its core instead; 2 where c is
+        inside the core too: not at all; else 0."""
+        inside = self.polygons.inside(c, slack_m)[0]
+        in_core = self.cores.inside(c)[0]
+        return np.where(in_core, 2, np.where(inside, 1, 0)).astype(np.int8)
 
     def free(self, points: np.ndarray) -> np.ndarray:
         """(S,): the point is inside no polygon."""
@@ -338,11 +369,12 @@ class RoutePlan:
         to go; None when no node in sight has a way to the goals. The polygons c is in
         (grown by ``slack_m`` [m]) are left out of the sight lines from c: the way out of
         them is open."""
-        P = self.map.polygons
-        skip = P.inside(c, slack_m)[0]
+        P, C = self.map.polygons, self.map.cores
+        skip = self.map.skip(c, slack_m)
         n, first, total = _step(float(c[0]), float(c[1]), self.nodes, self.cost, self.pred,
                                 self.sink, P.vertices, P.normals, P.offsets, P.counts,
-                                P.bounds, skip, self._path)
+                                P.bounds, skip, C.vertices, C.normals, C.offsets, C.counts,
+                                C.bounds, self._path)
         if first < 0:
             return None
         return Step(self._path[:n].copy(), total - SINK_EDGE, first,
@@ -352,9 +384,11 @@ class RoutePlan:
         """The farthest point of the route within ``lookahead_m`` [m] of path length that
         is in sight of its start, read every ``spacing_m`` [m] (2,) [m]: the route's
         corners are not cut through a polygon."""
-        P = self.map.polygons
+        P, C = self.map.polygons, self.map.cores
+        skip = self.map.skip(step.path[0])
         return np.array(_carrot(step.path, len(step.path), lookahead_m, spacing_m,
-                                P.vertices, P.normals, P.offsets, P.counts, P.bounds))
+                                P.vertices, P.normals, P.offsets, P.counts, P.bounds, skip,
+                                C.vertices, C.normals, C.offsets, C.counts, C.bounds))
 
 
 def goal_points(target_xy: typing.Sequence[float], reach_m: float) -> np.ndarray:

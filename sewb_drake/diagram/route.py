@@ -86,6 +86,7 @@ class RoutePlanner(LeafSystem):
                              "to be one upright cylinder (the deck); set route: false for "
                              "this robot model")
         self._footprint = footprint
+        self._margin = config.safety_margin_m
         base = footprint.radius_m + config.safety_margin_m
         self._clearances = sorted({config.route_clearance_m, config.route_clearance_min_m},
                                   reverse=True)  # [m], the preferred first
@@ -140,7 +141,9 @@ class RoutePlanner(LeafSystem):
 
     def _set_map(self, statics: list) -> None:
         self._map_source = list(statics)
-        self._maps = [RouteMap.of(statics, grow, self._footprint.top_m) for grow in self._grows]
+        core = self._footprint.radius_m + self._margin
+        self._maps = [RouteMap.of(statics, grow, self._footprint.top_m, core)
+                      for grow in self._grows]
         self._plans: dict[tuple, TargetRoute] = {}
         self._level = None
         self._blocked = [set() for _ in self._grows]
