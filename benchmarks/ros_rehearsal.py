@@ -62,13 +62,15 @@ def _rehearse(python: Path, sewb: Path, driver: str, out: Path, duration: float,
               env: dict, wrap) -> dict:
     overrides = f"{{driver: {driver}, controller: {{rate_hz: {rate}}}}}"
     record, run = out / "fake_robot.npz", out / "run"
+    # the fake robot stops by itself a while after the run (it writes its record then)
     fake = [str(python), "-m", "sewb_drake.drivers.fake_robot", str(EXP1), "--set", overrides,
-            "--record", str(record)] + (["--ros2"] if "Ros2" in driver else [])
+            "--record", str(record), "--duration", str(duration + 20)] + (
+                ["--ros2"] if "Ros2" in driver else [])
     cmd = [str(sewb), "run", str(EXP1), "--set", overrides, "--hardware", "--duration",
            str(duration), "--out", str(run)]
     script = (f"{' '.join(map(_quote, fake))} > {out / 'fake.log'} 2>&1 & fake=$!; "
               f"sleep 3; {' '.join(map(_quote, cmd))} > {out / 'run.out'} 2>&1; "
-              "kill -TERM $fake; wait $fake")  # (a job started with & ignores SIGINT)
+              "wait $fake")
     subprocess.run(wrap(script), cwd=ROOT, env=env, check=True, timeout=duration + 300)
     return _figures(run, record)
 
