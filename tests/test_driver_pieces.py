@@ -153,18 +153,16 @@ def test_a_message_with_nan_is_dropped_and_counted_never_passed_on(monkeypatch):
 
     callbacks = {}
 
-    class FakeRospy:
+    class FakeTransport:  # a transport that only keeps the callbacks (no ROS)
         @staticmethod
-        def Subscriber(topic, msg_type, callback, **kwargs):
+        def subscribe(topic, kind, callback, group=""):
             callbacks[topic] = callback
-            return topic
 
-    monkeypatch.setattr(ros_link, "import_rospy", lambda: FakeRospy)
     clock = Clock()
     cache = MeasurementCache(num_obstacles=1, clock=clock)
-    ros_link.subscribe("/mocap/ball/pose", None, cache,
+    ros_link.subscribe(FakeTransport, "/mocap/ball/pose", "PoseStamped", cache,
                        lambda m: cache.put_obstacle(0, point_from_pose(m)))
-    ros_link.subscribe("/odom", None, cache,
+    ros_link.subscribe(FakeTransport, "/odom", "Odometry", cache,
                        lambda m: cache.put_base(base_from_odometry(m, [0.0, 0.0, 0.0])))
     callbacks["/mocap/ball/pose"](_pose(1.0, 2.0, 0.5, 0.0))
     before = cache.snapshot(state_timeout_s=1, obstacle_timeout_s=1).obstacles.copy()
@@ -411,3 +409,16 @@ def test_the_fake_robot_moves_through_the_sim_robots_drives():
     assert max(np.diff(v)) <= a_max * 0.005 + 1e-12
     assert v[-1] == pytest.approx(1.0, abs=1e-3)
     assert v[20] < 0.5  # not there after 0.1 s
+
+
+def test_after_a_stall_the_command_ramps_from_the_last_one_sent():
+    """With max_step_s, a gap of 2 s between ticks counts as max_step_s: the command
+    changes by a_max times that, not by a_max times the gap (without it: the jump)."""
+    for max_step, expected in ((0.02, 3.0 * 0.02), (None, 1.5)):
+        sent, clock = [], Clock()
+        sender = _sender(sent, clock=clock, max_step_s=max_step)
+        sender.tick(np.zeros(9), fresh=True)
+        clock.t += 2.0  # the loop stalled
+        u = np.zeros(9)
+        u[0] = 5.0  # beyond the velocity limit too
+        assert sender.tick(u, fresh=True)[0] == pytest.approx(expected)

@@ -60,7 +60,8 @@ class RosBaseSource:
         subscribe_base_and_obstacles(self._transport, driver, self.obstacles, self.cache)
         self._pub = self._transport.publisher(driver.base_command_topic, "Twist")
         self.sender = CommandSender(publish=self._publish, velocity_max=driver.velocity_limits(),
-                                    acceleration_max=driver.acceleration_limits(), armed=True)
+                                    acceleration_max=driver.acceleration_limits(), armed=True,
+                                    max_step_s=2 * period_s)
         self.watchdog = Watchdog(sender=self.sender, timeout_s=watchdog_timeout_s,
                                  period_s=period_s / 2)
         self._closed = False

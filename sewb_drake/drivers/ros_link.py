@@ -220,8 +220,10 @@ class RosLink:
         self._base_pub = t.publisher(d.base_command_topic,
                                      "TwistStamped" if self._stamped else "Twist", "command")
         self._arm_pub = t.publisher(d.arm_command_topic, "Float64MultiArray", "command")
+        # a stall's gap counts as two periods: the command ramps again after it
         self.sender = CommandSender(publish=self._publish, velocity_max=d.velocity_limits(),
-                                    acceleration_max=d.acceleration_limits(), armed=armed)
+                                    acceleration_max=d.acceleration_limits(), armed=armed,
+                                    max_step_s=2 * d.command_period_s)
         self.watchdog = Watchdog(sender=self.sender, timeout_s=d.watchdog_timeout_s,
                                  period_s=d.command_period_s / 2)
 

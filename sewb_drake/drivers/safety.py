@@ -16,6 +16,7 @@ u (9) = (v [m/s], omega [rad/s], 7 arm joint velocities [rad/s]).
 from __future__ import annotations
 
 import dataclasses as dc
+import math
 import threading
 import time
 import typing
@@ -82,11 +83,17 @@ class CommandSender:
         velocity_max, acceleration_max: the driver's limits (9 each) [SI].
         armed: False refuses to publish anything (no ``--hardware``): raises.
         clock: wall clock [s] (``time.monotonic``).
+        max_step_s: the most time [s] one command's change is allowed for (None: the
+            time since the last command, however long). After a stall the command then
+            ramps again from what was sent last, at the acceleration limit, instead of
+            stepping by a_max times the length of the stall.
     """
 
     def __init__(self, *, publish: typing.Callable[[np.ndarray], None],
                  velocity_max: typing.Sequence[float], acceleration_max: typing.Sequence[float],
-                 armed: bool, clock: typing.Callable[[], float] = time.monotonic):
+                 armed: bool, clock: typing.Callable[[], float] = time.monotonic,
+                 max_step_s: float | None = None):
+        self._max_step = math.inf if max_step_s is None else float(max_step_s)
         self._publish = publish
         self._v_max = np.asarray(velocity_max, dtype=float)
         self._a_max = np.asarray(acceleration_max, dtype=float)
@@ -126,7 +133,8 @@ class CommandSender:
                 if not self._stopped:
                     c.stale_zero_commands += 1
             else:
-                dt = now - self._last_sent_s if self._last_sent_s is not None else 0.0
+                dt = (min(now - self._last_sent_s, self._max_step)
+                      if self._last_sent_s is not None else 0.0)
                 r = limit_command(u, self._last_u, dt, self._v_max, self._a_max)
                 out = r.u
                 c.nonfinite_commands += r.nonfinite
