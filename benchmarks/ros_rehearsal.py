@@ -18,6 +18,7 @@ from __future__ import annotations
 import argparse
 import json
 import os
+import shlex
 import shutil
 import socket
 import subprocess
@@ -68,15 +69,11 @@ def _rehearse(python: Path, sewb: Path, driver: str, out: Path, duration: float,
                 ["--ros2"] if "Ros2" in driver else [])
     cmd = [str(sewb), "run", str(EXP1), "--set", overrides, "--hardware", "--duration",
            str(duration), "--out", str(run)]
-    script = (f"{' '.join(map(_quote, fake))} > {out / 'fake.log'} 2>&1 & fake=$!; "
-              f"sleep 3; {' '.join(map(_quote, cmd))} > {out / 'run.out'} 2>&1; "
+    script = (f"{' '.join(map(shlex.quote, fake))} > {out / 'fake.log'} 2>&1 & fake=$!; "
+              f"sleep 3; {' '.join(map(shlex.quote, cmd))} > {out / 'run.out'} 2>&1; "
               "wait $fake")
     subprocess.run(wrap(script), cwd=ROOT, env=env, check=True, timeout=duration + 300)
     return _figures(run, record)
-
-
-def _quote(s: str) -> str:
-    return "'" + s.replace("'", "'\\''") + "'"
 
 
 def main(argv: list[str] | None = None) -> int:

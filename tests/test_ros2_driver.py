@@ -22,9 +22,8 @@ from pathlib import Path
 
 import numpy as np
 import pytest
+from ros_rig import EXP1, ROOT, FakeRobotProcess, wait_for
 
-ROOT = Path(__file__).resolve().parent.parent
-EXP1 = ROOT / "diagrams" / "exp1_dynamic.yaml"
 ROS2 = "{driver: !Ros2Driver {}, controller: {rate_hz: 100}}"
 VENV_PYTHON = ROOT / ".venv-ros2" / "bin" / "python"
 INNER = os.environ.get("SEWB_ROS2_INNER") == "1"
@@ -65,19 +64,6 @@ def test_in_a_private_network(check, tmp_path):
 
 
 # -- the checks (in the namespace, in .venv-ros2) -----------------------------------------
-
-
-def _wait(condition, timeout_s: float, what: str, poll_s: float = 0.01):
-    """Polls until ``condition()`` is truthy (its value), or fails naming ``what``. The
-    probe's executor thread shares the interpreter with the simulation: messages can
-    reach it in bursts, after the tick that sent them."""
-    end = time.monotonic() + timeout_s
-    while time.monotonic() < end:
-        value = condition()
-        if value:
-            return value
-        time.sleep(poll_s)
-    raise AssertionError(f"timed out after {timeout_s} s waiting for {what}")
 
 
 class Probe:
@@ -125,40 +111,12 @@ class Probe:
         self.t.close()
 
 
-class FakeRobotProcess:
-    """``sewb-fake-robot --ros2`` with the check's scenario overrides."""
-
-    def __init__(self, tmp_path: Path, overrides: str):
-        self.record_path = tmp_path / "fake_robot.npz"
-        self.proc = subprocess.Popen(
-            [sys.executable, "-m", "sewb_drake.drivers.fake_robot", str(EXP1), "--ros2",
-             "--set", overrides, "--record", str(self.record_path)],
-            stdout=subprocess.PIPE, stderr=subprocess.STDOUT, stdin=subprocess.DEVNULL,
-            text=True, cwd=ROOT)
-        line = self.proc.stdout.readline()
-        assert "fake_robot: ready" in line, line + self.proc.stdout.read()
-
-    def finish(self) -> dict:
-        if self.proc.poll() is None:
-            self.proc.send_signal(signal.SIGINT)
-        out, _ = self.proc.communicate(timeout=120)
-        assert self.proc.returncode == 0, out
-        with np.load(self.record_path) as r:
-            return {k: r[k] for k in r.files}
-
-    def kill(self):
-        if self.proc.poll() is None:
-            self.proc.send_signal(signal.SIGCONT)
-            self.proc.kill()
-            self.proc.wait(timeout=30)
-
-
 @pytest.fixture
 def fake_robot(tmp_path):
     robots = []
 
     def start(overrides: str = ROS2) -> FakeRobotProcess:
-        robots.append(FakeRobotProcess(tmp_path, overrides))
+        robots.append(FakeRobotProcess(tmp_path, overrides, ("--ros2",)))
         return robots[-1]
 
     yield start
@@ -241,14 +199,14 @@ def check_watchdog_on_a_stalled_loop(fake_robot):
     probe = Probe(scenario.driver)
     simulator, link = _station_loop(scenario, np.array([0.2, 0.0, *[0.0] * 7]))
     try:
-        _wait(lambda: probe.connected(link), 30.0, "the probe's connections")
+        wait_for(lambda: probe.connected(link), 30.0, "the probe's connections")
         time.sleep(0.2)  # matched in the graph: the data path follows
         link.start()
         _advance(simulator, 1.0)
         assert np.any(np.isclose(probe.twists()[:, 1], 0.2))
         trips_before = link.sender.counters.watchdog_trips
         stalled_at = time.time()  # the diagram is no longer stepped from here
-        zero = _wait(lambda: [r for r in probe.twists() if r[0] > stalled_at and r[1] == 0.0],
+        zero = wait_for(lambda: [r for r in probe.twists() if r[0] > stalled_at and r[1] == 0.0],
                      10.0, "a zero command after the stall")[0]
         assert zero[0] - stalled_at < scenario.driver.watchdog_timeout_s + 0.5
         assert link.sender.counters.watchdog_trips == trips_before + 1
@@ -270,7 +228,7 @@ def check_stale_measurements(fake_robot):
     station = simulator.get_system().GetSubsystemByName("station")
     context = station.GetMyContextFromRoot(simulator.get_context())
     try:
-        _wait(lambda: probe.connected(link), 30.0, "the probe's connections")
+        wait_for(lambda: probe.connected(link), 30.0, "the probe's connections")
         time.sleep(0.2)  # matched in the graph: the data path follows
         link.start()
         _advance(simulator, 0.5)
@@ -281,7 +239,7 @@ def check_stale_measurements(fake_robot):
         # every command sent since (one a tick, 100), as they arrive: the last 50 are
         # zeros (the state is older than state_timeout_s, 0.1 s, by then)
         sent = link.sender.counters.commands_sent
-        _wait(lambda: len(probe.twists()) >= sent - 2, 10.0, "the commands sent so far")
+        wait_for(lambda: len(probe.twists()) >= sent - 2, 10.0, "the commands sent so far")
         assert sent - sent_before >= 90
         late = probe.twists()[-40:]  # the last 0.4 s
         assert np.all(late[:, 1] == 0.0)
@@ -290,7 +248,7 @@ def check_stale_measurements(fake_robot):
         robot.proc.send_signal(signal.SIGCONT)
         resumed = len(probe.twists())
         _advance(simulator, 2.5)
-        _wait(lambda: np.any(np.isclose(probe.twists()[resumed:, 1], 0.2)), 10.0,
+        wait_for(lambda: np.any(np.isclose(probe.twists()[resumed:, 1], 0.2)), 10.0,
               "commands again once the state is fresh")
     finally:
         robot.proc.send_signal(signal.SIGCONT)
@@ -307,17 +265,17 @@ def check_limits_on_the_wire(fake_robot):
     probe = Probe(scenario.driver)
     simulator, link = _station_loop(scenario, np.array([5.0, 0.0, -1.0, *[0.0] * 6]))
     try:
-        _wait(lambda: probe.connected(link), 30.0, "the probe's connections")
+        wait_for(lambda: probe.connected(link), 30.0, "the probe's connections")
         time.sleep(0.2)  # matched in the graph: the data path follows
         link.start()
         _advance(simulator, 1.2)
         sent = link.sender.counters.commands_sent
-        _wait(lambda: len(probe.twists()) >= sent, 10.0, "every command sent")
+        wait_for(lambda: len(probe.twists()) >= sent, 10.0, "every command sent")
         v = probe.twists()[:, 1]
         assert v.max() == pytest.approx(0.5) and np.all(v <= 0.5 + 1e-12)
         assert int(np.argmax(v >= 0.5 - 1e-9)) >= 40  # a ramp of 0.5 s at 1 m/s^2
         assert np.max(np.diff(v)) <= 1.0 * 0.05
-        _wait(lambda: probe.arm and probe.arm[-1][1][0] == pytest.approx(-0.3), 5.0,
+        wait_for(lambda: probe.arm and probe.arm[-1][1][0] == pytest.approx(-0.3), 5.0,
               "the arm command at its limit")
         c = link.sender.counters
         assert c.velocity_limited == c.commands_sent
@@ -339,7 +297,7 @@ def check_ctrl_c_stops_the_robot(fake_robot, tmp_path):
          "--hardware", "--out", str(out)], stdout=subprocess.PIPE, stderr=subprocess.STDOUT,
         stdin=subprocess.DEVNULL, text=True, cwd=ROOT)
     try:
-        _wait(lambda: len(probe.twists()) > 0 and np.any(probe.twists()[:, 1] != 0), 180.0,
+        wait_for(lambda: len(probe.twists()) > 0 and np.any(probe.twists()[:, 1] != 0), 180.0,
               "the run's first non-zero commands", poll_s=0.05)
         time.sleep(1.0)
         interrupted_at = time.time()
@@ -399,7 +357,7 @@ def check_nan_message_is_dropped(fake_robot):
                          node_name="bad_driver")
     try:
         pub = bad.publisher(scenario.driver.joint_state_topic, "JointState", "state")
-        _wait(lambda: bad.subscribers(pub) > 0, 10.0, "the station's subscription")
+        wait_for(lambda: bad.subscribers(pub) > 0, 10.0, "the station's subscription")
         before = link.cache.counts.rejected
         msg = bad.stamp(bad.message("JointState"), "")
         msg.name = list(scenario.driver.arm_joint_names)
@@ -408,7 +366,7 @@ def check_nan_message_is_dropped(fake_robot):
         for _ in range(5):
             pub.publish(msg)
             time.sleep(0.02)
-        _wait(lambda: link.cache.counts.rejected > before, 5.0, "the NaN message dropped")
+        wait_for(lambda: link.cache.counts.rejected > before, 5.0, "the NaN message dropped")
         assert "not finite" in link.cache.counts.last_rejection or "nan" in \
             link.cache.counts.last_rejection.lower()
         state = station.GetOutputPort("mm.state_measured").Eval(station.CreateDefaultContext())

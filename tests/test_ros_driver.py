@@ -17,13 +17,13 @@ import subprocess
 import sys
 import threading
 import time
-from pathlib import Path
 
 import numpy as np
 import pytest
 from pydrake.systems.analysis import Simulator
 from pydrake.systems.framework import DiagramBuilder
 from pydrake.systems.primitives import ConstantVectorSource
+from ros_rig import EXP1, ROOT, FakeRobotProcess, wait_for
 
 from sewb_drake.app.hardware_run import HardwareMonitor, run_hardware
 from sewb_drake.drivers.ros_link import ROS_PACKAGES, ensure_node
@@ -33,8 +33,6 @@ from sewb_drake.scene.scenario import draw_start_pose, load_scenario
 
 # rospy 1.15 still calls threading.Condition.notifyAll
 pytestmark = pytest.mark.filterwarnings("ignore:notifyAll:DeprecationWarning")
-ROOT = Path(__file__).resolve().parent.parent
-EXP1 = ROOT / "diagrams" / "exp1_dynamic.yaml"
 ROS = "{driver: !RosDriver {}, controller: {rate_hz: 100}}"
 
 
@@ -48,16 +46,6 @@ def _free_port() -> int:
     with socket.socket() as s:
         s.bind(("127.0.0.1", 0))
         return s.getsockname()[1]
-
-
-def _wait(condition, timeout_s: float, what: str, poll_s: float = 0.01):
-    end = time.monotonic() + timeout_s
-    while time.monotonic() < end:
-        value = condition()
-        if value:
-            return value
-        time.sleep(poll_s)
-    raise AssertionError(f"timed out after {timeout_s} s waiting for {what}")
 
 
 @pytest.fixture(scope="module")
@@ -84,7 +72,7 @@ def ros_master(tmp_path_factory):
     proc = subprocess.Popen([rosmaster, "--core", "-p", str(port)], stdout=subprocess.DEVNULL,
                             stderr=subprocess.DEVNULL, stdin=subprocess.DEVNULL)
     try:
-        _wait(_master_online, 30.0, f"rosmaster on port {port}", poll_s=0.1)
+        wait_for(_master_online, 30.0, f"rosmaster on port {port}", poll_s=0.1)
         yield os.environ["ROS_MASTER_URI"]
     finally:
         proc.terminate()
@@ -128,41 +116,12 @@ class Probe:
             s.unregister()
 
 
-class FakeRobotProcess:
-    """``python -m sewb_drake.drivers.fake_robot`` with the test's scenario overrides."""
-
-    def __init__(self, tmp_path: Path, overrides: str):
-        self.record_path = tmp_path / "fake_robot.npz"
-        self.proc = subprocess.Popen(
-            [sys.executable, "-m", "sewb_drake.drivers.fake_robot", str(EXP1), "--set",
-             overrides, "--record", str(self.record_path)],
-            stdout=subprocess.PIPE, stderr=subprocess.STDOUT, stdin=subprocess.DEVNULL,
-            text=True, cwd=ROOT)
-        line = self.proc.stdout.readline()  # blocks until ready (or the process dies)
-        assert "fake_robot: ready" in line, line + self.proc.stdout.read()
-
-    def finish(self) -> dict:
-        """Stops the node (SIGINT) and returns its record."""
-        if self.proc.poll() is None:
-            self.proc.send_signal(signal.SIGINT)
-        out, _ = self.proc.communicate(timeout=120)
-        assert self.proc.returncode == 0, out
-        with np.load(self.record_path) as r:
-            return {k: r[k] for k in r.files}
-
-    def kill(self):
-        if self.proc.poll() is None:
-            self.proc.send_signal(signal.SIGCONT)
-            self.proc.kill()
-            self.proc.wait(timeout=30)
-
-
 @pytest.fixture
 def fake_robot(ros_master, tmp_path):
     robots = []
 
     def start(overrides: str = ROS) -> FakeRobotProcess:
-        robots.append(FakeRobotProcess(tmp_path, overrides))
+        robots.append(FakeRobotProcess(tmp_path, overrides, ()))
         return robots[-1]
 
     yield start
@@ -240,7 +199,7 @@ def test_measured_state_is_the_robots_state(fake_robot, driver):
         assert np.allclose(state[[0, 1, *range(3, 10)]], q0[[0, 1, *range(3, 10)]], atol=1e-9)
         assert abs(wrap_angle(state[2] - q0[2])) < 1e-9  # yaw from a quaternion: (-pi, pi]
         assert np.allclose(state[10:], 0.0)
-        obstacles = _wait(lambda: _fresh_obstacles(station), 10.0, "both obstacles seen")
+        obstacles = wait_for(lambda: _fresh_obstacles(station), 10.0, "both obstacles seen")
         assert np.allclose(np.reshape(obstacles, (-1, 3)),
                            [o.motion.position_at(0.0) for o in scenario.obstacles])
     finally:
@@ -260,7 +219,7 @@ def test_watchdog_zeroes_the_command_when_the_loop_stalls(fake_robot):
     u = np.array([0.2, 0.0, *[0.0] * 7])
     simulator, link = _station_loop(scenario, u)
     try:
-        _wait(probe.connected, 30.0, "the probe's connections")
+        wait_for(probe.connected, 30.0, "the probe's connections")
         link.start()
         simulator.AdvanceTo(1.0)
         assert np.any(np.isclose(probe.twists()[:, 1], 0.2))
@@ -268,7 +227,7 @@ def test_watchdog_zeroes_the_command_when_the_loop_stalls(fake_robot):
         # from here
         trips_before = link.sender.counters.watchdog_trips
         stalled_at = time.time()  # the diagram is no longer stepped from here
-        zero = _wait(lambda: [r for r in probe.twists() if r[0] > stalled_at and r[1] == 0.0],
+        zero = wait_for(lambda: [r for r in probe.twists() if r[0] > stalled_at and r[1] == 0.0],
                      10.0, "a zero command after the stall")[0]
         timeout = scenario.driver.watchdog_timeout_s
         assert zero[0] - stalled_at < timeout + 0.5  # 20 ms, plus a busy machine's latency
@@ -292,7 +251,7 @@ def test_stale_measurements_zero_the_command(fake_robot):
     station = simulator.get_system().GetSubsystemByName("station")
     context = station.GetMyContextFromRoot(simulator.get_context())
     try:
-        _wait(probe.connected, 30.0, "the probe's connections")
+        wait_for(probe.connected, 30.0, "the probe's connections")
         link.start()
         simulator.AdvanceTo(0.5)
         # (not the very last Twist: once the loop stops, the watchdog's zero may follow)
@@ -328,7 +287,7 @@ def test_velocity_and_acceleration_limits_on_the_wire(fake_robot):
     u = np.array([5.0, 0.0, -1.0, *[0.0] * 6])  # beyond the limits
     simulator, link = _station_loop(scenario, u)
     try:
-        _wait(probe.connected, 30.0, "the probe's connections")
+        wait_for(probe.connected, 30.0, "the probe's connections")
         link.start()
         simulator.AdvanceTo(1.2)
         v = probe.twists()[:, 1]
@@ -337,7 +296,7 @@ def test_velocity_and_acceleration_limits_on_the_wire(fake_robot):
         reached = int(np.argmax(v >= 0.5 - 1e-9))
         assert reached >= 40  # ... after a ramp of about 0.5 s at 1 m/s^2 (10 ms a command)
         assert np.max(np.diff(v)) <= 1.0 * 0.05  # no step bigger than 50 ms of acceleration
-        _wait(lambda: probe.arm and probe.arm[-1][1][0] == pytest.approx(-0.3), 5.0,
+        wait_for(lambda: probe.arm and probe.arm[-1][1][0] == pytest.approx(-0.3), 5.0,
               "the arm command at its limit")
         c = link.sender.counters
         assert c.velocity_limited == c.commands_sent  # every tick asked too much
@@ -359,7 +318,7 @@ def test_ctrl_c_stops_the_robot_and_leaves_the_run_folder(fake_robot, tmp_path):
          "--out", str(out)], stdout=subprocess.PIPE, stderr=subprocess.STDOUT,
         stdin=subprocess.DEVNULL, text=True, cwd=ROOT)
     try:
-        _wait(lambda: len(probe.twists()) > 0 and np.any(probe.twists()[:, 1] != 0), 180.0,
+        wait_for(lambda: len(probe.twists()) > 0 and np.any(probe.twists()[:, 1] != 0), 180.0,
               "the run's first non-zero commands", poll_s=0.05)
         time.sleep(1.0)  # moving
         interrupted_at = time.time()

@@ -195,6 +195,13 @@ def escape_clearance(l1: tuple[float, float], vl: tuple[float, float], tau1: flo
     return best
 
 
+def deck_obstacles(statics: typing.Sequence, deck_top_m: float) -> list:
+    """The static obstacles the deck meets: cylinders (from the floor up) and the boxes
+    whose bottom is below the deck's top [m]."""
+    return [o for o in statics if isinstance(o, Cylinder)
+            or (isinstance(o, Box) and float(o.center[2]) - 0.5 * float(o.size[2]) < deck_top_m)]
+
+
 @dc.dataclass(frozen=True)
 class StaticFootprints:
     """The static obstacles as the deck meets them: their outlines on the floor (W frame),
@@ -207,10 +214,10 @@ class StaticFootprints:
     @staticmethod
     def from_statics(statics: typing.Sequence, deck_top_m: float) -> StaticFootprints:
         cylinders, boxes = [], []
-        for o in statics:
-            if isinstance(o, Cylinder):  # from the floor up
+        for o in deck_obstacles(statics, deck_top_m):
+            if isinstance(o, Cylinder):
                 cylinders.append((o.center_xy[0], o.center_xy[1], o.radius))
-            elif isinstance(o, Box) and float(o.center[2]) - 0.5 * float(o.size[2]) < deck_top_m:
+            else:
                 boxes.append((o.center[0], o.center[1], math.cos(o.yaw), math.sin(o.yaw),
                               0.5 * o.size[0], 0.5 * o.size[1]))
         return StaticFootprints(np.array(cylinders, float).reshape(-1, 3),

@@ -37,7 +37,8 @@ from scipy.sparse import csr_matrix
 from scipy.sparse.csgraph import dijkstra
 from scipy.spatial import ConvexHull
 
-from sewb_drake.scene.obstacles import Box, Cylinder
+from sewb_drake.control.landing import deck_obstacles
+from sewb_drake.scene.obstacles import Cylinder
 
 SIDES = 16  # a grown circle's polygon [sides]
 EPS = 1e-9  # [m]: a point this close to an edge is on it (not inside)
@@ -66,13 +67,6 @@ def grown_outline(obstacle, grow_m: float) -> np.ndarray:
         points.append(circle_polygon(corner, grow_m))
     points = np.concatenate(points)
     return points[ConvexHull(points).vertices]  # CCW in 2-D
-
-
-def blocking(statics: typing.Sequence, deck_top_m: float) -> list:
-    """The static obstacles the deck meets: cylinders (from the floor up) and the boxes whose
-    bottom is below the deck's top [m]."""
-    return [o for o in statics if isinstance(o, Cylinder)
-            or (isinstance(o, Box) and float(o.center[2]) - 0.5 * float(o.size[2]) < deck_top_m)]
 
 
 @dc.dataclass(frozen=True)
@@ -290,7 +284,7 @@ class RouteMap:
            core_m: float | None = None) -> RouteMap:
         """The map of the static obstacles the deck meets, grown by ``grow_m`` [m] (their
         cores by ``core_m``, default ``grow_m``)."""
-        met = blocking(statics, deck_top_m)
+        met = deck_obstacles(statics, deck_top_m)
         polygons = Polygons.of([grown_outline(o, grow_m) for o in met])
         cores = polygons if core_m is None else Polygons.of([grown_outline(o, core_m)
                                                              for o in met])

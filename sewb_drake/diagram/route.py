@@ -140,7 +140,9 @@ class RoutePlanner(LeafSystem):
         self.DeclareStateOutputPort("route.status", self._status)
 
     def _set_map(self, statics: list) -> None:
-        self._map_source = list(statics)
+        # the scenario's own list kept as it is: an unconnected map port's updates then
+        # see the same object and compare nothing (a topic's map is copied)
+        self._map_source = statics if statics is self._statics else list(statics)
         core = self._footprint.radius_m + self._margin
         self._maps = [RouteMap.of(statics, grow, self._footprint.top_m, core)
                       for grow in self._grows]

@@ -244,9 +244,7 @@ def fake_drives(scenario: Scenario, limits: RobotLimits, period_s: float) -> Dri
     lag; the scenario's SimDriver drives, else their defaults) at the node's step. No
     command latency: the transport has its own, the real one."""
     d = scenario.driver.drives if isinstance(scenario.driver, SimDriver) else Drives()
-    return DriveModel(v_max=limits.u_max, a_max=d.acceleration_limits(), j_max=d.jerk_limits(),
-                      lag_s=[d.base_lag_s] * 2 + [d.arm_lag_s] * 7, latency_s=np.zeros(NU),
-                      dt=period_s)
+    return DriveModel.of(d, limits.u_max, period_s, latency=False)
 
 
 def _ros_topics(scenario: Scenario, ros2: bool = False) -> RosDriver:

@@ -125,6 +125,17 @@ class DriveModel:
         self.hits = np.zeros(n, np.int64)
         self._delayed = np.zeros(n)
 
+    @staticmethod
+    def of(drives, u_max: np.ndarray, dt: float, latency: bool = True) -> DriveModel:
+        """The drives of a ``scene.scenario.Drives`` config for inputs limited to ``u_max``
+        at step ``dt`` [s]; ``latency``: with its command latencies (False: none, where a
+        real transport brings its own)."""
+        lag = [drives.base_lag_s] * 2 + [drives.arm_lag_s] * 7
+        delay = ([drives.base_command_latency_s] * 2 + [drives.arm_command_latency_s] * 7
+                 if latency else [0.0] * 9)
+        return DriveModel(v_max=u_max, a_max=drives.acceleration_limits(),
+                          j_max=drives.jerk_limits(), lag_s=lag, latency_s=delay, dt=dt)
+
     def step(self, command: np.ndarray) -> np.ndarray:
         """One step with ``command`` (finite) sent now; the velocity after it (a view)."""
         drive_step(command, self.delays, self._line, self._head, self.v_max, self.a_max,

@@ -462,12 +462,8 @@ def drive_model(scenario: Scenario, driver: SimDriver) -> DriveModel | None:
     """The realistic sim robot's drives at the sim step; None for the ideal robot."""
     if driver.robot == "ideal":
         return None
-    d = driver.drives
-    limits = RobotLimits.from_config(scenario.robot)
-    return DriveModel(v_max=limits.u_max, a_max=d.acceleration_limits(),
-                      j_max=d.jerk_limits(), lag_s=[d.base_lag_s] * 2 + [d.arm_lag_s] * 7,
-                      latency_s=[d.base_command_latency_s] * 2 + [d.arm_command_latency_s] * 7,
-                      dt=driver.time_step_s)
+    return DriveModel.of(driver.drives, RobotLimits.from_config(scenario.robot).u_max,
+                         driver.time_step_s)
 
 
 def _make_sim_station(scenario: Scenario, driver: SimDriver) -> tuple[Diagram, WorldModel]:
