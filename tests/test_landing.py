@@ -162,6 +162,23 @@ def test_the_escape_does_not_drive_into_a_wall_when_the_other_way_makes_it():
     assert escape_sense((-0.1, 0.0), (0.0, 0.0), 0.5, 0.65, rho, v) == 1.0
 
 
+def test_with_drives_the_escape_counts_the_braking_before_the_base_can_back():
+    """A ball coming straight down 0.1 m ahead of the deck centre at 0.5-0.65 s. A robot
+    that takes any speed at once clears it best backing (0.35 m against 0.15 m ahead). A
+    base driving ahead at 1.2 m/s with 3 m/s^2 is still going ahead at 0.5 s if it backs,
+    and stops under the ball; driving on clears it: ahead."""
+    rho, v = 0.5, 1.5
+    drop = ((0.1, 0.0), (0.0, 0.0), 0.5, 0.65, rho, v)
+    assert escape_clearance(*drop, -1.0, math.inf) == pytest.approx(0.35)
+    assert escape_sense(*drop) == -1.0
+    drives = (1.2, 3.0)
+    assert escape_clearance(*drop, -1.0, math.inf, *drives) < -0.3
+    assert escape_clearance(*drop, 1.0, math.inf, *drives) == pytest.approx(0.135)
+    assert escape_sense(*drop, drive=drives) == 1.0
+    # standing, the drives only delay either way: backing still keeps more
+    assert escape_sense(*drop, drive=(0.0, 3.0)) == -1.0
+
+
 def test_a_ball_coming_at_the_robot_is_retreated_from_though_ahead_clears_the_deck():
     """Exp 2 seed 147's ball: 0.83 m ahead of the deck centre now, travelling back at
     2.2 m/s, over the deck when it comes down to the deck plane (0.47 s). Backing at

@@ -136,7 +136,8 @@ def along_track_clearance(lx: float, ly: float, offset: float, rho: float,
 
 def escape_sense(l1: tuple[float, float], vl: tuple[float, float], tau1: float, tau2: float,
                  rho: float, v_max: float,
-                 room: tuple[float, float] = (math.inf, math.inf), locked: float = 0.0) -> float:
+                 room: tuple[float, float] = (math.inf, math.inf), locked: float = 0.0,
+                 drive: tuple[float, float] = (0.0, math.inf)) -> float:
     """Which way (+1 ahead, -1 back) to drive out from under the ball's path below the deck
     plane, l(tau) = l1 + (tau - tau1) vl for tau in [tau1, tau2] (from the deck centre, in
     the base frame, as the path of :func:`landing_barriers`).
@@ -159,15 +160,16 @@ def escape_sense(l1: tuple[float, float], vl: tuple[float, float], tau1: float, 
     kept while it makes it, or while the other does no SENSE_SWITCH_M better: the estimate
     of the path wanders by a decimetre or two from tick to tick while the filter
     settles."""
-    ahead = escape_clearance(l1, vl, tau1, tau2, rho, v_max, 1.0, room[1])
-    back = escape_clearance(l1, vl, tau1, tau2, rho, v_max, -1.0, room[0])
+    v0, accel = drive
+    ahead = escape_clearance(l1, vl, tau1, tau2, rho, v_max, 1.0, room[1], v0, accel)
+    back = escape_clearance(l1, vl, tau1, tau2, rho, v_max, -1.0, room[0], v0, accel)
     along = abs(vl[0]) > abs(vl[1])
     retreat = 1.0 if vl[0] > 0.0 else -1.0
     x_now = l1[0] - tau1 * vl[0]  # the ball's place along the heading now
     if along and x_now * vl[0] < 0.0 and abs(x_now) > rho:  # coming at the robot
         kept = ahead if retreat > 0 else back
         if kept >= 0.0 or kept >= escape_clearance(l1, vl, tau1, tau2, rho, v_max, retreat,
-                                                   math.inf):  # no wall cut it short
+                                                   math.inf, v0, accel):  # no wall cut it short
             return retreat
     if locked != 0.0:
         kept, other = (ahead, back) if locked > 0 else (back, ahead)
@@ -181,14 +183,17 @@ def escape_sense(l1: tuple[float, float], vl: tuple[float, float], tau1: float, 
 @numba.njit(cache=True)
 def escape_clearance(l1: tuple[float, float], vl: tuple[float, float], tau1: float,
                      tau2: float, rho: float, v_max: float, sense: float,
-                     room: float) -> float:
+                     room: float, v0: float = 0.0, accel: float = math.inf) -> float:
     """The least of |l(tau) - (d(tau), 0)| - rho [m] for tau in [tau1, tau2], with
-    d(tau) = sense min(v_max tau, room) the drive of the deck centre ahead (sense +1) or
-    back (-1) at top speed until the room runs out; read at ESCAPE_SAMPLES points."""
+    d(tau) = sense min(reach(tau), room) the drive of the deck centre ahead (sense +1) or
+    back (-1) towards top speed until the room runs out; read at ESCAPE_SAMPLES points.
+    reach(tau) is :func:`escape_reach` from the base's speed ``v0`` [m/s] now at
+    ``accel`` [m/s^2] (inf, the ideal robot: v_max tau); with drives a base driving one
+    way reaches the other only after braking."""
     best = math.inf
     for i in range(ESCAPE_SAMPLES):
         tau = tau1 + (tau2 - tau1) * i / (ESCAPE_SAMPLES - 1)
-        d = sense * min(v_max * tau, room)
+        d = sense * min(_reach(sense * v0, v_max, accel, tau), room)
         x = l1[0] + (tau - tau1) * vl[0] - d
         y = l1[1] + (tau - tau1) * vl[1]
         best = min(best, math.hypot(x, y) - rho)
@@ -346,7 +351,8 @@ def landing_barriers(kin: Kinematics, balls: typing.Sequence[FallingBall],
         vl = (float(ball.v[:2] @ heading), float(ball.v[:2] @ perp))
         k = ball.obstacle
         sense = escape_sense(l1, vl, tau1, tau2, rho, v_max, room,
-                             float(senses[k]) if senses is not None else 0.0)
+                             float(senses[k]) if senses is not None else 0.0,
+                             (0.0, math.inf) if drive is None else drive)
         if senses is not None:
             senses[k] = sense
         best = None
@@ -365,17 +371,23 @@ def landing_barriers(kin: Kinematics, balls: typing.Sequence[FallingBall],
     return out
 
 
-def escape_reach(v0: float, speed: float, accel: float, tau: float) -> float:
-    """The distance [m] driven in ``tau`` [s] from ``v0`` [m/s] along the escape, getting
-    to ``speed`` [m/s] at ``accel`` [m/s^2] and holding it (above it: at speed)."""
+@numba.njit(cache=True)
+def _reach(v0: float, speed: float, accel: float, tau: float) -> float:
+    """:func:`escape_reach`, compiled; ``accel`` inf: at ``speed`` at once."""
     if tau <= 0.0:
         return 0.0
-    if v0 >= speed:
+    if v0 >= speed or accel == math.inf:
         return speed * tau
     t_r = (speed - v0) / accel
     if tau <= t_r:
         return v0 * tau + 0.5 * accel * tau * tau
     return v0 * t_r + 0.5 * accel * t_r * t_r + speed * (tau - t_r)
+
+
+def escape_reach(v0: float, speed: float, accel: float, tau: float) -> float:
+    """The distance [m] driven in ``tau`` [s] from ``v0`` [m/s] along the escape, getting
+    to ``speed`` [m/s] at ``accel`` [m/s^2] and holding it (above it: at speed)."""
+    return _reach(v0, speed, accel, tau)
 
 
 def _path_points(l1, vl, tau1: float, tau2: float, rho: float,
@@ -396,4 +408,5 @@ def _path_points(l1, vl, tau1: float, tau2: float, rho: float,
 def compile_landing() -> None:
     """Compiles (or loads from numba's cache) the compiled loops, so that no tick does."""
     StaticFootprints(np.zeros((1, 3)), np.zeros((1, 6))).room(np.zeros(2), np.ones(2), 0.1)
-    escape_clearance((0.0, 0.0), (0.0, 0.0), 0.0, 1.0, 0.1, 1.0, 1.0, 1.0)
+    escape_clearance((0.0, 0.0), (0.0, 0.0), 0.0, 1.0, 0.1, 1.0, 1.0, 1.0, 0.0, math.inf)
+    escape_clearance((0.0, 0.0), (0.0, 0.0), 0.0, 1.0, 0.1, 1.0, 1.0, 1.0, 0.5, 3.0)
