@@ -244,6 +244,8 @@ def test_sewb_ablate_runs_every_step_in_one_bench(tmp_path, capsys):
     table = (out / "table.md").read_text()
     for step in ablation_steps():
         assert f"| {step} |" in table
+    # each step against the one before on the same seed: no run hit or reached either way
+    assert "| paper+soft_aci | 0 → 0 (−0 / +0), p = 1 | 0 → 0 (−0 / +0), p = 1 |" in table
     with open(out / "results.csv") as f:
         rows = list(csv.DictReader(f))
     assert [r["controller"] for r in rows] == ablation_steps()

@@ -365,11 +365,17 @@ def cmd_ablate(args: argparse.Namespace) -> int:
     """The bench over the ablation's steps (scene.scenario.ablation_steps) in one run: the
     same scene, seeds and host for every step; table.md has a row per step, ablation.png
     the metrics against the step."""
+    from sewb_drake.app.ablation import changes_markdown
+    from sewb_drake.app.bench import table_markdown
     from sewb_drake.app.plots import plot_ablation
 
     _bench_arguments(args)
     steps = ablation_steps()
-    out, summary = _run_bench(args, steps, "ablate")
+
+    def table(summary: dict, rows: list[dict]) -> str:  # the bench's, then each step's change
+        return table_markdown(summary) + "\n" + changes_markdown(rows, steps)
+
+    out, summary = _run_bench(args, steps, "ablate", table=table)
     plot_ablation(summary, steps).savefig(out / "ablation.png", dpi=110)
     return 0
 
