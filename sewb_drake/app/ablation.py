@@ -56,13 +56,13 @@ def paired_changes(rows: typing.Sequence[dict], steps: typing.Sequence[str]) -> 
         if r.get("controller") in by_step and not r.get("error"):
             by_step[r["controller"]][int(r["trial"])] = r
     out = []
-    for prev, step in zip(steps, steps[1:]):
+    for prev, step in zip(steps, steps[1:], strict=False):
         both = sorted(set(by_step[prev]) & set(by_step[step]))
         for name, _, has in OUTCOMES:
             was = [has(by_step[prev][k]) for k in both]
             now = [has(by_step[step][k]) for k in both]
-            lost = sum(1 for a, b in zip(was, now) if a and not b)
-            gained = sum(1 for a, b in zip(was, now) if b and not a)
+            lost = sum(1 for a, b in zip(was, now, strict=True) if a and not b)
+            gained = sum(1 for a, b in zip(was, now, strict=True) if b and not a)
             out.append({"step": step, "outcome": name, "before": sum(was), "after": sum(now),
                         "lost": lost, "gained": gained, "p": mcnemar_p(lost, gained),
                         "trials": len(both)})
