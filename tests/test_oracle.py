@@ -337,3 +337,28 @@ def test_the_obstacle_track_interpolates_and_continues_one_row_at_the_ends(tmp_p
     assert np.all(np.isnan(track[3:]))
     # the proof and the search see the same true positions as the log's rows
     assert np.allclose(log.track(0, log.t[present]), log.p[0][present])
+
+
+def test_a_late_reaction_loses_the_escape_a_prompt_one_has(tmp_path, closed_forms, capsys):
+    """The slow lob at the standing base: reacting at once there is an escape; a robot
+    that keeps standing for most of the ball's flight before it moves has none among the
+    maneuvers (unknown), and the CLI prints that without touching metrics.json."""
+    ball = _lob([2.5, 0.0, 1.0], [0.1, 0.0, 0.3], 1.5)
+    report = _make_run(tmp_path / "run", closed_forms, ball)
+    (prompt,) = oracle.label_threats(tmp_path / "run")
+    assert prompt["avoidable"] is True and prompt["reaction_s"] == 0.0
+    late = report["end_s"] - report["start_s"] - 0.1  # 0.1 s left to move
+    (slow,) = oracle.label_threats(tmp_path / "run", reaction_s=late)
+    assert slow["avoidable"] == "unknown" and slow["witness"] is None
+    assert slow["reaction_s"] == late and slow["best_clearance_m"] < 0
+    before = (tmp_path / "run" / "metrics.json").read_text()
+    assert main(["oracle", str(tmp_path / "run"), "--reaction", f"{late:.6f}"]) == 0
+    out = capsys.readouterr().out
+    assert "1 threat(s): 0 avoidable, 0 unavoidable, 1 unknown reacting" in out
+    assert (tmp_path / "run" / "metrics.json").read_text() == before
+    for bad in ("-0.1", "nan", "soon"):
+        with pytest.raises(SystemExit):
+            main(["oracle", str(tmp_path / "run"), "--reaction", bad])
+        assert "expected a finite time >= 0 [s]" in capsys.readouterr().err
+    with pytest.raises(ValueError, match="reaction -1"):
+        oracle.label_threats(tmp_path / "run", reaction_s=-1.0)

@@ -8,7 +8,7 @@
     sewb sweep [SCENARIO] --param d_b|d_m|threat_speed --values 0.2,0.3,0.4 [--trials 5] [--jobs N]
     sewb ablate [SCENARIO] ...; sewb faults [SCENARIO] ... (the bench's arguments)
     sewb plot DIR
-    sewb oracle DIR
+    sewb oracle DIR [--reaction S]
 
 ``SCENARIO`` defaults to diagrams/exp1_dynamic.yaml. Every run writes its folder (the
 scenario as run, log.csv, metrics.json, run.log, the plots' PNGs unless --no-plots,
@@ -174,6 +174,11 @@ def _parser() -> argparse.ArgumentParser:
                             "unknown (the physical limit) into its metrics.json")
     oracle.add_argument("dir", type=Path, help="a simulated run folder (scenario.yaml, "
                         "log.csv, metrics.json)")
+    oracle.add_argument("--reaction", type=_reaction, default=0.0, metavar="S",
+                        help="the escapes searched keep the robot's velocity for S seconds "
+                        "after a threat is first seen before they change it (a controller "
+                        "that needs that long to see it); prints the labels, and leaves "
+                        "metrics.json's (S = 0) as they are")
     oracle.add_argument("--verbose", "-v", action="store_true", help="debug logs, tracebacks")
     parser.sweep = sw  # its required arguments are checked after parsing (_parse)
     return parser
@@ -503,15 +508,32 @@ def _oracle_line(threat: dict, label: dict) -> str:
                    f"  (no escape among {label['maneuvers']} maneuvers)")
 
 
-def cmd_oracle(args: argparse.Namespace) -> int:
-    from sewb_drake.sim.oracle import write_labels
+def _reaction(text: str) -> float:
+    """--reaction's value: a finite time >= 0 [s]."""
+    try:
+        value = float(text)
+    except ValueError:
+        value = math.nan
+    if not (math.isfinite(value) and value >= 0.0):
+        raise argparse.ArgumentTypeError(f"{text!r}: expected a finite time >= 0 [s]")
+    return value
 
-    metrics, labels = write_labels(args.dir)
-    for threat, label in zip(metrics["threats"], labels, strict=True):
+
+def cmd_oracle(args: argparse.Namespace) -> int:
+    from sewb_drake.sim.oracle import label_threats, read_threats, write_labels
+
+    if args.reaction > 0.0:
+        threats, labels = read_threats(args.dir), label_threats(args.dir, args.reaction)
+        where = (f"reacting {args.reaction:g} s after each threat is first seen "
+                 f"({args.dir / 'metrics.json'} is left as it is)")
+    else:
+        metrics, labels = write_labels(args.dir)
+        threats, where = metrics["threats"], f"-> {args.dir / 'metrics.json'}"
+    for threat, label in zip(threats, labels, strict=True):
         print(_oracle_line(threat, label))
-    print(f"{len(labels)} threat(s): {metrics['threats_avoidable']} avoidable, "
-          f"{metrics['threats_unavoidable']} unavoidable, {metrics['threats_unknown']} unknown "
-          f"-> {args.dir / 'metrics.json'}")
+    verdicts = [_VERDICT[x["avoidable"]] for x in labels]
+    print(f"{len(labels)} threat(s): " + ", ".join(
+        f"{verdicts.count(v)} {v}" for v in _VERDICT.values()) + f" {where}")
     return 0
 
 

@@ -553,12 +553,20 @@ def _search(checker: _Checker, log: _Log, t0: float, t1: float, ids: list[int],
 
 # -- the labels -----------------------------------------------------------------------------------
 
-def label_threats(run_dir: Path) -> list[dict]:
+def label_threats(run_dir: Path, reaction_s: float = 0.0) -> list[dict]:
     """One label per threat of the run folder's metrics.json, in its order (module
     docstring): {"avoidable": True | False | "unknown", "witness": dict | None,
     "best_clearance_m": float | None, "proof": str | None, plus "t_seen_s",
-    "window_end_s", "truncated", "robot", "initial_velocity", "maneuvers", "time_s"}.
-    Raises RunFolderError (a SewbError) naming a missing or malformed file."""
+    "window_end_s", "truncated", "robot", "initial_velocity", "maneuvers", "time_s",
+    "reaction_s"}. Raises RunFolderError (a SewbError) naming a missing or malformed file.
+
+    ``reaction_s`` [s]: the search's maneuvers keep every input's velocity for that long
+    after t_seen (on top of the drives' command latency) before they change it: could a
+    controller that needs that long to see the threat for what it is (a filter settling
+    on a thrown ball's path) still have kept off it? The proof (it credits no latency)
+    and the run itself (a controller that reacted as it did) are witnesses for any."""
+    if not (math.isfinite(reaction_s) and reaction_s >= 0.0):
+        raise ValueError(f"reaction {reaction_s!r} s: expected a finite time >= 0 [s]")
     run_dir = Path(run_dir)
     if not run_dir.is_dir():
         raise RunFolderError(f"{run_dir}: no such folder; expected a run folder (what "
@@ -587,7 +595,7 @@ def label_threats(run_dir: Path) -> list[dict]:
                  "proof": None, "t_seen_s": t0, "window_end_s": t1,
                  "truncated": bool(t1 < t_end), "robot": robot,
                  "initial_velocity": "true" if log.v is not None else "commanded",
-                 "maneuvers": 0}
+                 "maneuvers": 0, "reaction_s": float(reaction_s)}
         closest = threat.get("closest_approach_m")
         in_log = float(log.t[0]) <= t0 < t1
         shortcut = closest is not None and float(closest) > 0.0
@@ -610,7 +618,8 @@ def label_threats(run_dir: Path) -> list[dict]:
             if proof is not None:
                 label.update(avoidable=False, proof=proof)
             else:
-                found = _search(checker, log, t0, t1, ids, accel, latency, robot)
+                found = _search(checker, log, t0, t1, ids, accel, latency + reaction_s,
+                                robot)
                 label.update(witness=found["witness"],
                              best_clearance_m=found["best_clearance_m"],
                              maneuvers=found["maneuvers"])
@@ -619,6 +628,12 @@ def label_threats(run_dir: Path) -> list[dict]:
         label["time_s"] = time.perf_counter() - started
         labels.append(label)
     return labels
+
+
+def read_threats(run_dir: Path) -> list[dict]:
+    """The run folder's threats (metrics.json's ``threats``); RunFolderError as
+    :func:`label_threats`."""
+    return _read_metrics(Path(run_dir) / "metrics.json").get("threats", [])
 
 
 def write_labels(run_dir: Path) -> tuple[dict, list[dict]]:
