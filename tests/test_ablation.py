@@ -21,8 +21,8 @@ def test_mcnemar_p_is_the_exact_binomial_tail_of_the_discordant_pairs():
 
 
 def _rows(step, hits, successes, trials=10):
-    return [{"controller": step, "trial": k, "collision_free": k not in hits,
-             "success": "True" if k in successes else "False"} for k in range(trials)]
+    return [{"controller": step, "trial": k, "collisions": int(k in hits),
+             "success": k in successes} for k in range(trials)]
 
 
 def test_paired_changes_count_the_trials_where_the_steps_differ():

@@ -21,17 +21,16 @@ from __future__ import annotations
 import math
 import typing
 
+from sewb_drake.app.bench import collided
+
 ALPHA = 0.05  # a step's p below this: it changes the metric (not corrected for the steps)
 
-# The yes/no outcomes compared: (column name, what the table calls it, the row's value)
+# The yes/no outcomes compared: (key, what the table calls it, the row's value); the
+# bench's own definitions (summary's "runs_with_collision" and "successes")
 OUTCOMES: tuple[tuple[str, str, typing.Callable[[dict], bool]], ...] = (
-    ("hit", "runs with collision", lambda r: not _true(r.get("collision_free"))),
-    ("success", "success", lambda r: _true(r.get("success"))),
+    ("hit", "runs with collision", collided),
+    ("success", "success", lambda r: bool(r.get("success"))),
 )
-
-
-def _true(value) -> bool:
-    return value is True or str(value).strip().lower() == "true"
 
 
 def mcnemar_p(b: int, c: int) -> float:
@@ -73,14 +72,14 @@ def changes_markdown(rows: typing.Sequence[dict], steps: typing.Sequence[str]) -
     """The table of :func:`paired_changes`: a row per step, for each outcome the count
     before -> after, the discordant trials (-lost / +gained) and p, in bold where p <
     ALPHA."""
-    changes = paired_changes(rows, steps)
+    changes = {(c["step"], c["outcome"]): c for c in paired_changes(rows, steps)}
     head = " | ".join(f"{label}: before → after (−lost / +gained), p"
                       for _, label, _ in OUTCOMES)
     lines = [f"| Step | {head} |", "|---|" + "---|" * len(OUTCOMES)]
     for step in steps[1:]:
         cells = []
         for name, _, _ in OUTCOMES:
-            c = next(x for x in changes if x["step"] == step and x["outcome"] == name)
+            c = changes[(step, name)]
             cell = (f"{c['before']} → {c['after']} (−{c['lost']} / +{c['gained']}), "
                     f"p = {c['p']:.2g}")
             cells.append(f"**{cell}**" if c["p"] < ALPHA else cell)

@@ -114,6 +114,11 @@ def comparable(rows: Iterable[dict]) -> list[dict]:
     return [{k: v for k, v in r.items() if not host_dependent(k)} for r in rows]
 
 
+def collided(row: dict) -> bool:
+    """A run (a results row, or its metrics) with a collision: "runs with collision"."""
+    return int(row.get("collisions", 0) or 0) > 0
+
+
 AVOIDABILITY = ("avoidable", "unavoidable", "unknown")
 _VERDICTS = {True: "avoidable", False: "unavoidable"}
 
@@ -130,7 +135,7 @@ def collision_avoidability(metrics: dict) -> dict:
     labels = [_VERDICTS.get(t.get("avoidable"), "unknown") for t in colliding]
     out = {"colliding_threats": len(colliding),
            **{f"colliding_threats_{k}": labels.count(k) for k in AVOIDABILITY}}
-    if not int(metrics.get("collisions", 0) or 0):
+    if not collided(metrics):
         verdict = ""
     elif "unavoidable" in labels:
         verdict = "unavoidable"
@@ -196,7 +201,7 @@ def summarize(rows: Sequence[dict]) -> dict:
             "stalled": sum(1 for r in ran if str(r.get("stalled")) == "True"),
             "success_rate": len(ok) / len(mine) if mine else 0.0,
             "collisions": int(sum(int(r.get("collisions", 0) or 0) for r in ran)),
-            "runs_with_collision": sum(1 for r in ran if int(r.get("collisions", 0) or 0) > 0),
+            "runs_with_collision": sum(1 for r in ran if collided(r)),
             "control_frequency_hz": mean("control_frequency_hz", ran),
             "tick_p50_us": mean("tick_time_us_p50", ran),
             "tick_p99_us": mean("tick_time_us_p99", ran),
@@ -236,9 +241,8 @@ def _threat_summary(ran: Sequence[dict]) -> dict:
         return [float(r[key]) for r in ran if finite_number(r.get(key))]
     closest, deviation = values("threat_closest_approach_m"), values("threat_max_ee_deviation_m")
     recovery = values("threat_recovery_time_max_s")
-    collided = [r for r in ran if int(r.get("collisions", 0) or 0) > 0]
     verdicts = [r.get("collision_avoidability") if r.get("collision_avoidability")
-                in AVOIDABILITY else "unknown" for r in collided]
+                in AVOIDABILITY else "unknown" for r in ran if collided(r)]
     return {
         "threats": total,
         "throws_not_made": sum(int(r.get("throws_not_made_total", 0) or 0) for r in ran),

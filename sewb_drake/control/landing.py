@@ -193,7 +193,7 @@ def escape_clearance(l1: tuple[float, float], vl: tuple[float, float], tau1: flo
     best = math.inf
     for i in range(ESCAPE_SAMPLES):
         tau = tau1 + (tau2 - tau1) * i / (ESCAPE_SAMPLES - 1)
-        d = sense * min(_reach(sense * v0, v_max, accel, tau), room)
+        d = sense * min(escape_reach(sense * v0, v_max, accel, tau), room)
         x = l1[0] + (tau - tau1) * vl[0] - d
         y = l1[1] + (tau - tau1) * vl[1]
         best = min(best, math.hypot(x, y) - rho)
@@ -352,7 +352,7 @@ def landing_barriers(kin: Kinematics, balls: typing.Sequence[FallingBall],
         k = ball.obstacle
         sense = escape_sense(l1, vl, tau1, tau2, rho, v_max, room,
                              float(senses[k]) if senses is not None else 0.0,
-                             (0.0, math.inf) if drive is None else drive)
+                             drive or (0.0, math.inf))
         if senses is not None:
             senses[k] = sense
         best = None
@@ -366,14 +366,16 @@ def landing_barriers(kin: Kinematics, balls: typing.Sequence[FallingBall],
         grad[0], grad[1] = g_v, g_w
         P = c + lx * heading + ly * perp
         reach = (escape_speed * tau if drive is None
-                 else escape_reach(sense * drive[0], escape_speed, drive[1], tau))
+                 else escape_reach(sense * drive[0], float(escape_speed), drive[1], tau))
         out.append(LandingBarrier(k, h + reach, h, tau, grad, P))
     return out
 
 
 @numba.njit(cache=True)
-def _reach(v0: float, speed: float, accel: float, tau: float) -> float:
-    """:func:`escape_reach`, compiled; ``accel`` inf: at ``speed`` at once."""
+def escape_reach(v0: float, speed: float, accel: float, tau: float) -> float:
+    """The distance [m] driven in ``tau`` [s] from ``v0`` [m/s] along the escape, getting
+    to ``speed`` [m/s] at ``accel`` [m/s^2] and holding it (above it, or with ``accel``
+    inf: at speed)."""
     if tau <= 0.0:
         return 0.0
     if v0 >= speed or accel == math.inf:
@@ -382,12 +384,6 @@ def _reach(v0: float, speed: float, accel: float, tau: float) -> float:
     if tau <= t_r:
         return v0 * tau + 0.5 * accel * tau * tau
     return v0 * t_r + 0.5 * accel * t_r * t_r + speed * (tau - t_r)
-
-
-def escape_reach(v0: float, speed: float, accel: float, tau: float) -> float:
-    """The distance [m] driven in ``tau`` [s] from ``v0`` [m/s] along the escape, getting
-    to ``speed`` [m/s] at ``accel`` [m/s^2] and holding it (above it: at speed)."""
-    return _reach(v0, speed, accel, tau)
 
 
 def _path_points(l1, vl, tau1: float, tau2: float, rho: float,
@@ -408,5 +404,5 @@ def _path_points(l1, vl, tau1: float, tau2: float, rho: float,
 def compile_landing() -> None:
     """Compiles (or loads from numba's cache) the compiled loops, so that no tick does."""
     StaticFootprints(np.zeros((1, 3)), np.zeros((1, 6))).room(np.zeros(2), np.ones(2), 0.1)
-    escape_clearance((0.0, 0.0), (0.0, 0.0), 0.0, 1.0, 0.1, 1.0, 1.0, 1.0, 0.0, math.inf)
     escape_clearance((0.0, 0.0), (0.0, 0.0), 0.0, 1.0, 0.1, 1.0, 1.0, 1.0, 0.5, 3.0)
+    escape_reach(0.5, 1.0, 3.0, 0.2)
