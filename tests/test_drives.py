@@ -8,7 +8,7 @@ import pytest
 from pydrake.systems.analysis import Simulator
 
 from sewb_drake.app.run import run_scenario, simulate
-from sewb_drake.control.drive_plan import DrivePlan, braking_rhs, predict_state
+from sewb_drake.control.drive_plan import DrivePlan, braking_rhs, predict_state, separation_rhs
 from sewb_drake.drivers.fci_arm import VelocityShaper
 from sewb_drake.drivers.safety import limit_command
 from sewb_drake.errors import ScenarioError
@@ -176,6 +176,42 @@ def test_the_braking_bound_is_the_speed_that_can_still_stop():
         a_d = 0.5 * 3.0
         assert v * tau + v * v / (2 * a_d) == pytest.approx(h)  # react, then brake: h
         assert braking_rhs(-0.1 * h, h, grad, a, 0.5, tau, 1.0) == -0.1 * h  # the tighter
+
+
+def test_the_separation_bound_is_the_speed_that_stops_before_the_obstacle_could_arrive():
+    """Reacting, then braking, the robot covers v tau + v^2 / (2 a_d) while an obstacle
+    coming straight at it at s covers s (tau + v / a_d): together h. At s = 0 it is the
+    braking bound; below h = s tau the robot must recede."""
+    a, tau = np.array([3.0, 6.0]), 0.05
+    grad = np.array([1.0, 0.0])
+    a_d = 0.5 * 3.0
+    for s in (0.5, 1.5, 2.0):
+        for h in (0.2, 0.6, 1.5):
+            v = -separation_rhs(h, grad, a, 0.5, tau, s)
+            assert 0.0 < v < -braking_rhs(-100.0, h, grad, a, 0.5, tau, 1.0)
+            assert v * tau + v * v / (2 * a_d) + s * (tau + v / a_d) == pytest.approx(h)
+        assert separation_rhs(0.5 * s * tau, grad, a, 0.5, tau, s) > 0.0  # recede
+    for h in (0.05, 0.3, 1.0):
+        assert separation_rhs(h, grad, a, 0.5, tau, 0.0) == pytest.approx(
+            braking_rhs(-100.0, h, grad, a, 0.5, tau, 1.0))
+
+
+def _clutter_ball(seed: int, kinds: str) -> dict:
+    scenario = load_scenario(DIAGRAMS / "clutter.yaml", overrides=(
+        f"{{random_seed: {seed}, controller: {{separation_kinds: {kinds}}}}}"))
+    _, metrics = simulate(scenario, duration_s=7.0)
+    return metrics
+
+
+def test_a_base_crossing_a_ground_ball_s_line_keeps_the_separation_it_could_come_back_in():
+    """Clutter seed 17: the base drives at full speed at the ground ball's line while the
+    ball rolls away along it, 1 m off; the ball turns round at the line's end and comes
+    back. Its rows saw a ball moving away (the time-varying term lets the base close), and
+    by the turn the base could neither stop nor get out of the way: hit at the deck. With
+    the separation bound it came on no faster than it could stop before a ball turning
+    at it would arrive."""
+    assert _clutter_ball(17, "[ground]")["min_base_distance_m"] > 0.0
+    assert _clutter_ball(17, "[]")["min_base_distance_m"] < -0.1
 
 
 def _stall_run(yaw: float, plan: bool, alpha: float = 8.0) -> dict:

@@ -77,6 +77,7 @@ def test_typo_names_the_field(overrides, field):
     ("controller: {escape_after_s: -0.1}", "controller.escape_after_s"),
     ("controller: {escape_kinds: [airborne, ball]}", "controller.escape_kinds[1]"),
     ("controller: {escape_steer_kinds: [pole, stick]}", "controller.escape_steer_kinds[1]"),
+    ("controller: {separation_kinds: [rolling]}", "controller.separation_kinds[0]"),
     ("task: {targets: [[1.0, 2.0]]}", "task.targets[0]"),
     ("task: {targets: []}", "task.targets"),
     ("controller: {solver: foo}", "controller.solver"),
@@ -224,7 +225,8 @@ def test_with_controller_presets():
     assert (c.arm_cbf_inputs, c.arm_aci_inputs, c.base_aci_point) == ("arm_only", "arm_only",
                                                                       "witness")
     assert not (c.time_varying or c.base_landing or c.brake_escape or c.escape_steer_kinds
-                or c.brake_urgency or c.plan_drives or c.side_lock or c.safety_margin_m)
+                or c.brake_urgency or c.plan_drives or c.side_lock or c.safety_margin_m
+                or c.separation_kinds)
     assert paper.nominal.posture_gain == 0.0 and s.nominal.posture_gain > 0.0
     assert preset_of(c) == "paper" and preset_of(s.controller) == "sewb"
     assert s.controller.aci_base  # the original is not modified

@@ -35,7 +35,7 @@ import numba
 import numpy as np
 
 from sewb_drake.control import aci, barriers
-from sewb_drake.control.drive_plan import DrivePlan, braking_rhs
+from sewb_drake.control.drive_plan import DrivePlan, braking_rhs, separation_rhs
 from sewb_drake.control.methods import plugins_of
 from sewb_drake.control.scene_barriers import Barriers, BaseBarrier
 from sewb_drake.model.kinematics import Kinematics
@@ -159,10 +159,14 @@ def _arm_mask(inputs: str, g: np.ndarray) -> np.ndarray:
 @dc.dataclass(frozen=True)
 class BaseCbf:
     """grad h_b . u >= -a h_b (+ n . v_obs); with a drive plan, the closing speed also
-    within the braking bound (control/drive_plan.py)."""
+    within the braking bound, and for the obstacles of ``separation`` within the
+    speed-and-separation bound (control/drive_plan.py)."""
 
     config: ControllerConfig
     plan: DrivePlan | None = None
+    # per obstacle index, whether its row keeps the speed-and-separation bound
+    # (controller.separation_kinds; with a drive plan only), or None for none
+    separation: np.ndarray | None = None
     _out: RowBuffer = _buffer()
 
     def compute_qp_inequalities(self, tick: Tick) -> Rows:
@@ -173,6 +177,7 @@ class BaseCbf:
         G, rhs, urgency = out.G, out.h, out.urgency
         alpha, time_varying = self.config.cbf_alpha, self.config.time_varying
         plan = self.plan
+        separation = self.separation if plan is not None else None
         k = 0
         for b in base:
             if float(b.grad.dot(b.grad)) < _GRAD_EPS**2:
@@ -183,6 +188,12 @@ class BaseCbf:
                                 1.0)
             if time_varying:
                 h += float(b.nhat_W.dot(b.v_obstacle))
+            if separation is not None and b.obstacle < len(separation) and \
+                    separation[b.obstacle]:
+                v = b.v_obstacle
+                speed = math.sqrt(float(v[0] * v[0] + v[1] * v[1]))
+                h = max(h, separation_rhs(b.h, b.grad, plan.a_max, plan.brake_fraction,
+                                          plan.tau_s, speed))
             G[k] = b.grad
             rhs[k] = h
             urgency[k] = 1.0 / max(b.h, URGENCY_FLOOR_M)
@@ -468,13 +479,15 @@ def _reach_row(p_WE, J_u, p_axle, phi, p_max, gamma, G, h):
 
 def make_families(config: ControllerConfig, limits: RobotLimits,
                   predictor_horizon_s: float = PredictorConfig.horizon_s,
-                  plan: DrivePlan | None = None, num_spheres: int | None = None) -> list:
+                  plan: DrivePlan | None = None, num_spheres: int | None = None,
+                  separation: np.ndarray | None = None) -> list:
     """The families of a controller configuration, in row order; the base ACI's predicted
     point is the obstacle's ``predictor_horizon_s`` (the predictor's Δt [s]) ahead; with a
     drive ``plan`` the CBF rows carry its braking bound. With ``config.route`` and the
     scene's ``num_spheres`` given, the base ACI leaves the static obstacles (those after
-    the spheres) to the route."""
-    families: list = [BaseCbf(config, plan)]
+    the spheres) to the route; ``separation`` (per obstacle index) marks the obstacles
+    whose base rows keep the speed-and-separation bound."""
+    families: list = [BaseCbf(config, plan, separation)]
     if config.base_landing:
         families.append(BaseLanding(config))
     if config.aci_base:

@@ -2,7 +2,7 @@
 
 A real robot's drives take a command late (command latency), change velocity at a
 bounded rate (acceleration, jerk) and follow through a lag; its measurements are late
-too. Three terms, each from the drives' numbers (:class:`~sewb_drake.scene.scenario.
+too. Four terms, each from the drives' numbers (:class:`~sewb_drake.scene.scenario.
 Drives`, the station's):
 
 1. **Prediction by the known delays.** A command sent now moves the robot from about
@@ -24,6 +24,11 @@ Drives`, the station's):
    - tau), the speed from which reaction then braking covers exactly h. The row takes the
    tighter of the two (:func:`braking_rhs`); for the arm's h_m ~ d^2 / 2 the bound is
    d v_stop(d).
+4. **Speed and separation** (``separation_kinds``: the balls that roll): a base row of
+   those also holds the closing speed to one the robot could still cancel before the
+   obstacle arrived if it turned straight at the robot now at its speed, as ISO/TS
+   15066's speed-and-separation monitoring does for a person (:func:`separation_rhs`): a
+   ball rolling away along a line can turn back at its end.
 
 Why a braking bound and not a higher-order CBF: the QP's variable is a velocity, the
 drives' limits are on its rate; the stopping distance turns the acceleration limit into
@@ -156,12 +161,34 @@ def braking_rhs(alpha_rhs: float, h: float, grad: np.ndarray, a_max: np.ndarray,
     return max(alpha_rhs, -scale * v_stop)
 
 
+@numba.njit(cache=True)
+def separation_rhs(h: float, grad: np.ndarray, a_max: np.ndarray, fraction: float,
+                   tau: float, speed: float) -> float:
+    """The speed-and-separation bound of a base row (the module docstring's item 4): the
+    robot's closing speed c = -grad h . u must be one it can still cancel before h = 0
+    while the obstacle comes straight at it at ``speed`` [m/s] all along, whatever its
+    heading now: c tau + c^2 / (2 a_d) + speed (tau + c / a_d) <= h, so c <= a_d
+    (sqrt(tau'^2 + 2 (h - speed tau) / a_d) - tau'), tau' = tau + speed / a_d,
+    a_d = fraction sum |grad_i| a_max_i. Returns -that c (the row's right side); below
+    h = speed tau the robot must recede."""
+    a_d = 0.0
+    for i in range(len(grad)):
+        a_d += abs(grad[i]) * a_max[i]
+    a_d *= fraction
+    if a_d <= 0.0:
+        return -math.inf
+    tau2 = tau + speed / a_d
+    disc = tau2 * tau2 + 2.0 * (h - speed * tau) / a_d
+    return -a_d * (math.sqrt(max(disc, 0.0)) - tau2)
+
+
 def compile_drive_plan() -> None:
     """Compiles (or loads from numba's cache) the plan's loops, outside a tick."""
     history = np.zeros((3, NU))
     predict_state(np.zeros(2 * NQ), history, 0, 0.002, np.full(NU, 0.003), np.zeros(2 * NQ))
     _reachable(np.zeros(NU), np.ones(NU), np.ones(NU), 0.002, np.zeros(NU), np.zeros(NU))
     braking_rhs(-1.0, 0.5, np.ones(NU), np.ones(NU), 0.5, 0.05, 1.0)
+    separation_rhs(0.5, np.ones(NU), np.ones(NU), 0.5, 0.05, 1.0)
     plan_tick(np.zeros(2 * NQ), np.zeros(3 * NU + 1), 0.002, np.full(NU, 0.003), np.ones(NU),
               np.ones(NU), np.zeros(NU), np.zeros(2 * NQ), np.zeros(NU), np.zeros(NU),
               np.zeros(NU))

@@ -88,7 +88,8 @@ class SewbPolicy:
     def __init__(self, *, config: ControllerConfig, limits: RobotLimits, num_obstacles: int,
                  escape=None, predictor_horizon_s: float = PredictorConfig.horizon_s,
                  plan: DrivePlan | None = None, failure_rate: float = 0.0,
-                 failure_seed: int = 0, num_spheres: int | None = None):
+                 failure_seed: int = 0, num_spheres: int | None = None,
+                 separation: np.ndarray | None = None):
         self.config = config
         # an injected fault (faults.solver_failure_rate): the QP solves of a tick fail with
         # this probability, drawn once per tick from a generator seeded by the run's seed
@@ -103,7 +104,10 @@ class SewbPolicy:
         self.limits = limits
         # num_spheres: the moving obstacles come first (the rest are the map's; with the
         # route the base ACI leaves those to it)
-        self.families = make_families(config, limits, predictor_horizon_s, plan, num_spheres)
+        # separation: per obstacle index, whether its base rows keep the speed-and-separation
+        # bound (controller.separation_kinds)
+        self.families = make_families(config, limits, predictor_horizon_s, plan, num_spheres,
+                                      separation)
         # the directional families (soft with aci_soft_weight, dropped by the fallbacks:
         # the arm's first, then both) and a plug-in's shaped reference (control.methods)
         self._base_directional, self._arm_directional = directional_families(config)

@@ -369,12 +369,15 @@ class SewbController(LeafSystem):
             self._pred_lead = np.zeros((world.num_spheres, 3))
             _lead_into(self._p_lead, self._p_lead, self._p_lead, 0.0, self._p_lead.copy(),
                        self._p_lead.copy())  # compiled here, not in a tick
+        separation = np.array([kind in config.separation_kinds for kind in world.sphere_kinds],
+                              bool)
         self._policy = SewbPolicy(config=config, limits=limits,
                                   num_obstacles=self._num_obstacles,
                                   escape=self._make_escape(config, world, limits),
                                   predictor_horizon_s=self._horizon, plan=self._plan,
                                   failure_rate=faults.solver_failure_rate if faults else 0.0,
-                                  failure_seed=seed, num_spheres=world.num_spheres)
+                                  failure_seed=seed, num_spheres=world.num_spheres,
+                                  separation=separation if separation.any() else None)
         if self._plan is not None:  # where the tick writes the command's bounds
             self._bounds = self._policy.bound_views()
         self._cutoff = cutoff_distance(config)

@@ -215,6 +215,11 @@ class ControllerConfig:
     # the robot can still brake from. false: the paper's velocity-level rows only.
     plan_drives: bool = True
     brake_fraction: float = 0.5  # f: the drives' deceleration the braking bound counts on
+    # Speed and separation (with plan_drives; not in the paper): the base rows of these
+    # kinds' obstacles also keep the robot able to stop before the obstacle reaches it if
+    # it turned straight at the robot now, at its speed (ISO/TS 15066's separation): a
+    # ball rolling past can come back. [] switches it off.
+    separation_kinds: list[str] = dc.field(default_factory=lambda: ["ground"])
     # The brake's escape (sewb_drake/control/escape.py, not in the paper): once the soft brake has
     # steered for escape_after_s, if a moving obstacle would hit the base where it stands
     # within escape_horizon_s, the brake's (v, omega) is bounded to the constant-command
@@ -438,15 +443,15 @@ CONTROLLER_PRESETS: dict[str, dict[str, typing.Any]] = {
     # T = d - h and l* at the witness point of the base's own distance, no margin on h_b,
     # nothing this project added (side lock, the arm's continuity term, the landing
     # barrier, the escape and the steering, the urgency weights, planning within the
-    # drives, the route), and a stop where the QP has no solution; the nominal without
-    # its posture term (NOMINAL_PRESETS)
+    # drives and its speed and separation, the route), and a stop where the QP has no
+    # solution; the nominal without its posture term (NOMINAL_PRESETS)
     "paper": dict(aci_base=True, aci_arm=True, base_aci_point="witness",
                   base_aci_distance="base", aci_gain_base=1.0, aci_gain_arm=1.0,
                   aci_soft_weight=0.0, side_lock=False, continuity_kappa=0.0,
                   arm_cbf_inputs="arm_only", arm_aci_inputs="arm_only", time_varying=False,
                   safety_margin_m=0.0, base_landing=False, brake_escape=False,
                   escape_steer_kinds=[], brake_urgency=False, plan_drives=False,
-                  fallback="stop", route=False),
+                  separation_kinds=[], fallback="stop", route=False),
     "cbf": dict(aci_base=False, aci_arm=False, route=False),  # CBF rows only
     "cbf_aci_b": dict(aci_base=True, aci_arm=False, route=False),  # ACI on the base only
     # Gonçalves et al.: a fixed-direction circulation row beside each CBF row
@@ -488,6 +493,7 @@ ADDITIONS: dict[str, tuple[tuple[str, ...], tuple[str, ...]]] = {
     "steering": (("escape_steer_kinds",), ()),
     "posture": ((), ("posture_gain", "posture_arm_weight")),
     "plan_drives": (("plan_drives",), ()),
+    "separation": (("separation_kinds",), ()),
     "route": (("route",), ()),
 }
 ABLATION_PREFIX = "paper+"  # an ablation step's name: paper+<the last addition it has>
@@ -819,7 +825,7 @@ def _validate_fields(s: Scenario) -> None:
                 "gamma_jl", "gamma_sc", "reach_max_m", "cutoff_m", "landing_escape_speed",
                 "landing_horizon_s", "landing_turn_max", "escape_horizon_s"):
         _check(_finite_pos(getattr(c, key)), f"controller.{key}", getattr(c, key), "> 0")
-    for field in ("escape_kinds", "escape_steer_kinds"):
+    for field in ("escape_kinds", "escape_steer_kinds", "separation_kinds"):
         for i, kind in enumerate(getattr(c, field)):
             _check(kind in SPHERE_KINDS, f"controller.{field}[{i}]", kind,
                    f"one of {SPHERE_KINDS}")
