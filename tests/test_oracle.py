@@ -19,7 +19,7 @@ from sewb_drake.errors import SewbError
 from sewb_drake.model.primitive_distances import PrimitiveDistances
 from sewb_drake.model.robot import NQ, NU, RobotLimits, integrate
 from sewb_drake.model.world_model import WorldModel
-from sewb_drake.scene.obstacles import Ballistic, SphereObstacle
+from sewb_drake.scene.obstacles import Ballistic, SphereObstacle, Stationary
 from sewb_drake.scene.scenario import (
     HOME_ARM_Q,
     Drives,
@@ -53,13 +53,19 @@ def _distance(closed_forms, q, p) -> float:
 
 def _make_run(folder, closed_forms, ball: Ballistic, *, q_base=(0.0, 0.0, 0.0),
               robot="realistic", drives: Drives | None = None, duration_s=None,
-              true_velocity=True):
+              true_velocity=True, still: tuple = ()):
     """A run folder in which the robot stands at ``q_base`` (home arm) while ``ball``
     flies (log.csv with the true velocities v0..v8, zero, unless not
-    ``true_velocity``); returns the threat's report as written."""
+    ``true_velocity``), and a ball of RADIUS holds still at each point of ``still`` (no
+    threat of its own; the run has no collision with it); returns the threat's report as
+    written."""
     folder.mkdir(parents=True, exist_ok=True)
+    others = [SphereObstacle(name=f"still_{i}", radius=RADIUS,
+                             motion=Stationary(position=list(p)))
+              for i, p in enumerate(still)]
     scenario = Scenario(task=TaskConfig(targets=[[1.0, 0.0, 1.0]]),
-                        obstacles=[SphereObstacle(name="ball", radius=RADIUS, motion=ball)],
+                        obstacles=[SphereObstacle(name="ball", radius=RADIUS, motion=ball),
+                                   *others],
                         driver=SimDriver(robot=robot, drives=drives or Drives()))
     (folder / "scenario.yaml").write_text(dump_scenario(scenario))
     (threat,) = ball.threats()
@@ -67,6 +73,7 @@ def _make_run(folder, closed_forms, ball: Ballistic, *, q_base=(0.0, 0.0, 0.0),
     q = np.array([*q_base, *HOME_ARM_Q])
     header = (["t"] + [f"q{i}" for i in range(NQ)] + [f"u{i}" for i in range(NU)]
               + ["min_distance", "obs0_x", "obs0_y", "obs0_z"]
+              + [f"obs{k + 1}_{c}" for k in range(len(still)) for c in "xyz"]
               + ([f"v{i}" for i in range(NU)] if true_velocity else []))
     lines = [",".join(header)]
     for t in np.arange(0.0, end + 1e-9, LOG_DT):
@@ -74,6 +81,7 @@ def _make_run(folder, closed_forms, ball: Ballistic, *, q_base=(0.0, 0.0, 0.0),
         if p[2] < -50:
             p = np.full(3, np.nan)
         row = [t, *q, *np.zeros(NU), _distance(closed_forms, q, p), *p,
+               *(x for point in still for x in point),
                *(np.zeros(NU) if true_velocity else [])]
         lines.append(",".join(f"{x:.6g}" for x in row))
     (folder / "log.csv").write_text("\n".join(lines) + "\n")
@@ -85,6 +93,7 @@ def _make_run(folder, closed_forms, ball: Ballistic, *, q_base=(0.0, 0.0, 0.0),
               "passed": bool(threat.end_s <= end), "closest_approach_m": closest,
               "max_ee_deviation_m": 0.0, "recovered": True, "recovery_time_s": 0.0}
     metrics = {"success": False, "collisions": int(closest < 0), "threats_total": 1,
+               "collision_free": bool(closest > 0),
                "threats": [report], "tick_time_us": {"p50": 100.0}}
     (folder / "metrics.json").write_text(json.dumps(metrics, indent=2) + "\n")
     return report
@@ -362,3 +371,44 @@ def test_a_late_reaction_loses_the_escape_a_prompt_one_has(tmp_path, closed_form
         assert "expected a finite time >= 0 [s]" in capsys.readouterr().err
     with pytest.raises(ValueError, match="reaction -1"):
         oracle.label_threats(tmp_path / "run", reaction_s=-1.0)
+
+
+def test_jointly_an_escape_must_keep_off_every_moving_obstacle(tmp_path, closed_forms,
+                                                               capsys):
+    """The slow lob at the standing base, with a second ball that holds still: far off,
+    the lob's label is the same jointly as alone; against the deck's side (the robot
+    starts touching it), no maneuver keeps off both, so jointly the lob is unknown while
+    alone it has its escape; the CLI prints that without touching metrics.json."""
+    ball = _lob([2.5, 0.0, 1.0], [0.1, 0.0, 0.3], 1.5)
+    _make_run(tmp_path / "far", closed_forms, ball, still=[(-6.0, 6.0, 0.5)])
+    (alone,) = oracle.label_threats(tmp_path / "far")
+    (both,) = oracle.label_threats(tmp_path / "far", jointly=True)
+    assert alone["avoidable"] is True and both["avoidable"] is True and both["jointly"]
+    assert both["witness"]["maneuver"] == "search"
+    _make_run(tmp_path / "near", closed_forms, ball, still=[(0.1, 0.4, 0.2)])
+    (alone,) = oracle.label_threats(tmp_path / "near")
+    (both,) = oracle.label_threats(tmp_path / "near", jointly=True)
+    assert alone["avoidable"] is True and alone["jointly"] is False
+    assert both["avoidable"] == "unknown" and both["witness"] is None
+    before = (tmp_path / "near" / "metrics.json").read_text()
+    assert main(["oracle", str(tmp_path / "near"), "--jointly"]) == 0
+    out = capsys.readouterr().out
+    assert "1 threat(s): 0 avoidable, 0 unavoidable, 1 unknown keeping off every" in out
+    assert (tmp_path / "near" / "metrics.json").read_text() == before
+
+
+def test_jointly_the_run_is_its_own_witness_only_without_any_collision(tmp_path,
+                                                                        closed_forms):
+    """A ball passing far off: the run kept off it, and had no collision at all, so
+    jointly too it is its own witness; the same run marked with a collision elsewhere
+    is searched instead."""
+    ball = _lob([3.0, 3.0, 1.2], [3.0, 1.5, 0.5], 1.5)
+    _make_run(tmp_path / "run", closed_forms, ball)
+    (label,) = oracle.label_threats(tmp_path / "run", jointly=True)
+    assert label["witness"]["maneuver"] == "the run itself"
+    path = tmp_path / "run" / "metrics.json"
+    metrics = json.loads(path.read_text())
+    metrics["collision_free"] = False
+    path.write_text(json.dumps(metrics))
+    (label,) = oracle.label_threats(tmp_path / "run", jointly=True)
+    assert label["witness"]["maneuver"] == "search" and label["avoidable"] is True

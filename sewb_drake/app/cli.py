@@ -8,7 +8,7 @@
     sewb sweep [SCENARIO] --param d_b|d_m|threat_speed --values 0.2,0.3,0.4 [--trials 5] [--jobs N]
     sewb ablate [SCENARIO] ...; sewb faults [SCENARIO] ... (the bench's arguments)
     sewb plot DIR
-    sewb oracle DIR [--reaction S]
+    sewb oracle DIR [--reaction S] [--jointly]
 
 ``SCENARIO`` defaults to diagrams/exp1_dynamic.yaml. Every run writes its folder (the
 scenario as run, log.csv, metrics.json, run.log, the plots' PNGs unless --no-plots,
@@ -179,6 +179,10 @@ def _parser() -> argparse.ArgumentParser:
                         "after a threat is first seen before they change it (a controller "
                         "that needs that long to see it); prints the labels, and leaves "
                         "metrics.json's (S = 0) as they are")
+    oracle.add_argument("--jointly", action="store_true",
+                        help="an escape must keep off every moving obstacle of the scene, "
+                        "not only the threat's own (two attacks at once); prints the "
+                        "labels, and leaves metrics.json's as they are")
     oracle.add_argument("--verbose", "-v", action="store_true", help="debug logs, tracebacks")
     parser.sweep = sw  # its required arguments are checked after parsing (_parse)
     return parser
@@ -522,10 +526,12 @@ def _reaction(text: str) -> float:
 def cmd_oracle(args: argparse.Namespace) -> int:
     from sewb_drake.sim.oracle import label_threats, read_threats, write_labels
 
-    if args.reaction > 0.0:
-        threats, labels = read_threats(args.dir), label_threats(args.dir, args.reaction)
-        where = (f"reacting {args.reaction:g} s after each threat is first seen "
-                 f"({args.dir / 'metrics.json'} is left as it is)")
+    if args.reaction > 0.0 or args.jointly:
+        threats = read_threats(args.dir)
+        labels = label_threats(args.dir, args.reaction, jointly=args.jointly)
+        how = [f"reacting {args.reaction:g} s after each threat is first seen"] * (
+            args.reaction > 0.0) + ["keeping off every moving obstacle"] * args.jointly
+        where = f"{', '.join(how)} ({args.dir / 'metrics.json'} is left as it is)"
     else:
         metrics, labels = write_labels(args.dir)
         threats, where = metrics["threats"], f"-> {args.dir / 'metrics.json'}"

@@ -553,7 +553,7 @@ def _search(checker: _Checker, log: _Log, t0: float, t1: float, ids: list[int],
 
 # -- the labels -----------------------------------------------------------------------------------
 
-def label_threats(run_dir: Path, reaction_s: float = 0.0) -> list[dict]:
+def label_threats(run_dir: Path, reaction_s: float = 0.0, jointly: bool = False) -> list[dict]:
     """One label per threat of the run folder's metrics.json, in its order (module
     docstring): {"avoidable": True | False | "unknown", "witness": dict | None,
     "best_clearance_m": float | None, "proof": str | None, plus "t_seen_s",
@@ -564,7 +564,13 @@ def label_threats(run_dir: Path, reaction_s: float = 0.0) -> list[dict]:
     after t_seen (on top of the drives' command latency) before they change it: could a
     controller that needs that long to see the threat for what it is (a filter settling
     on a thrown ball's path) still have kept off it? The proof (it credits no latency)
-    and the run itself (a controller that reacted as it did) are witnesses for any."""
+    and the run itself (a controller that reacted as it did) are witnesses for any.
+
+    ``jointly``: a witness must keep off every moving obstacle of the scene over the
+    threat's window, not only the threat's own (two poles attacking at once: an escape
+    from one may run into the other). A proof still counts (what no motion avoids alone
+    it avoids with others no better); the run itself counts only when it had no
+    collision at all (``collision_free``: the monitor's ground truth at every tick)."""
     if not (math.isfinite(reaction_s) and reaction_s >= 0.0):
         raise ValueError(f"reaction {reaction_s!r} s: expected a finite time >= 0 [s]")
     run_dir = Path(run_dir)
@@ -577,6 +583,8 @@ def label_threats(run_dir: Path, reaction_s: float = 0.0) -> list[dict]:
     accel, latency, robot = _drives(scenario, run_dir / "scenario.yaml")
     index = {o.name: k for k, o in enumerate(scenario.obstacles)}
     shafts = shaft_links(scenario.obstacles)
+    moving = list(range(len(scenario.obstacles)))
+    run_clear = bool(metrics.get("collision_free", False))
     checker: _Checker | None = None
     labels = []
     for n, threat in enumerate(metrics.get("threats", [])):
@@ -595,10 +603,10 @@ def label_threats(run_dir: Path, reaction_s: float = 0.0) -> list[dict]:
                  "proof": None, "t_seen_s": t0, "window_end_s": t1,
                  "truncated": bool(t1 < t_end), "robot": robot,
                  "initial_velocity": "true" if log.v is not None else "commanded",
-                 "maneuvers": 0, "reaction_s": float(reaction_s)}
+                 "maneuvers": 0, "reaction_s": float(reaction_s), "jointly": bool(jointly)}
         closest = threat.get("closest_approach_m")
         in_log = float(log.t[0]) <= t0 < t1
-        shortcut = closest is not None and float(closest) > 0.0
+        shortcut = closest is not None and float(closest) > 0.0 and (run_clear or not jointly)
         if in_log and not shortcut and checker is None:
             checker = _Checker(scenario)  # built once, not timed with a threat
         started = time.perf_counter()
@@ -610,7 +618,7 @@ def label_threats(run_dir: Path, reaction_s: float = 0.0) -> list[dict]:
             label.update(avoidable=True, best_clearance_m=float(closest),
                          witness={"maneuver": "the run itself", "clearance_m": float(closest)})
         else:
-            ids = [k] + [j for j, pole in shafts.items() if pole == k]
+            ids = moving if jointly else [k] + [j for j, pole in shafts.items() if pole == k]
             proof = _prove_unavoidable(
                 log, t0, t1, _obstacle_balls(log, scenario, k, shafts), checker.parts,
                 checker.limits.u_max, accel, log.v is not None,
