@@ -1,6 +1,7 @@
 """The double CBF baseline (Reis et al., our transfer to a u_d-tracking QP)."""
 
 import dataclasses as dc
+import math
 from pathlib import Path
 
 import numpy as np
@@ -26,6 +27,20 @@ def test_a_head_on_reference_gets_a_tangential_part_and_keeps_its_side():
     assert abs(out[1]) == pytest.approx(0.5)  # gain * |u| along the tangent
     out2, side2 = rotate_towards_tangent(np.array([1.0, -0.3]), g, 0.5, side)
     assert side2 == side and np.sign(out2[1] - (-0.3)) == np.sign(out[1])  # held
+
+
+def test_a_reference_or_gradient_not_finite_is_passed_on_unrotated():
+    """No arithmetic on what is not finite (no NaN made of an inf): the primary QP's
+    bounds and checks take it."""
+    import warnings
+
+    with warnings.catch_warnings():
+        warnings.simplefilter("error")
+        for u, g in (([math.inf, 0.0], [-1.0, 0.0]), ([1.0, 0.0], [math.nan, 0.0]),
+                     ([0.1] * 6 + [math.inf], [0.2] * 7)):
+            out, side = rotate_towards_tangent(np.array(u), np.array(g), 0.5, 1.0)
+            np.testing.assert_array_equal(out, u)
+            assert side == 1.0
 
 
 def test_no_shaping_outside_the_proximity_region():

@@ -207,6 +207,12 @@ def test_a_falling_ball_s_path_takes_g_not_the_estimate():
     z_L = DECK.top_m + 0.1 + 0.05
     assert with_g.tau_deck == pytest.approx((0.5 + math.sqrt(0.25 + 2 * G * (1.2 - z_L))) / G)
     assert falling_ball(0, p, v, -4.0, 0.1, DECK, 0.05, 2.0) is None  # not falling
+    for i in range(3):  # a position or a velocity not finite: no path to read
+        for bad in (math.nan, math.inf):
+            assert falling_ball(0, np.where(np.arange(3) == i, bad, p), v, -G, 0.1, DECK,
+                                0.05, 2.0) is None
+            assert falling_ball(0, p, np.where(np.arange(3) == i, bad, v), -G, 0.1, DECK,
+                                0.05, 2.0) is None
 
 
 def test_the_escape_keeps_its_way_while_it_makes_it():

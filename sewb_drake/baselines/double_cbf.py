@@ -24,6 +24,8 @@ longer gives u* = 0. The base's sense is kept in the controller's memory.
 
 from __future__ import annotations
 
+import math
+
 import numpy as np
 
 from sewb_drake.control.constraints import Tick
@@ -37,6 +39,8 @@ def rotate_towards_tangent(u: np.ndarray, g: np.ndarray, gain: float, side: floa
     """u + gain |u| s t with t the unit part of u orthogonal to g; returns it and s."""
     norm_g = float(np.linalg.norm(g))
     norm_u = float(np.linalg.norm(u))
+    if not (math.isfinite(norm_g) and math.isfinite(norm_u)):
+        return u, side  # nothing to rotate by: the primary QP's bounds take what is not finite
     if norm_g < _EPS or norm_u < _EPS or gain <= 0:
         return u, side
     n = g / norm_g

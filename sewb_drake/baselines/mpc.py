@@ -25,6 +25,8 @@ pairs as distance rows, the same safety margin and soft-brake fallback as SEWB.
 
 from __future__ import annotations
 
+import math
+
 import numpy as np
 
 from sewb_drake.control.qp import QpProblem, SoftBrakeSolver, make_solver, solve_checked
@@ -64,7 +66,9 @@ class MpcPolicy:
         e = kin.p_WE - target
         reach = c.mpc_reach_speed * N * dt
         norm = float(np.linalg.norm(e))
-        if norm > reach:
+        if not math.isfinite(norm):  # no target to track: the input weight holds the robot
+            e = np.zeros(3)
+        elif norm > reach:
             e = e * (reach / norm)
         w = c.mpc_position_weight
         p.H = 2 * (w * dt**2 * np.kron(L.T @ L, J.T @ J) + c.mpc_input_weight * np.eye(self._n))

@@ -303,15 +303,14 @@ def falling_ball(obstacle: int, p: np.ndarray, v: np.ndarray, a_z: float, radius
     """The ball (centre ``p``, velocity ``v``, estimated vertical acceleration ``a_z``:
     the free-fall test; its path then takes g) if it comes down through the deck plane
     within ``horizon_s`` (from above it now, or after rising above it); else None (a
-    position or acceleration that is not finite, or a radius of 0, gives None too, and so
-    does a vertical acceleration above
-    -FREE_FALL_MIN_M_S2: a ball carried through the air, like Exp 1's, is in no free
-    fall, and the noise of its estimate would bring it down). The per-tick test of every
-    ball: a few floats."""
+    position, velocity or acceleration that is not finite, or a radius of 0, gives None
+    too, and so does a vertical acceleration above -FREE_FALL_MIN_M_S2: a ball carried
+    through the air, like Exp 1's, is in no free fall, and the noise of its estimate
+    would bring it down). The per-tick test of every ball: a few floats."""
     z, vz = float(p[2]), float(v[2])
     z_L = footprint.top_m + radius + margin_m
-    if not (radius > 0.0 and math.isfinite(z) and math.isfinite(a_z)
-            and a_z < -FREE_FALL_MIN_M_S2):
+    if not (radius > 0.0 and math.isfinite(a_z) and a_z < -FREE_FALL_MIN_M_S2
+            and all(math.isfinite(float(x)) for x in (*p[:3], *v[:3]))):
         return None  # not finite, or not falling: a ball flown at a height, say
     # In free fall a ball accelerates down at g. The filter's estimate of it starts from 0
     # and settles over the first 0.1-0.2 s of the flight, which put the ball's way down
