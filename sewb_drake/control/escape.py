@@ -131,6 +131,9 @@ class EscapeModel:
     # scores; None: the deck alone
     arm_outline: ArmOutline | None = None
     standing_arm: bool = False  # standing (C_0 of :meth:`standing`) with the arm too
+    # a pole's hands (its marker) move at most this far from where they are now [m]
+    # (controller.pole_lunge_m; inf: without end)
+    lunge_m: float = math.inf
     arcs: np.ndarray = dc.field(init=False)  # (A, 2) (v, omega) of each arc
     reach: np.ndarray = dc.field(init=False)  # (n,) each radius plus the margin [m]
     # scratch of the standing check (a box's distance gradient), not allocated per tick
@@ -170,7 +173,8 @@ class EscapeModel:
                              "expected (k, 2) and (k,)")  # the compiled loop reads them
         arm = (_NO_ARM if self.arm_outline is None
                else self.arm_outline.spheres(kin.q))
-        return _clearances(arcs, out, *self._scene(kin, p, v, a, skip), self._drive, arm)
+        return _clearances(arcs, out, *self._scene(kin, p, v, a, skip), self._drive, arm,
+                           self.lunge_m)
 
     def standing(self, kin: Kinematics, p: np.ndarray, v: np.ndarray, a: np.ndarray,
                  skip: np.ndarray) -> float:
@@ -185,7 +189,8 @@ class EscapeModel:
         if _none_near(p, v, a, skip, self.reach, self.shaft_tip, float(kin.p_axle[0]),
                       float(kin.p_axle[1]), fp.offset_m + fp.radius_m, arm, self.horizon_s):
             return math.inf
-        return _arc_clearance(0.0, 0.0, *scene, False, self._grad, self._drive, arm)
+        return _arc_clearance(0.0, 0.0, *scene, False, self._grad, self._drive, arm,
+                              self.lunge_m)
 
     def _scene(self, kin: Kinematics, p: np.ndarray, v: np.ndarray, a: np.ndarray,
                skip: np.ndarray) -> tuple:
@@ -223,12 +228,12 @@ _SHAFT = 3  # a shaft read end to end (the marker): from p, v, a at each sample 
 
 @numba.njit(cache=True)
 def _clearances(arcs, out, x0, y0, phi0, offset, R, top, p, v, a, radius, shaft_tip, rigid,
-                skip, cylinders, boxes, grown, horizon, drive, arm):
+                skip, cylinders, boxes, grown, horizon, drive, arm, lunge=math.inf):
     """Every arc's C into ``out``, and C_0 (standing, the moving obstacles alone): one
     compiled call, not one per arc (each call unboxes sixteen arguments); the obstacles'
     motion, the same for every arc, once (_obstacle_track)."""
     grad = np.empty(2)  # scratch of the distance to a box
-    kind, track = _obstacle_track(p, v, a, radius, shaft_tip, rigid, skip, horizon)
+    kind, track = _obstacle_track(p, v, a, radius, shaft_tip, rigid, skip, horizon, lunge)
     for i in range(arcs.shape[0]):
         out[i] = _arc_clearance_on(arcs[i, 0], arcs[i, 1], x0, y0, phi0, offset, R, top, p,
                                    v, a, radius, shaft_tip, cylinders, boxes, grown, horizon,
@@ -241,11 +246,12 @@ def _clearances(arcs, out, x0, y0, phi0, offset, R, top, p, v, a, radius, shaft_
 @numba.njit(cache=True)
 def _arc_clearance(v_base, w_base, x0, y0, phi0, offset, R, top, p, v, a, radius, shaft_tip,
                    rigid, skip, cylinders, boxes, grown, horizon, with_statics, grad,
-                   drive=None, arm=None):
+                   drive=None, arm=None, lunge=math.inf):
     """C of one arc (v_base, w_base) [m]: the least distance of the deck, driven along it,
     to the obstacles (and, ``with_statics``, the statics' outlines) over the horizon.
-    ``drive`` (v0, omega0, a_v, a_omega, delay): the base's drives (None: the arc at once)."""
-    kind, track = _obstacle_track(p, v, a, radius, shaft_tip, rigid, skip, horizon)
+    ``drive`` (v0, omega0, a_v, a_omega, delay): the base's drives (None: the arc at once);
+    ``lunge`` [m]: how far a rigid pole's hands move at most (:func:`_rigid_pose`)."""
+    kind, track = _obstacle_track(p, v, a, radius, shaft_tip, rigid, skip, horizon, lunge)
     if arm is None:
         arm = _NO_ARM
     if drive is None:
@@ -258,7 +264,7 @@ def _arc_clearance(v_base, w_base, x0, y0, phi0, offset, R, top, p, v, a, radius
 
 
 @numba.njit(cache=True)
-def _obstacle_track(p, v, a, radius, shaft_tip, rigid, skip, horizon):
+def _obstacle_track(p, v, a, radius, shaft_tip, rigid, skip, horizon, lunge=math.inf):
     """(kind (n,), track (SAMPLES, n, 6)): what the clearance reads of each obstacle k
     (_NONE, _BALL, _RIGID, _SHAFT) and, at sample i (tau = horizon (i + 1) / SAMPLES), a
     ball's centre (x, y, z; z not below its radius), a rigid pole's marker m and
@@ -289,7 +295,7 @@ def _obstacle_track(p, v, a, radius, shaft_tip, rigid, skip, horizon):
                 g[2] = max(p[k, 2] + v[k, 2] * tau + a[k, 2] * h, radius[k])
             elif kind[k] == _RIGID:
                 tip = shaft_tip[k]
-                _rigid_pose(p[tip], v[tip], p[k], v[k], tau, g)
+                _rigid_pose(p[tip], v[tip], p[k], v[k], tau, g, lunge)
     return kind, track
 
 
@@ -456,8 +462,10 @@ def _ramp(u0, target, accel, t):
 
 
 @numba.njit(cache=True)
-def _rigid_pose(pt, vt, pe, ve, tau, out):
-    """A pole read as a rigid body at tau: its marker (the hands) at pe + ve tau, the shaft
+def _rigid_pose(pt, vt, pe, ve, tau, out, lunge=math.inf):
+    """A pole read as a rigid body at tau: its marker (the hands) at pe + ve tau, but no
+    farther than ``lunge`` [m] from pe (a person's hands reach only so far: then they
+    hold), the shaft
     r = pt - pe turning at omega = r x (vt - ve) / |r|^2 about it and growing at
     r_hat . (vt - ve). Writes (marker m, marker-to-tip e) into ``out`` (6); False (out not
     written) for a pole not in the scene: an end parked far below, or not finite, or its
@@ -488,7 +496,11 @@ def _rigid_pose(pt, vt, pe, ve, tau, out):
     else:
         x0, x1, x2 = r0, r1, r2
     scale = max(length + grow * tau, 0.0) / length
-    out[0], out[1], out[2] = pe[0] + ve[0] * tau, pe[1] + ve[1] * tau, pe[2] + ve[2] * tau
+    speed = math.sqrt(ve[0] * ve[0] + ve[1] * ve[1] + ve[2] * ve[2])
+    t_hands = min(tau, lunge / speed) if speed * tau > lunge else tau
+    out[0] = pe[0] + ve[0] * t_hands
+    out[1] = pe[1] + ve[1] * t_hands
+    out[2] = pe[2] + ve[2] * t_hands
     out[3], out[4], out[5] = x0 * scale, x1 * scale, x2 * scale
     return True
 
@@ -699,6 +711,11 @@ def compile_escape() -> None:
                    np.full(1, -1, np.int64), np.zeros(1, bool), np.zeros(1, bool),
                    np.zeros((1, 3)),
                    np.zeros((1, 6)), 0.3, 1.0, True, np.zeros(2), AT_ONCE.copy())
+    _arc_clearance(1.0, 1.0, 0.0, 0.0, 0.0, 0.1, 0.3, 0.4, z, z, z, np.ones(1),
+                   np.full(1, -1, np.int64), np.zeros(1, bool), np.zeros(1, bool),
+                   np.zeros((1, 3)),
+                   np.zeros((1, 6)), 0.3, 1.0, False, np.zeros(2), AT_ONCE.copy(),
+                   np.zeros((1, 4)), 1.0)
     _accelerations(z, z, z, 0.25, np.zeros((1, 3)))
     _none_near(z, z, z, np.zeros(1, bool), np.ones(1), np.full(1, -1, np.int64), 0.0, 0.0,
                0.45, np.zeros((1, 4)), 1.0)
@@ -706,3 +723,7 @@ def compile_escape() -> None:
                 np.ones(1), np.full(1, -1, np.int64), np.zeros(1, bool), np.zeros(1, bool),
                 np.zeros((1, 3)),
                 np.zeros((1, 6)), 0.3, 1.0, AT_ONCE.copy(), np.zeros((1, 4)))
+    _clearances(np.ones((1, 2)), np.zeros(1), 0.0, 0.0, 0.0, 0.1, 0.3, 0.4, z, z, z,
+                np.ones(1), np.full(1, -1, np.int64), np.zeros(1, bool), np.zeros(1, bool),
+                np.zeros((1, 3)),
+                np.zeros((1, 6)), 0.3, 1.0, AT_ONCE.copy(), np.zeros((1, 4)), 1.0)

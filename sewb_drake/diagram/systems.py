@@ -439,7 +439,7 @@ class SewbController(LeafSystem):
                             base_acceleration=None if self._plan is None else (
                                 float(self._plan.a_max[0]), float(self._plan.a_max[1])),
                             arm_outline=ArmOutline.of(world) if config.escape_arm else None,
-                            standing_arm=config.escape_arm)
+                            standing_arm=config.escape_arm, lunge_m=config.pole_lunge_m)
         compile_escape()
         return BrakeEscape(model, config.landing_escape_speed, config.landing_turn_max,
                            self._horizon, max(1, round(config.escape_after_s * config.rate_hz)),

@@ -247,6 +247,12 @@ class ControllerConfig:
     # and the joint and reach barriers still hold. false: the arc is only the nominal's,
     # and the rows filter it (with drives, they turned the base into the sweep: Exp 3b).
     steer_commit: bool = True
+    # The steering's look ahead moves a pole's hands (its marker) at most this far from
+    # where they are now [m]: a person's hands reach only so far, about an arm's length,
+    # before they stop. Carried on without end (.inf), a stab made every arc back look
+    # caught within the second, and the steering drove ahead beside its line into it
+    # (Exp 3b seed 9). A prior about people, not the scene's: its stabs go 1.4 m.
+    pole_lunge_m: float = 0.8
     # The escape's and the steering's look ahead (the arcs, and standing) carries the
     # arm's capsules along with the deck (model/arm_outline.py): a way out of a sweep at
     # the deck can drive the arm into a pole (Exp 3b), and a ball at the arm is no threat
@@ -829,6 +835,8 @@ def _validate_fields(s: Scenario) -> None:
         for i, kind in enumerate(getattr(c, field)):
             _check(kind in SPHERE_KINDS, f"controller.{field}[{i}]", kind,
                    f"one of {SPHERE_KINDS}")
+    _check(c.pole_lunge_m > 0, "controller.pole_lunge_m", c.pole_lunge_m,
+           "> 0 [m] (.inf: without end)")
     _check(c.escape_after_s >= 0 and math.isfinite(c.escape_after_s),
            "controller.escape_after_s", c.escape_after_s, ">= 0 [s]")
     _check(c.landing_escape_speed < s.robot.base_v_max, "controller.landing_escape_speed",
