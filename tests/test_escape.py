@@ -403,6 +403,27 @@ def test_a_rigid_pole_turns_about_its_hands_and_a_stab_runs_along_its_shaft():
     assert moving == math.inf  # a parked marker: the pole is not in the scene
 
 
+def test_a_stab_s_hands_stop_after_the_lunge_and_a_swing_s_still_hands_do_not_matter():
+    """A pole pushed along its shaft at 1.5 m/s, the hands with it: read with a lunge of
+    0.8 m the hands (and the tip, 1.3 m ahead of them) move on until they are 0.8 m on,
+    then hold; without one they go on. A swing about still hands turns as before."""
+    from sewb_drake.control.escape import _rigid_pose
+
+    pe, pt = np.array([0.0, 0.0, 0.25]), np.array([1.3, 0.0, 0.25])
+    v = np.array([1.5, 0.0, 0.0])
+    g = np.empty(6)
+    for tau, hands in ((0.2, 0.3), (0.5, 0.75), (0.6, 0.8), (1.0, 0.8)):
+        assert _rigid_pose(pt, v, pe, v, tau, g, 0.8)
+        np.testing.assert_allclose(g, [hands, 0.0, 0.25, 1.3, 0.0, 0.0], atol=1e-12)
+    assert _rigid_pose(pt, v, pe, v, 1.0, g)  # no lunge given: without end
+    np.testing.assert_allclose(g[:3], [1.5, 0.0, 0.25], atol=1e-12)
+    swing = np.array([0.0, 1.5, 0.0])
+    turned, held = np.empty(6), np.empty(6)
+    assert _rigid_pose(pt, swing, pe, np.zeros(3), 0.7, turned)
+    assert _rigid_pose(pt, swing, pe, np.zeros(3), 0.7, held, 0.8)
+    np.testing.assert_array_equal(turned, held)
+
+
 def test_a_swing_at_the_base_is_escaped_out_of_its_sweep_not_along_it():
     """The hands 1.35 m behind-left of the deck, the tip 50 degrees before it, sweeping
     at 1.5 m/s: standing is hit within the horizon; read as a rigid pole, the chosen arc
@@ -600,7 +621,9 @@ def test_a_committed_steering_holds_the_base_to_its_arc_through_the_pole_s_base_
     (0, "{}", False),
     (0, "{controller: {steer_commit: false}}", True),
     (65, "{}", False),
-    (65, "{controller: {escape_arm: false}}", True)])
+    (65, "{controller: {escape_arm: false}}", True),
+    (9, "{}", False),
+    (9, "{controller: {pole_lunge_m: .inf}}", True)])
 def test_exp3b_on_the_realistic_robot_the_committed_steering_and_the_arm_outline(
         seed, override, hit):
     """Exp 3b on the realistic robot (drives' limits and delays). Seed 0, a pole swung at
@@ -608,7 +631,10 @@ def test_exp3b_on_the_realistic_robot_the_committed_steering_and_the_arm_outline
     filtering the arc instead they turn the base into it (-0.066 m when measured). Seed
     65, a swing at the deck and a stab at the arm: with the arm carried along the arcs the
     base's way out keeps the arm off the other pole; with the deck alone it drives the arm
-    into the stab (-0.073 m when measured)."""
+    into the stab (-0.073 m when measured). Seed 9, two stabs from ahead: with the hands
+    read to stop after an arm's length the steering backs out of both; carried on
+    without end, every arc back looks caught and it drives ahead beside their lines into
+    the one at the deck (-0.090 m when measured)."""
     from sewb_drake.app.run import simulate
 
     scenario = load_scenario(project_root() / "diagrams" / "exp3b_two_poles.yaml",

@@ -78,6 +78,8 @@ def test_typo_names_the_field(overrides, field):
     ("controller: {escape_kinds: [airborne, ball]}", "controller.escape_kinds[1]"),
     ("controller: {escape_steer_kinds: [pole, stick]}", "controller.escape_steer_kinds[1]"),
     ("controller: {separation_kinds: [rolling]}", "controller.separation_kinds[0]"),
+    ("controller: {pole_lunge_m: 0.0}", "controller.pole_lunge_m"),
+    ("controller: {pole_lunge_m: .nan}", "controller.pole_lunge_m"),
     ("task: {targets: [[1.0, 2.0]]}", "task.targets[0]"),
     ("task: {targets: []}", "task.targets"),
     ("controller: {solver: foo}", "controller.solver"),
