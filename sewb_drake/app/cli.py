@@ -529,8 +529,11 @@ def cmd_oracle(args: argparse.Namespace) -> int:
     if args.reaction > 0.0 or args.jointly:
         threats = read_threats(args.dir)
         labels = label_threats(args.dir, args.reaction, jointly=args.jointly)
-        how = [f"reacting {args.reaction:g} s after each threat is first seen"] * (
-            args.reaction > 0.0) + ["keeping off every moving obstacle"] * args.jointly
+        how = []
+        if args.reaction > 0.0:
+            how.append(f"reacting {args.reaction:g} s after each threat is first seen")
+        if args.jointly:
+            how.append("keeping off every moving obstacle")
         where = f"{', '.join(how)} ({args.dir / 'metrics.json'} is left as it is)"
     else:
         metrics, labels = write_labels(args.dir)

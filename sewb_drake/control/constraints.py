@@ -164,8 +164,9 @@ class BaseCbf:
 
     config: ControllerConfig
     plan: DrivePlan | None = None
-    # per obstacle index, whether its row keeps the speed-and-separation bound
-    # (controller.separation_kinds; with a drive plan only), or None for none
+    # per obstacle index (spheres and statics), whether its row keeps the
+    # speed-and-separation bound (controller.separation_kinds, with the drive plan), or
+    # None for none
     separation: np.ndarray | None = None
     _out: RowBuffer = _buffer()
 
@@ -176,8 +177,7 @@ class BaseCbf:
         out = self._out.reserve(len(base))
         G, rhs, urgency = out.G, out.h, out.urgency
         alpha, time_varying = self.config.cbf_alpha, self.config.time_varying
-        plan = self.plan
-        separation = self.separation if plan is not None else None
+        plan, separation = self.plan, self.separation
         k = 0
         for b in base:
             if float(b.grad.dot(b.grad)) < _GRAD_EPS**2:
@@ -188,8 +188,7 @@ class BaseCbf:
                                 1.0)
             if time_varying:
                 h += float(b.nhat_W.dot(b.v_obstacle))
-            if separation is not None and b.obstacle < len(separation) and \
-                    separation[b.obstacle]:
+            if separation is not None and separation[b.obstacle]:
                 v = b.v_obstacle
                 speed = math.sqrt(float(v[0] * v[0] + v[1] * v[1]))
                 h = max(h, separation_rhs(b.h, b.grad, plan.a_max, plan.brake_fraction,
@@ -486,8 +485,8 @@ def make_families(config: ControllerConfig, limits: RobotLimits,
     drive ``plan`` the CBF rows carry its braking bound. With ``config.route`` and the
     scene's ``num_spheres`` given, the base ACI leaves the static obstacles (those after
     the spheres) to the route; ``separation`` (per obstacle index) marks the obstacles
-    whose base rows keep the speed-and-separation bound."""
-    families: list = [BaseCbf(config, plan, separation)]
+    whose base rows keep the speed-and-separation bound (with a ``plan`` only)."""
+    families: list = [BaseCbf(config, plan, separation if plan is not None else None)]
     if config.base_landing:
         families.append(BaseLanding(config))
     if config.aci_base:

@@ -146,19 +146,31 @@ def plan_tick(state, ring, period, window, a_max, u_max, u_prev, x_pred, lb, ub,
 
 
 @numba.njit(cache=True)
+def _deceleration(grad: np.ndarray, a_max: np.ndarray, fraction: float) -> float:
+    """a_d = fraction sum |grad_i| a_max_i: the deceleration a row's inputs give."""
+    a_d = 0.0
+    for i in range(len(grad)):
+        a_d += abs(grad[i]) * a_max[i]
+    return a_d * fraction
+
+
+@numba.njit(cache=True)
+def _stop_speed(h: float, a_d: float, tau: float) -> float:
+    """v_stop = a_d (sqrt(tau^2 + 2 h / a_d) - tau): the speed from which reacting for tau,
+    then braking at a_d, covers h (negative where h < 0 leaves too little room)."""
+    return a_d * (math.sqrt(max(tau * tau + 2.0 * h / a_d, 0.0)) - tau)
+
+
+@numba.njit(cache=True)
 def braking_rhs(alpha_rhs: float, h: float, grad: np.ndarray, a_max: np.ndarray,
                 fraction: float, tau: float, scale: float) -> float:
     """The tighter of a CBF row's -alpha h (``alpha_rhs``) and the braking bound -scale
     v_stop(h / scale) (item 3; ``scale`` = 1 for a distance barrier, d for h_m ~ d^2 / 2
     where h is then the distance d itself), a_d = fraction sum |grad_i| a_max_i / scale."""
-    a_d = 0.0
-    for i in range(len(grad)):
-        a_d += abs(grad[i]) * a_max[i]
-    a_d *= fraction / scale
+    a_d = _deceleration(grad, a_max, fraction / scale)
     if a_d <= 0.0 or h <= 0.0:
         return alpha_rhs
-    v_stop = a_d * (math.sqrt(tau * tau + 2.0 * h / a_d) - tau)
-    return max(alpha_rhs, -scale * v_stop)
+    return max(alpha_rhs, -scale * _stop_speed(h, a_d, tau))
 
 
 @numba.njit(cache=True)
@@ -169,17 +181,13 @@ def separation_rhs(h: float, grad: np.ndarray, a_max: np.ndarray, fraction: floa
     while the obstacle comes straight at it at ``speed`` [m/s] all along, whatever its
     heading now: c tau + c^2 / (2 a_d) + speed (tau + c / a_d) <= h, so c <= a_d
     (sqrt(tau'^2 + 2 (h - speed tau) / a_d) - tau'), tau' = tau + speed / a_d,
-    a_d = fraction sum |grad_i| a_max_i. Returns -that c (the row's right side); below
-    h = speed tau the robot must recede."""
-    a_d = 0.0
-    for i in range(len(grad)):
-        a_d += abs(grad[i]) * a_max[i]
-    a_d *= fraction
+    a_d = fraction sum |grad_i| a_max_i: the braking bound's v_stop of h - speed tau after
+    tau'. Returns -that c (the row's right side); below h = speed tau the robot must
+    recede."""
+    a_d = _deceleration(grad, a_max, fraction)
     if a_d <= 0.0:
         return -math.inf
-    tau2 = tau + speed / a_d
-    disc = tau2 * tau2 + 2.0 * (h - speed * tau) / a_d
-    return -a_d * (math.sqrt(max(disc, 0.0)) - tau2)
+    return -_stop_speed(h - speed * tau, a_d, tau + speed / a_d)
 
 
 def compile_drive_plan() -> None:

@@ -497,7 +497,7 @@ def _rigid_pose(pt, vt, pe, ve, tau, out, lunge=math.inf):
         x0, x1, x2 = r0, r1, r2
     scale = max(length + grow * tau, 0.0) / length
     speed = math.sqrt(ve[0] * ve[0] + ve[1] * ve[1] + ve[2] * ve[2])
-    t_hands = min(tau, lunge / speed) if speed * tau > lunge else tau
+    t_hands = lunge / speed if speed * tau > lunge else tau
     out[0] = pe[0] + ve[0] * t_hands
     out[1] = pe[1] + ve[1] * t_hands
     out[2] = pe[2] + ve[2] * t_hands
@@ -703,14 +703,7 @@ class BrakeEscape:
 def compile_escape() -> None:
     """Compiles (or loads from numba's cache) the compiled loops, so that no tick does."""
     z = np.zeros((1, 3))
-    _arc_clearance(1.0, 1.0, 0.0, 0.0, 0.0, 0.1, 0.3, 0.4, z, z, z, np.ones(1),
-                   np.full(1, -1, np.int64), np.zeros(1, bool), np.zeros(1, bool),
-                   np.zeros((1, 3)),
-                   np.zeros((1, 6)), 0.3, 1.0, True, np.zeros(2))
-    _arc_clearance(1.0, 1.0, 0.0, 0.0, 0.0, 0.1, 0.3, 0.4, z, z, z, np.ones(1),
-                   np.full(1, -1, np.int64), np.zeros(1, bool), np.zeros(1, bool),
-                   np.zeros((1, 3)),
-                   np.zeros((1, 6)), 0.3, 1.0, True, np.zeros(2), AT_ONCE.copy())
+    # the calls a tick makes (EscapeModel.standing, .clearances_of): drives, arm, lunge
     _arc_clearance(1.0, 1.0, 0.0, 0.0, 0.0, 0.1, 0.3, 0.4, z, z, z, np.ones(1),
                    np.full(1, -1, np.int64), np.zeros(1, bool), np.zeros(1, bool),
                    np.zeros((1, 3)),
@@ -719,10 +712,6 @@ def compile_escape() -> None:
     _accelerations(z, z, z, 0.25, np.zeros((1, 3)))
     _none_near(z, z, z, np.zeros(1, bool), np.ones(1), np.full(1, -1, np.int64), 0.0, 0.0,
                0.45, np.zeros((1, 4)), 1.0)
-    _clearances(np.ones((1, 2)), np.zeros(1), 0.0, 0.0, 0.0, 0.1, 0.3, 0.4, z, z, z,
-                np.ones(1), np.full(1, -1, np.int64), np.zeros(1, bool), np.zeros(1, bool),
-                np.zeros((1, 3)),
-                np.zeros((1, 6)), 0.3, 1.0, AT_ONCE.copy(), np.zeros((1, 4)))
     _clearances(np.ones((1, 2)), np.zeros(1), 0.0, 0.0, 0.0, 0.1, 0.3, 0.4, z, z, z,
                 np.ones(1), np.full(1, -1, np.int64), np.zeros(1, bool), np.zeros(1, bool),
                 np.zeros((1, 3)),

@@ -69,6 +69,7 @@ import typing
 import numba
 import numpy as np
 
+from sewb_drake.control.qp import all_finite
 from sewb_drake.model.kinematics import Kinematics
 from sewb_drake.model.robot import NU
 from sewb_drake.model.world_model import BaseFootprint
@@ -310,7 +311,7 @@ def falling_ball(obstacle: int, p: np.ndarray, v: np.ndarray, a_z: float, radius
     z, vz = float(p[2]), float(v[2])
     z_L = footprint.top_m + radius + margin_m
     if not (radius > 0.0 and math.isfinite(a_z) and a_z < -FREE_FALL_MIN_M_S2
-            and all(math.isfinite(float(x)) for x in (*p[:3], *v[:3]))):
+            and all_finite(p) and all_finite(v)):
         return None  # not finite, or not falling: a ball flown at a height, say
     # In free fall a ball accelerates down at g. The filter's estimate of it starts from 0
     # and settles over the first 0.1-0.2 s of the flight, which put the ball's way down

@@ -369,8 +369,10 @@ class SewbController(LeafSystem):
             self._pred_lead = np.zeros((world.num_spheres, 3))
             _lead_into(self._p_lead, self._p_lead, self._p_lead, 0.0, self._p_lead.copy(),
                        self._p_lead.copy())  # compiled here, not in a tick
-        separation = np.array([kind in config.separation_kinds for kind in world.sphere_kinds],
-                              bool)
+        # per obstacle index: the spheres of separation_kinds (the statics after them: none)
+        separation = np.zeros(self._num_obstacles, bool)
+        separation[:world.num_spheres] = [kind in config.separation_kinds
+                                          for kind in world.sphere_kinds]
         self._policy = SewbPolicy(config=config, limits=limits,
                                   num_obstacles=self._num_obstacles,
                                   escape=self._make_escape(config, world, limits),
@@ -439,7 +441,8 @@ class SewbController(LeafSystem):
                             base_acceleration=None if self._plan is None else (
                                 float(self._plan.a_max[0]), float(self._plan.a_max[1])),
                             arm_outline=ArmOutline.of(world) if config.escape_arm else None,
-                            standing_arm=config.escape_arm, lunge_m=config.pole_lunge_m)
+                            standing_arm=config.escape_arm,
+                            lunge_m=float(config.pole_lunge_m))
         compile_escape()
         return BrakeEscape(model, config.landing_escape_speed, config.landing_turn_max,
                            self._horizon, max(1, round(config.escape_after_s * config.rate_hz)),
