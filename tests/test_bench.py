@@ -6,7 +6,15 @@ import json
 
 import pytest
 
-from sewb_drake.app.bench import Trial, _progress, bench, flatten, summarize, table_markdown
+from sewb_drake.app.bench import (
+    Trial,
+    _progress,
+    bench,
+    colliding_parts,
+    flatten,
+    summarize,
+    table_markdown,
+)
 
 
 def _row(controller, trial, success, t=30.0, length=25.0, dmin=0.05, collisions=0, hz=1500.0,
@@ -251,3 +259,24 @@ def test_sewb_ablate_runs_every_step_in_one_bench(tmp_path, capsys):
     assert [r["controller"] for r in rows] == ablation_steps()
     assert (out / "ablation.png").stat().st_size > 10_000
     assert main(["ablate", "--trials", "0"]) == 2
+
+
+def test_the_threat_table_splits_the_threats_that_hit_by_the_parts_they_touched():
+    """Each run's threats that touched the robot are counted by the parts they touched
+    (arm only / arm, then base / base, then arm / base only) and summed in the table."""
+    def run(*parts):
+        return {"threats": [{"obstacle": f"b{i}", "hit_parts": list(p)}
+                            for i, p in enumerate(parts)]}
+    split = colliding_parts(run(["arm"], ["arm", "base"], ["arm", "base"], [], ["base"]))
+    assert split == {"hit_threats_arm_only": 1, "hit_threats_arm_first": 2,
+                     "hit_threats_base_first": 0, "hit_threats_base_only": 1}
+    assert colliding_parts({}) == dict.fromkeys(split, 0)  # no threats
+    rows = [{"controller": "sewb", "trial": k, "seed": k, "error": "", "success": True,
+             "collisions": 1, "threats_total": 2, "threats_passed": 2,
+             "threats_recovered": 1, **colliding_parts(r)}
+            for k, r in enumerate([run(["base", "arm"], ["base"]), run(["arm"], [])])]
+    s = summarize(rows)["sewb"]
+    assert (s["hit_threats_arm_only"], s["hit_threats_arm_first"],
+            s["hit_threats_base_first"], s["hit_threats_base_only"]) == (1, 0, 1, 1)
+    assert "by the parts they touched" in table_markdown(summarize(rows))
+    assert "sewb 1 / 0 / 1 / 1." in table_markdown(summarize(rows))

@@ -494,6 +494,28 @@ def test_threat_record_closest_approach_deviation_and_recovery():
     assert totals["threat_recovery_time_max_s"] == pytest.approx(1.0)
 
 
+def test_threat_record_names_the_parts_it_touched_by_first_contact():
+    """The base's and the arm's closest approaches apart, and the parts a threat touched
+    in its window in the order it touched them; a contact outside the window is not the
+    threat's."""
+    rec = ThreatRecord(0, "ball", Threat("throw", start_s=1.0, end_s=2.0))
+    # (t, base distance, arm distance)
+    for t, base, arm in [(0.5, -0.3, -0.3), (1.0, 0.5, 0.2), (1.2, 0.3, -0.05),
+                         (1.4, -0.02, 0.1), (1.6, -0.1, -0.2), (2.5, -0.4, 0.6)]:
+        rec.update(t, min(base, arm), 0.0, True, base, arm)
+    report = rec.report(last_time_s=3.0)
+    assert report["hit_parts"] == ["arm", "base"]
+    assert report["closest_base_m"] == -0.1 and report["closest_arm_m"] == -0.2
+    assert report["closest_approach_m"] == -0.2
+    clear = ThreatRecord(0, "ball", Threat("throw", start_s=1.0, end_s=2.0))
+    clear.update(1.5, 0.3, 0.0, True, 0.3, math.inf)  # no arm pair within the cut-off
+    report = clear.report(last_time_s=3.0)
+    assert report["hit_parts"] == [] and report["closest_arm_m"] is None
+    both = ThreatRecord(0, "ball", Threat("throw", start_s=1.0, end_s=2.0))
+    both.update(1.5, -0.2, 0.0, True, -0.2, -0.01)  # both at one tick: the deeper first
+    assert both.report(3.0)["hit_parts"] == ["base", "arm"]
+
+
 def test_a_run_without_threats_reports_none():
     totals = threat_totals([])
     assert totals["threats_total"] == 0 and totals["threat_closest_approach_m"] is None

@@ -147,6 +147,24 @@ def collision_avoidability(metrics: dict) -> dict:
     return out
 
 
+HIT_PARTS = ("arm_only", "arm_first", "base_first", "base_only")
+
+
+def colliding_parts(metrics: dict) -> dict:
+    """Of a run's metrics, its threats that touched the robot (``threats[*].hit_parts``,
+    the monitor's ground truth) by the parts they touched: ``hit_threats_<kind>`` for
+    the kinds of HIT_PARTS (arm only; the arm, then the base; the base, then the arm;
+    the base only). A thrown ball passes through what it touches in the simulation, so
+    "the arm, then the base" is mostly one ball that went on into the deck."""
+    counts = dict.fromkeys(HIT_PARTS, 0)
+    for t in metrics.get("threats", []):
+        parts = t.get("hit_parts") or []
+        if parts:
+            first = parts[0]
+            counts[f"{first}_{'first' if len(parts) > 1 else 'only'}"] += 1
+    return {f"hit_threats_{k}": n for k, n in counts.items()}
+
+
 def run_trial(trial: Trial) -> dict:
     """One run; never raises (an error becomes a failed row)."""
     from sewb_drake.app.run import run_scenario
@@ -161,6 +179,7 @@ def run_trial(trial: Trial) -> dict:
         metrics = run_scenario(scenario, out_dir=Path(trial.out_dir), plots=False)
         row.update(flatten(metrics))
         row.update(collision_avoidability(metrics))
+        row.update(colliding_parts(metrics))
     except Exception as e:  # noqa: BLE001 - a crashed trial is data, not the end of the bench
         return failed_row(trial, f"{type(e).__name__}: {e}", traceback.format_exc())
     return row
@@ -256,6 +275,9 @@ def _threat_summary(ran: Sequence[dict]) -> dict:
         # the runs with a collision, by whether the threats they collided with were
         # avoidable (collision_avoidability; a run without the oracle's labels: unknown)
         **{f"collision_runs_{k}": verdicts.count(k) for k in AVOIDABILITY},
+        # the threats that touched the robot, by the parts they touched (colliding_parts)
+        **{f"hit_threats_{k}": sum(int(r.get(f"hit_threats_{k}", 0) or 0) for r in ran)
+           for k in HIT_PARTS},
     }
 
 
@@ -324,6 +346,14 @@ def table_markdown(summary: dict) -> str:
                   "when one of them was not (a proof), else unknown: an unknown threat, a "
                   "run whose threats were not labelled (`sewb oracle RUN_DIR` labels them; "
                   "sewb_drake/sim/oracle.py) or a collision with another obstacle."]
+        hit = {k: s for k, s in with_threats.items()
+               if any(s.get(f"hit_threats_{p}") for p in HIT_PARTS)}
+        if hit:
+            lines += ["", "Threats that touched the robot, by the parts they touched (arm only "
+                      "/ arm, then base / base, then arm / base only; a ball passes through "
+                      "what it touches in the simulation): " + "; ".join(
+                          f"{k} " + " / ".join(str(s[f"hit_threats_{p}"]) for p in HIT_PARTS)
+                          for k, s in hit.items()) + "."]
         not_made = {k: s["throws_not_made"] for k, s in with_threats.items()
                     if s.get("throws_not_made")}
         if not_made:

@@ -82,6 +82,10 @@ class ThreatRecord:
     closest_m: float = math.inf
     max_ee_deviation_m: float = 0.0
     recovered_at_s: float | None = None
+    closest_base_m: float = math.inf  # the closest approach to the base's parts [m]
+    closest_arm_m: float = math.inf  # ...to the arm's [m]
+    # the parts the obstacle touched in the window ("base", "arm"), by first contact
+    hit_parts: list = dc.field(default_factory=list)
     seen: bool = False  # the obstacle has been in the scene during the window
     left_at_s: float | None = None  # ...and left it (a thrown ball landed): the threat ended
 
@@ -91,7 +95,10 @@ class ThreatRecord:
         return self.threat.end_s if self.left_at_s is None else min(self.threat.end_s,
                                                                     self.left_at_s)
 
-    def update(self, t: float, distance: float, ee_err: float, present: bool = True) -> None:
+    def update(self, t: float, distance: float, ee_err: float, present: bool = True,
+               base_m: float = math.inf, arm_m: float = math.inf) -> None:
+        """One tick: ``distance`` the obstacle's least true distance to the robot [m],
+        ``base_m`` and ``arm_m`` the same to the base's and to the arm's parts."""
         th = self.threat
         if t < th.start_s or self.recovered_at_s is not None:
             return
@@ -103,6 +110,12 @@ class ThreatRecord:
         self.max_ee_deviation_m = max(self.max_ee_deviation_m, ee_err)
         if t <= self.end_s:
             self.closest_m = min(self.closest_m, distance)
+            self.closest_base_m = min(self.closest_base_m, base_m)
+            self.closest_arm_m = min(self.closest_arm_m, arm_m)
+            # the deeper first where both parts are touched at the same tick
+            for part, d in sorted((("base", base_m), ("arm", arm_m)), key=lambda x: x[1]):
+                if d < 0.0 and part not in self.hit_parts:
+                    self.hit_parts.append(part)
         elif ee_err <= RECOVERY_TOLERANCE_M:
             self.recovered_at_s = t
 
@@ -113,11 +126,19 @@ class ThreatRecord:
             "end_s": float(self.end_s), "aim": th.aim, "speed_m_s": th.speed_m_s,
             "passed": bool(self.end_s <= last_time_s),
             "closest_approach_m": self.closest_m if self.started else None,
+            "closest_base_m": _finite_or_none(self.closest_base_m) if self.started else None,
+            "closest_arm_m": _finite_or_none(self.closest_arm_m) if self.started else None,
+            "hit_parts": list(self.hit_parts),
             "max_ee_deviation_m": self.max_ee_deviation_m if self.started else None,
             "recovered": self.recovered_at_s is not None,
             "recovery_time_s": (float(self.recovered_at_s - self.end_s)
                                 if self.recovered_at_s is not None else None),
         }
+
+
+def _finite_or_none(x: float) -> float | None:
+    """x, or None where no pair of that part came within the query's cut-off."""
+    return float(x) if math.isfinite(x) else None
 
 
 def threat_totals(reports: list[dict]) -> dict:
@@ -359,14 +380,15 @@ class RunMonitor(LeafSystem):
 
     def cutoff_needed(self, t: float) -> float:
         """The query's cut-off on a tick that logs no row [m]: a distance beyond every
-        running minimum (base, arm, each threat in its window) changes no metric. Never
+        running minimum (base, arm, each threat's and its parts' in its window) changes no
+        metric. Never
         below ``MIN_CUTOFF_M`` > 0: after a collision the running minimum is negative, and
         the end of the collision (every distance >= 0 again) must still be seen."""
         r = self.record
         c = max(r.min_base, r.min_arm, MIN_CUTOFF_M)
         for th in r.threats:
             if th.threat.start_s <= t <= th.end_s and th.recovered_at_s is None:
-                c = max(c, th.closest_m)
+                c = max(c, th.closest_m, th.closest_base_m, th.closest_arm_m)
         return min(TRUTH_CUTOFF_M, c)
 
     def _last_target_reached(self, t: float, p_WE: np.ndarray, target: np.ndarray) -> bool:
@@ -380,15 +402,19 @@ class RunMonitor(LeafSystem):
     def _update_threats(self, t: float, distances: tuple, cutoff: float, ee_err: float,
                         present: np.ndarray) -> None:
         """``distances``: WorldModel.read_distances' (part, obstacle, distance)."""
-        per_obstacle = np.full(self._n, cutoff)
-        _, obstacle, distance = distances
+        if not self.record.threats:
+            return
+        part, obstacle, distance = distances
         spheres = obstacle < self._n
-        np.minimum.at(per_obstacle, obstacle[spheres], distance[spheres])
-        for k, pole in self._world.shafts.items():  # a pole is its tip and its shaft
-            per_obstacle[pole] = min(per_obstacle[pole], per_obstacle[k])
+        per_part = np.full((2, self._n), cutoff)  # rows: the base's parts, the arm's
+        for row, kind in enumerate((BASE, ARM)):
+            mask = spheres & (part == kind)
+            np.minimum.at(per_part[row], obstacle[mask], distance[mask])
+            for k, pole in self._world.shafts.items():  # a pole is its tip and its shaft
+                per_part[row, pole] = min(per_part[row, pole], per_part[row, k])
         for threat in self.record.threats:
-            threat.update(t, float(per_obstacle[threat.obstacle]), ee_err,
-                          bool(present[threat.obstacle]))
+            base, arm = float(per_part[0, threat.obstacle]), float(per_part[1, threat.obstacle])
+            threat.update(t, min(base, arm), ee_err, bool(present[threat.obstacle]), base, arm)
 
     def finish(self, t: float, targets_reached: int) -> None:
         """Closes the record at the end of the simulation (the last tick may not have run).
