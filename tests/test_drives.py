@@ -196,10 +196,11 @@ def test_the_separation_bound_is_the_speed_that_stops_before_the_obstacle_could_
             braking_rhs(-100.0, h, grad, a, 0.5, tau, 1.0))
 
 
-def _clutter_ball(seed: int, kinds: str) -> dict:
+def _clutter_ball(seed: int, kinds: str, turnback: bool = True, duration: float = 7.0) -> dict:
     scenario = load_scenario(DIAGRAMS / "clutter.yaml", overrides=(
-        f"{{random_seed: {seed}, controller: {{separation_kinds: {kinds}}}}}"))
-    _, metrics = simulate(scenario, duration_s=7.0)
+        f"{{random_seed: {seed}, controller: {{separation_kinds: {kinds}, "
+        f"steer_turnback: {str(turnback).lower()}}}}}"))
+    _, metrics = simulate(scenario, duration_s=duration)
     return metrics
 
 
@@ -212,6 +213,19 @@ def test_a_base_crossing_a_ground_ball_s_line_keeps_the_separation_it_could_come
     at it would arrive."""
     assert _clutter_ball(17, "[ground]")["min_base_distance_m"] > 0.0
     assert _clutter_ball(17, "[]")["min_base_distance_m"] < -0.1
+
+
+def test_a_base_does_not_stop_in_a_sweep_that_the_ball_rolling_away_takes_back():
+    """Clutter seed 35: the base drives into the ground ball's sweep at 1 m/s while the
+    ball rolls away along its line, 1.2 m up it; the ball turns round at the line's end.
+    The separation bound lets the base close on it (it can still stop in time), but
+    stopped in the line it is hit: steered only once the filter saw the ball coming, it
+    backed out 1 mm too late when measured. With the steering reading the ball as turning
+    back now too (steer_turnback) it stays out of the sweep: the margin kept (0.157 m when
+    measured)."""
+    with_turnback = _clutter_ball(35, "[ground]", duration=6.5)["min_base_distance_m"]
+    without = _clutter_ball(35, "[ground]", turnback=False, duration=6.5)["min_base_distance_m"]
+    assert with_turnback > 0.05 > without
 
 
 def _stall_run(yaw: float, plan: bool, alpha: float = 8.0) -> dict:

@@ -734,3 +734,58 @@ def test_the_steering_leaves_a_ball_to_the_landing_barrier_only_while_it_has_a_r
         bars = Barriers([], None, landing=landing)
         arc, _, _ = escape.steer(Tick(kin, bars, np.zeros(NU), memory, (p, v, p + 0.25 * v)))
         assert (arc >= 0) == steered and bool(escape.steered[0]) == steered
+
+
+def _rolling(turnback: bool) -> BrakeEscape:
+    return BrakeEscape(_model(), 1.0, 0.5, 0.25, ignored=np.ones(1, bool),
+                       steer_ignored=np.zeros(1, bool),
+                       turnback=np.ones(1, bool) if turnback else None)
+
+
+def _steer(escape: BrakeEscape, kin, p, v) -> int:
+    p, v = np.array([p], float), np.array([v], float)
+    memory = Memory(np.zeros(1), np.zeros(NU))
+    arc, _, _ = escape.steer(Tick(kin, Barriers([], None), np.zeros(NU), memory,
+                                  (p, v, p + 0.25 * v)))
+    assert memory.steer_arc[0] == arc + 1
+    return arc
+
+
+def test_the_steering_reads_a_rolling_ball_as_turning_back_too():
+    """A ball rolling away along the base's heading, 0.7 m clear of the deck: standing is
+    clear as it is estimated, so there is no steering without the turned-back hypothesis;
+    with it, the ball coming back at 1.5 m/s hits the standing deck within the horizon, and
+    the base steers the arc clearest against both ways. A ball coming at the base is
+    steered from either way, on the same arc (its turned-back self, rolling away, is the
+    lesser threat); one rolling away beyond reach is no threat either way."""
+    kin = _kin(0.0, 0.0, 0.0)
+    ball, away = (1.3, 0.0, 0.1), (1.5, 0.0, 0.0)
+    assert _steer(_rolling(False), kin, ball, away) == -1
+    arc = _steer(_rolling(True), kin, ball, away)
+    assert arc >= 0
+    p, v = np.array([ball]), np.array([away])
+    back = -v
+    _, as_is = _clearances(_model(), kin, p, v)
+    stay, turned = _clearances(_model(), kin, p, back)
+    assert stay < 0.0  # standing, the turned-back ball hits the deck
+    worse = np.minimum(as_is, turned)
+    assert worse[arc] == pytest.approx(worse.max(), abs=SENSE_SWITCH_M)
+    coming = (-1.5, 0.0, 0.0)
+    assert _steer(_rolling(True), kin, ball, coming) == _steer(_rolling(False), kin, ball,
+                                                                coming) >= 0
+    assert _steer(_rolling(True), kin, (4.0, 0.0, 0.1), away) == -1
+
+
+def test_the_turned_back_hypothesis_reads_the_separation_kinds_and_can_be_switched_off():
+    """clutter.yaml's ground ball (separation_kinds: [ground]) is read turned back;
+    steer_turnback: false, or no separation kinds, reads it as estimated only; a mask of
+    the wrong size is refused with both shapes named."""
+    scene = project_root() / "diagrams" / "clutter.yaml"
+    escape = MakeController(load_scenario(scene)).sewb.policy.escape
+    np.testing.assert_array_equal(escape.turnback, [True])
+    for override in ("controller: {steer_turnback: false}",
+                     "controller: {separation_kinds: []}"):
+        escape = MakeController(load_scenario(scene, overrides=override)).sewb.policy.escape
+        assert escape.turnback is None
+    with pytest.raises(ValueError, match=r"turnback \(2,\): expected \(1,\)"):
+        BrakeEscape(_model(), 1.0, 0.5, 0.25, turnback=np.ones(2, bool))

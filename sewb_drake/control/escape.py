@@ -71,6 +71,17 @@ with the base), so that the way out of one pole does not drive the arm into anot
 standing (C_0, whether to steer at all) is the deck's alone. On Exp 3b (realistic robot,
 100 seeds) the runs with a collision went from 23 to 11 (docs/results.md).
 
+A ball that rolls can turn back: at the end of its line, off a wall, by a kick. The
+steering reads the obstacles of ``separation_kinds`` (the rolling balls, the same
+hypothesis as the separation bound's, drive_plan.py) twice with ``steer_turnback``: as
+estimated, and turning back now at their speed (velocity reversed, no acceleration), and
+standing and each arc count the worse of the two. So the base does not drive into a
+sweep that the ball, rolling away now, takes back before the base is through it: the
+separation bound lets the base close on a ball as long as it can still stop in time, and
+stopped in the ball's line it is hit (clutter seed 35: the ball turned at its line's end
+1.2 m up the line while the base drove into its sweep at 1 m/s; steered only once the
+filter saw the ball coming, the base backed out 1 mm too late).
+
 A ball the landing barrier has taken (landing.py: a landing row this tick, or a way it
 keeps while the ball is in the air) is left out: the escape would otherwise take it over
 as it drops below the deck plane and its row ends, and could turn the way round in the
@@ -612,15 +623,32 @@ class BrakeEscape:
     ignored: np.ndarray | None = None  # (n,) bool: obstacles it never reads (None: none)
     # (n,) bool: the obstacles the nominal's steering does not read (None: no steering)
     steer_ignored: np.ndarray | None = None
+    # (n,) bool: the obstacles the steering also reads as turning back now, their
+    # velocity reversed (controller.steer_turnback: the separation_kinds; None: none)
+    turnback: np.ndarray | None = None
     # the obstacles' accelerations (n, 3), written by each tick that reads them
     _a: np.ndarray = dc.field(init=False, repr=False, compare=False)
     _skip: np.ndarray = dc.field(init=False, repr=False, compare=False)
+    # the turned-back hypothesis: velocities, accelerations (zero), what it leaves out,
+    # and its clearances of the arcs and of the slower paths
+    _back_v: np.ndarray = dc.field(init=False, repr=False, compare=False)
+    _back_a: np.ndarray = dc.field(init=False, repr=False, compare=False)
+    _back_skip: np.ndarray = dc.field(init=False, repr=False, compare=False)
+    _back_arcs: np.ndarray = dc.field(init=False, repr=False, compare=False)
+    _back_slower: np.ndarray = dc.field(init=False, repr=False, compare=False)
     steered: np.ndarray = dc.field(init=False, repr=False, compare=False)
 
     def __post_init__(self):
         n = len(self.model.radius)
         object.__setattr__(self, "_a", np.empty((n, 3)))
         object.__setattr__(self, "_skip", np.zeros(n, bool))
+        object.__setattr__(self, "_back_v", np.empty((n, 3)))
+        object.__setattr__(self, "_back_a", np.zeros((n, 3)))
+        object.__setattr__(self, "_back_skip", np.ones(n, bool))
+        object.__setattr__(self, "_back_arcs", np.empty(len(self.model.arcs)))
+        object.__setattr__(self, "_back_slower", np.empty(len(STEER_FRACTIONS)))
+        if self.turnback is not None and self.turnback.shape != (n,):
+            raise ValueError(f"BrakeEscape: turnback {self.turnback.shape}: expected ({n},)")
         # (n,) bool: the obstacles the last steer() read (its own array, rewritten per call)
         object.__setattr__(self, "steered", np.zeros(n, bool))
 
@@ -637,6 +665,9 @@ class BrakeEscape:
         (as :meth:`bounds` does): a ball that flies level at the arm keeps a way from one
         tick whose noisy estimate brought it down, for as long as it flies (Exp 1's air
         ball, on the realistic robot: hit in 3 runs of 50 with it skipped, 0 steered).
+        The obstacles of :attr:`turnback` are read twice: as estimated, and as turning
+        back now (their velocity reversed, no acceleration); standing and each arc count
+        the worse of the two (:meth:`_turned_back`).
         :attr:`steered` says which obstacles this tick read."""
         memory = tick.memory.steer_arc
         if self.steer_ignored is None or tick.threats is None:
@@ -649,10 +680,16 @@ class BrakeEscape:
             skip[b.obstacle] = True
         np.logical_not(skip, out=self.steered)
         stay = self.model.standing(tick.kin, p, v, a, skip)
+        back = self._turned_back(v, skip)
+        if back is not None:
+            stay = min(stay, self.model.standing(tick.kin, p, *back))
         arc = -1
         if stay < 0.0:  # most ticks are clear standing: the arcs are scored only then
             clearance = np.empty(len(self.model.arcs))
             self.model.clearances(tick.kin, p, v, a, skip, clearance)
+            if back is not None:
+                self.model.clearances(tick.kin, p, *back, self._back_arcs)
+                np.minimum(clearance, self._back_arcs, out=clearance)
             arc = choose_arc(stay, clearance, int(memory[0]) - 1)
         memory[0] = arc + 1
         if arc < 0:
@@ -662,10 +699,27 @@ class BrakeEscape:
             slower = np.outer(STEER_FRACTIONS, self.model.arcs[arc])
             out = np.empty(len(slower))
             self.model.clearances_of(slower, tick.kin, p, v, a, skip, out)
+            if back is not None:
+                self.model.clearances_of(slower, tick.kin, p, *back, self._back_slower)
+                np.minimum(out, self._back_slower, out=out)
             for i in range(len(slower)):
                 if out[i] >= STEER_CLEAR_M:
                     return arc, float(slower[i, 0]), float(slower[i, 1])
         return arc, float(v_arc), float(w_arc)
+
+    def _turned_back(self, v: np.ndarray, skip: np.ndarray) -> tuple | None:
+        """(v, a, skip) of the turned-back hypothesis: the :attr:`turnback` obstacles
+        that this tick reads, coming back at their speed (velocity -v, acceleration 0),
+        everything else left out (read once, as estimated); None when there are none."""
+        if self.turnback is None:
+            return None
+        back_skip = self._back_skip
+        np.logical_not(self.turnback, out=back_skip)
+        back_skip |= skip
+        if back_skip.all():
+            return None
+        np.negative(v, out=self._back_v)
+        return self._back_v, self._back_a, back_skip
 
     def bounds(self, tick) -> tuple[float, float, float, float] | None:
         """(v_lo, v_hi, omega_lo, omega_hi) [m/s, rad/s] of the arc, within the base's

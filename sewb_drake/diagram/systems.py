@@ -418,6 +418,9 @@ class SewbController(LeafSystem):
         read = np.array([config.brake_escape and kind in config.escape_kinds
                          for kind in kinds], bool)
         steer = np.array([kind in config.escape_steer_kinds for kind in kinds], bool)
+        # the steered obstacles that may turn back (the rolling balls: separation_kinds)
+        turnback = steer & np.array([config.steer_turnback and kind in config.separation_kinds
+                                     for kind in kinds], bool)
         if self._baseline is not None or not (read | steer).any():
             return None
         footprint = world.base_footprint()
@@ -446,7 +449,8 @@ class SewbController(LeafSystem):
         compile_escape()
         return BrakeEscape(model, config.landing_escape_speed, config.landing_turn_max,
                            self._horizon, max(1, round(config.escape_after_s * config.rate_hz)),
-                           ignored=~read, steer_ignored=~steer if steer.any() else None)
+                           ignored=~read, steer_ignored=~steer if steer.any() else None,
+                           turnback=turnback if turnback.any() else None)
 
     def _landing(self, kin, p: np.ndarray, pred: np.ndarray, senses: np.ndarray,
                  u_prev: np.ndarray) -> list:

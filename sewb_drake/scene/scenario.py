@@ -247,6 +247,11 @@ class ControllerConfig:
     # and the joint and reach barriers still hold. false: the arc is only the nominal's,
     # and the rows filter it (with drives, they turned the base into the sweep: Exp 3b).
     steer_commit: bool = True
+    # The steering also reads each obstacle of separation_kinds (a ball that rolls) as
+    # turning back now, its velocity reversed, and scores standing and its arcs against
+    # the worse of the two (escape.py): stopped in a sweep the ball takes back, the base
+    # is hit, though the separation bound let it close on the ball. false: as estimated.
+    steer_turnback: bool = True
     # The steering's look ahead moves a pole's hands (its marker) at most this far from
     # where they are now [m]: a person's hands reach only so far, about an arm's length,
     # before they stop. Carried on without end (.inf), a stab made every arc back look
