@@ -680,7 +680,9 @@ class BrakeEscape:
             skip[b.obstacle] = True
         np.logical_not(skip, out=self.steered)
         stay = self.model.standing(tick.kin, p, v, a, skip)
-        back = self._turned_back(v, skip)
+        # none near as estimated: none near turned back either (the same speeds, no
+        # acceleration, no more obstacles), so most ticks skip the second look
+        back = self._turned_back(v, skip) if stay < math.inf else None
         if back is not None:
             stay = min(stay, self.model.standing(tick.kin, p, *back))
         arc = -1
