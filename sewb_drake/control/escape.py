@@ -630,12 +630,11 @@ class BrakeEscape:
     _a: np.ndarray = dc.field(init=False, repr=False, compare=False)
     _skip: np.ndarray = dc.field(init=False, repr=False, compare=False)
     # the turned-back hypothesis: velocities, accelerations (zero), what it leaves out,
-    # and its clearances of the arcs and of the slower paths
+    # and its clearances (of the arcs, or of the slower paths: the first entries)
     _back_v: np.ndarray = dc.field(init=False, repr=False, compare=False)
     _back_a: np.ndarray = dc.field(init=False, repr=False, compare=False)
     _back_skip: np.ndarray = dc.field(init=False, repr=False, compare=False)
-    _back_arcs: np.ndarray = dc.field(init=False, repr=False, compare=False)
-    _back_slower: np.ndarray = dc.field(init=False, repr=False, compare=False)
+    _back_out: np.ndarray = dc.field(init=False, repr=False, compare=False)
     steered: np.ndarray = dc.field(init=False, repr=False, compare=False)
 
     def __post_init__(self):
@@ -645,8 +644,8 @@ class BrakeEscape:
         object.__setattr__(self, "_back_v", np.empty((n, 3)))
         object.__setattr__(self, "_back_a", np.zeros((n, 3)))
         object.__setattr__(self, "_back_skip", np.ones(n, bool))
-        object.__setattr__(self, "_back_arcs", np.empty(len(self.model.arcs)))
-        object.__setattr__(self, "_back_slower", np.empty(len(STEER_FRACTIONS)))
+        object.__setattr__(self, "_back_out",
+                           np.empty(max(len(self.model.arcs), len(STEER_FRACTIONS))))
         if self.turnback is not None and self.turnback.shape != (n,):
             raise ValueError(f"BrakeEscape: turnback {self.turnback.shape}: expected ({n},)")
         # (n,) bool: the obstacles the last steer() read (its own array, rewritten per call)
@@ -688,10 +687,7 @@ class BrakeEscape:
         arc = -1
         if stay < 0.0:  # most ticks are clear standing: the arcs are scored only then
             clearance = np.empty(len(self.model.arcs))
-            self.model.clearances(tick.kin, p, v, a, skip, clearance)
-            if back is not None:
-                self.model.clearances(tick.kin, p, *back, self._back_arcs)
-                np.minimum(clearance, self._back_arcs, out=clearance)
+            self._scored(self.model.arcs, tick.kin, p, v, a, skip, back, clearance)
             arc = choose_arc(stay, clearance, int(memory[0]) - 1)
         memory[0] = arc + 1
         if arc < 0:
@@ -700,14 +696,21 @@ class BrakeEscape:
         if clearance[arc] > STEER_CLEAR_M:  # the same path slower, if it is clear too
             slower = np.outer(STEER_FRACTIONS, self.model.arcs[arc])
             out = np.empty(len(slower))
-            self.model.clearances_of(slower, tick.kin, p, v, a, skip, out)
-            if back is not None:
-                self.model.clearances_of(slower, tick.kin, p, *back, self._back_slower)
-                np.minimum(out, self._back_slower, out=out)
+            self._scored(slower, tick.kin, p, v, a, skip, back, out)
             for i in range(len(slower)):
                 if out[i] >= STEER_CLEAR_M:
                     return arc, float(slower[i, 0]), float(slower[i, 1])
         return arc, float(v_arc), float(w_arc)
+
+    def _scored(self, arcs: np.ndarray, kin: Kinematics, p: np.ndarray, v: np.ndarray,
+                a: np.ndarray, skip: np.ndarray, back: tuple | None, out: np.ndarray) -> None:
+        """Each of ``arcs``' clearance into ``out``: as estimated, or the worse of that and
+        the turned-back hypothesis ``back`` (:meth:`_turned_back`; None: none)."""
+        self.model.clearances_of(arcs, kin, p, v, a, skip, out)
+        if back is not None:
+            other = self._back_out[:len(arcs)]
+            self.model.clearances_of(arcs, kin, p, *back, other)
+            np.minimum(out, other, out=out)
 
     def _turned_back(self, v: np.ndarray, skip: np.ndarray) -> tuple | None:
         """(v, a, skip) of the turned-back hypothesis: the :attr:`turnback` obstacles

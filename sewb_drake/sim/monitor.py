@@ -112,10 +112,10 @@ class ThreatRecord:
             self.closest_m = min(self.closest_m, distance)
             self.closest_base_m = min(self.closest_base_m, base_m)
             self.closest_arm_m = min(self.closest_arm_m, arm_m)
-            # the deeper first where both parts are touched at the same tick
-            for part, d in sorted((("base", base_m), ("arm", arm_m)), key=lambda x: x[1]):
-                if d < 0.0 and part not in self.hit_parts:
-                    self.hit_parts.append(part)
+            if base_m < 0.0 or arm_m < 0.0:  # in contact: the deeper part first
+                for part, d in sorted((("base", base_m), ("arm", arm_m)), key=lambda x: x[1]):
+                    if d < 0.0 and part not in self.hit_parts:
+                        self.hit_parts.append(part)
         elif ee_err <= RECOVERY_TOLERANCE_M:
             self.recovered_at_s = t
 
